@@ -1,0 +1,119 @@
+"""Component selection weights and the mixture losses (paper eqs. 9-14)."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+
+__all__ = ["selection_weights", "component_gate", "mixture_loss_maps"]
+
+SelectionRule = Literal["cdf", "posterior"]
+GateRule = Literal["w", "alpha"]
+
+# Keeps the CDF argument finite when both error variances are zero (e.g. both components automasked).
+_VARIANCE_FLOOR = 1e-12
+_LOG_FLOOR = 1e-6
+
+
+def _check_pair_maps(mean: torch.Tensor, var: torch.Tensor) -> None:
+    if mean.ndim != 4 or mean.shape[1] != 2 or var.shape != mean.shape:
+        raise ValueError(
+            f"error mean and variance must both be (B, 2, H, W), got {tuple(mean.shape)} and {tuple(var.shape)}"
+        )
+
+
+def selection_weights(
+    error_mean: torch.Tensor,
+    error_var: torch.Tensor,
+    alpha: torch.Tensor | None = None,
+    rule: SelectionRule = "cdf",
+) -> torch.Tensor:
+    """Probability that each component has the lower photometric error (paper eqs. 10-12), gradient stopped.
+
+    ``w_1 = Phi((mu_E2 - mu_E1) / sqrt(var_E1 + var_E2))`` and ``w_2 = 1 - w_1``. With ``rule="posterior"`` (the
+    paper's released code) the weights are ``w_k ∝ alpha_k Phi_k`` with ``alpha`` detached.
+
+    Args:
+        error_mean: ``(B, 2, H, W)`` mean error of each component.
+        error_var: ``(B, 2, H, W)`` error variance of each component.
+        alpha: ``(B, 1, H, W)`` weight of component 2 (required for ``"posterior"``).
+        rule: ``"cdf"`` or ``"posterior"``.
+
+    Returns:
+        ``(B, 2, H, W)`` weights summing to one over the component axis.
+    """
+    _check_pair_maps(error_mean, error_var)
+    if rule not in ("cdf", "posterior"):
+        raise ValueError(f"selection rule must be 'cdf' or 'posterior', got {rule!r}")
+    with torch.no_grad():
+        spread = (error_var.sum(1, keepdim=True) + _VARIANCE_FLOOR).sqrt()
+        z = (error_mean[:, 1:2] - error_mean[:, 0:1]) / spread
+        w1 = 0.5 * torch.erfc(-z / math.sqrt(2.0))
+        weights = torch.cat([w1, 1 - w1], dim=1)
+        if rule == "posterior":
+            if alpha is None:
+                raise ValueError("the 'posterior' selection rule needs alpha")
+            weights = weights * torch.cat([1 - alpha, alpha], dim=1)
+            weights = weights / weights.sum(1, keepdim=True).clamp(min=_VARIANCE_FLOOR)
+    return weights
+
+
+def component_gate(weights: torch.Tensor, alpha: torch.Tensor | None = None, rule: GateRule = "w") -> torch.Tensor:
+    """One-hot choice of the component that ``L_mu`` and ``L_sigma`` train (the rounding in eqs. 12-13).
+
+    Rounding both weights independently would select neither component at exactly 0.5; the gate instead picks
+    component 1 when ``w_1 >= 0.5`` (``rule="w"``) or when ``alpha < 0.5`` (``rule="alpha"``, the released code,
+    consistent with inference), so exactly one component is trained at every pixel.
+
+    Args:
+        weights: ``(B, 2, H, W)`` selection weights.
+        alpha: ``(B, 1, H, W)``, required for ``rule="alpha"``.
+        rule: ``"w"`` or ``"alpha"``.
+
+    Returns:
+        ``(B, 2, H, W)`` float one-hot gate.
+    """
+    if rule == "w":
+        first = weights[:, 0:1] >= 0.5
+    elif rule == "alpha":
+        if alpha is None:
+            raise ValueError("the 'alpha' gate needs alpha")
+        first = alpha.detach() < 0.5
+    else:
+        raise ValueError(f"gate rule must be 'w' or 'alpha', got {rule!r}")
+    first = first.to(weights.dtype)
+    return torch.cat([first, 1 - first], dim=1)
+
+
+def mixture_loss_maps(
+    error_mean: torch.Tensor,
+    error_var: torch.Tensor,
+    alpha: torch.Tensor,
+    weights: torch.Tensor,
+    gate: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """Per-pixel ``L_mu``, ``L_sigma`` and ``L_alpha`` (paper eqs. 12-14).
+
+    ``L_mu = sum_k g_k mu_Ek``, ``L_sigma = sum_k g_k (sigma_Ek - mu_Ek)^2`` and ``L_alpha = -sum_k w_k log
+    alpha_k`` (cross-entropy; the paper prints it without the minus sign) with ``alpha_1 = 1 - alpha``,
+    ``alpha_2 = alpha``.
+
+    Args:
+        error_mean, error_var: ``(B, 2, H, W)``.
+        alpha: ``(B, 1, H, W)``.
+        weights: ``(B, 2, H, W)`` detached selection weights.
+        gate: ``(B, 2, H, W)`` one-hot gate.
+
+    Returns:
+        dict of ``(B, 1, H, W)`` maps ``mu``, ``sigma``, ``alpha``.
+    """
+    _check_pair_maps(error_mean, error_var)
+    error_std = (error_var + _VARIANCE_FLOOR).sqrt()
+    probabilities = torch.cat([1 - alpha, alpha], dim=1).clamp(min=_LOG_FLOOR)
+    return {
+        "mu": (gate * error_mean).sum(1, keepdim=True),
+        "sigma": (gate * (error_std - error_mean).square()).sum(1, keepdim=True),
+        "alpha": -(weights.detach() * probabilities.log()).sum(1, keepdim=True),
+    }

@@ -1,0 +1,91 @@
+"""The single-disparity baseline (Monodepth2 loss): the paper's "MD2" and "HR-Depth" rows."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mixdepth.distribution import disparity_from_logits, upsample
+from mixdepth.losses.reprojection import min_over_sources
+from mixdepth.losses.smoothness import edge_aware_smoothness
+from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
+from mixdepth.photometric import SSIM_WEIGHT, photometric_error
+from mixdepth.propagation import warp
+
+__all__ = ["BaselineMethod"]
+
+
+class BaselineMethod(nn.Module):
+    """One disparity per pixel; SSIM + L1, minimum reprojection, automasking and edge-aware smoothness.
+
+    Args:
+        min_depth, max_depth: range of the disparity sigmoid.
+        smoothness_weight: ``lambda_s`` (1e-3).
+        automask: let identity errors join the minimum.
+        ssim_weight: SSIM weight of the photometric error (0.85).
+    """
+
+    out_channels = 1
+
+    def __init__(
+        self,
+        min_depth: float = 0.1,
+        max_depth: float = 100.0,
+        smoothness_weight: float = 1e-3,
+        automask: bool = True,
+        ssim_weight: float = SSIM_WEIGHT,
+    ) -> None:
+        super().__init__()
+        if not 0 < min_depth < max_depth:
+            raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        self.min_depth, self.max_depth = min_depth, max_depth
+        self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight
+
+    def decode(self, raw: torch.Tensor) -> torch.Tensor:
+        """``(B, 1, h, w)`` raw output -> ``(B, 1, h, w)`` disparity."""
+        if raw.ndim != 4 or raw.shape[1] != 1:
+            raise ValueError(f"raw must be (B, 1, h, w), got {tuple(raw.shape)}")
+        return disparity_from_logits(raw, self.min_depth, self.max_depth)
+
+    def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
+        """``disp`` and ``depth`` ``(B, 1, H, W)`` at ``size``."""
+        disp = upsample(self.decode(raw), size)
+        return {"disp": disp, "depth": 1.0 / disp}
+
+    def forward(
+        self,
+        outputs: list[torch.Tensor],
+        target: torch.Tensor,
+        sources: dict[str, torch.Tensor],
+        transforms: dict[str, torch.Tensor],
+        K: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """Training loss; same arguments as :meth:`mixdepth.methods.MixtureMethod.forward` with 1-channel outputs.
+
+        Returns:
+            ``loss``, ``loss/photometric``, ``loss/smooth`` and ``stats/automasked``.
+        """
+        check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
+        size = tuple(target.shape[-2:])
+        identity = automask_errors(target, sources, self.ssim_weight) if self.automask else None
+        totals: dict[str, torch.Tensor] = {}
+        for scale, raw in enumerate(outputs):
+            disp_native = self.decode(raw)
+            smooth = edge_aware_smoothness(disp_native, image_at(target, tuple(raw.shape[-2:]))) / 2.0**scale
+            disp = upsample(disp_native, size)
+            errors, valids = [], []
+            for name, source in sources.items():
+                warped, valid = warp(source, disp, K, transforms[name])
+                errors.append(photometric_error(warped, target, self.ssim_weight))
+                valids.append(valid)
+            error, _, usable, automasked = min_over_sources(errors, None, valids, identity)
+            photometric = masked_mean(error, usable)
+            parts = {
+                "loss": photometric + self.smoothness_weight * smooth,
+                "loss/photometric": photometric.detach(),
+                "loss/smooth": smooth.detach(),
+                "stats/automasked": automasked.float().mean().detach(),
+            }
+            for key, value in parts.items():
+                totals[key] = totals.get(key, 0.0) + value / len(outputs)
+        return totals

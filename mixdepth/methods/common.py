@@ -1,0 +1,60 @@
+"""Pieces shared by the mixture and baseline methods: input checks, identity errors, per-scale images."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from mixdepth.losses.reprojection import identity_errors
+from mixdepth.photometric import SSIM_WEIGHT, photometric_error
+
+__all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean"]
+
+
+def check_loss_inputs(
+    outputs: list[torch.Tensor],
+    target: torch.Tensor,
+    sources: dict[str, torch.Tensor],
+    transforms: dict[str, torch.Tensor],
+    K: torch.Tensor,
+    channels: int,
+) -> None:
+    """Validate the arguments of a method's loss; raises ``ValueError`` naming the offending argument."""
+    if not isinstance(outputs, (list, tuple)) or not outputs:
+        raise ValueError("outputs must be a non-empty list of (B, C, h, w) raw decoder outputs, one per scale")
+    if target.ndim != 4 or target.shape[1] != 3:
+        raise ValueError(f"target must be (B, 3, H, W), got {tuple(target.shape)}")
+    batch = target.shape[0]
+    for scale, raw in enumerate(outputs):
+        if raw.ndim != 4 or raw.shape[0] != batch or raw.shape[1] != channels:
+            raise ValueError(f"outputs[{scale}] must be (B={batch}, {channels}, h, w), got {tuple(raw.shape)}")
+    if not sources:
+        raise ValueError("sources must name at least one source view")
+    for name, image in sources.items():
+        if image.shape != target.shape:
+            raise ValueError(f"source {name!r} has shape {tuple(image.shape)}, target has {tuple(target.shape)}")
+        if name not in transforms:
+            raise ValueError(f"no transform given for source {name!r}; transforms has {sorted(transforms)}")
+    if K.shape != (batch, 3, 3):
+        raise ValueError(f"K must be ({batch}, 3, 3), got {tuple(K.shape)}")
+
+
+def automask_errors(
+    target: torch.Tensor, sources: dict[str, torch.Tensor], ssim_weight: float = SSIM_WEIGHT
+) -> list[torch.Tensor]:
+    """Identity errors of every source against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking)."""
+    with torch.no_grad():
+        return identity_errors([photometric_error(image, target, ssim_weight) for image in sources.values()])
+
+
+def image_at(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``(B, C, H, W)`` image area-resized to ``size`` (for the smoothness term at each decoder scale)."""
+    if tuple(image.shape[-2:]) == tuple(size):
+        return image
+    return F.interpolate(image, size=tuple(size), mode="area")
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` ``(B, 1, H, W)`` over ``mask`` ``(B, 1, H, W)`` (zero when the mask is empty)."""
+    mask = mask.to(values.dtype)
+    return (values * mask).sum() / mask.sum().clamp(min=1.0)

@@ -1,0 +1,180 @@
+"""The mixture method: decoding, the training loss of the paper (Section 3.3) and inference (eq. 15)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mixdepth.distribution import MIXTURE_CHANNELS, MixtureParams, VarianceModel, decode_mixture, predict_mixture
+from mixdepth.losses.reprojection import min_over_sources
+from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
+from mixdepth.losses.smoothness import edge_aware_smoothness
+from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
+from mixdepth.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
+from mixdepth.propagation import warp_with_sensitivity
+
+__all__ = ["MixtureMethod"]
+
+
+def _components_to_batch(x: torch.Tensor) -> torch.Tensor:
+    """``(B, 2, H, W)`` -> ``(2B, 1, H, W)``, component-major, so both components warp in one call."""
+    batch, _, height, width = x.shape
+    return x.transpose(0, 1).reshape(2 * batch, 1, height, width)
+
+
+def _batch_to_components(x: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`_components_to_batch` for ``(2B, 1, H, W)`` maps."""
+    double, _, height, width = x.shape
+    return x.reshape(2, double // 2, height, width).transpose(0, 1)
+
+
+class MixtureMethod(nn.Module):
+    """Two-component Gaussian mixture disparity with propagated variance (the paper's method).
+
+    Total loss, averaged over scales: ``L = L_mu + L_sigma + lambda_alpha L_alpha + lambda_s L_s``.
+
+    Args:
+        variance: disparity variance model (ablation variant); default per-pixel.
+        min_depth, max_depth: range of the disparity sigmoid.
+        error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
+        selection: ``"cdf"`` (paper eq. 12) or ``"posterior"`` (released code, ``alpha * Phi``).
+        gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).
+        alpha_weight: ``lambda_alpha`` (0.1).
+        smoothness_weight: ``lambda_s`` (1e-3), applied to both means.
+        log_var_smoothness_weight: smoothness on the log variances (released code uses 1e-3; paper: 0).
+        automask: let identity errors join the minimum (Monodepth2).
+        ssim_weight: SSIM weight of the photometric error (0.85).
+    """
+
+    out_channels = MIXTURE_CHANNELS
+
+    def __init__(
+        self,
+        variance: VarianceModel | None = None,
+        min_depth: float = 0.1,
+        max_depth: float = 100.0,
+        error_variance: ErrorVarianceMethod = "window",
+        selection: SelectionRule = "cdf",
+        gate: GateRule = "w",
+        alpha_weight: float = 0.1,
+        smoothness_weight: float = 1e-3,
+        log_var_smoothness_weight: float = 0.0,
+        automask: bool = True,
+        ssim_weight: float = SSIM_WEIGHT,
+    ) -> None:
+        super().__init__()
+        if error_variance not in ("window", "center"):
+            raise ValueError(f"error_variance must be 'window' or 'center', got {error_variance!r}")
+        if selection not in ("cdf", "posterior"):
+            raise ValueError(f"selection must be 'cdf' or 'posterior', got {selection!r}")
+        if gate not in ("w", "alpha"):
+            raise ValueError(f"gate must be 'w' or 'alpha', got {gate!r}")
+        if not 0 < min_depth < max_depth:
+            raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        self.variance = variance if variance is not None else VarianceModel()
+        self.min_depth, self.max_depth = min_depth, max_depth
+        self.error_variance = error_variance
+        self.selection, self.gate = selection, gate
+        self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
+        self.log_var_smoothness_weight = log_var_smoothness_weight
+        self.automask, self.ssim_weight = automask, ssim_weight
+
+    def decode(self, raw: torch.Tensor) -> MixtureParams:
+        """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
+        return decode_mixture(raw, self.variance, self.min_depth, self.max_depth)
+
+    def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
+        """Inference outputs at ``size`` (see :func:`mixdepth.distribution.predict_mixture`)."""
+        return predict_mixture(self.decode(raw), size)
+
+    def _component_errors(
+        self,
+        params: MixtureParams,
+        target: torch.Tensor,
+        source: torch.Tensor,
+        transform: torch.Tensor,
+        K: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Error mean, variance and validity ``(B, 2, H, W)`` of both components for one source view."""
+        mu, var = _components_to_batch(params.mu), _components_to_batch(params.var)
+        twice = (2, 1, 1, 1)
+        target2 = target.repeat(twice)
+        color, sensitivity, valid = warp_with_sensitivity(
+            source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
+        )
+        if self.variance.propagates:
+            mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
+        else:
+            mean = photometric_error(color, target2, self.ssim_weight)
+            error_var = self.variance.error_variance(mean)
+        return _batch_to_components(mean), _batch_to_components(error_var), _batch_to_components(valid)
+
+    def forward(
+        self,
+        outputs: list[torch.Tensor],
+        target: torch.Tensor,
+        sources: dict[str, torch.Tensor],
+        transforms: dict[str, torch.Tensor],
+        K: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """Training loss.
+
+        Args:
+            outputs: per scale ``s``, raw ``(B, 5, H/2^s, W/2^s)`` decoder output.
+            target: ``(B, 3, H, W)`` target image.
+            sources: source images ``(B, 3, H, W)`` by frame id.
+            transforms: ``T_src_from_tgt`` ``(B, 4, 4)`` by frame id.
+            K: ``(B, 3, 3)`` intrinsics at ``(H, W)``.
+
+        Returns:
+            ``loss`` (differentiable scalar), the terms ``loss/mu``, ``loss/sigma``, ``loss/alpha``, ``loss/smooth``
+            and detached diagnostics under ``stats/``.
+        """
+        check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
+        size = tuple(target.shape[-2:])
+        identity = automask_errors(target, sources, self.ssim_weight) if self.automask else None
+        totals: dict[str, torch.Tensor] = {}
+
+        def accumulate(key: str, value: torch.Tensor) -> None:
+            totals[key] = totals.get(key, 0.0) + value / len(outputs)
+
+        for scale, raw in enumerate(outputs):
+            params = self.decode(raw)
+            scaled_target = image_at(target, tuple(raw.shape[-2:]))
+            smooth = sum(edge_aware_smoothness(params.mu[:, k : k + 1], scaled_target) for k in range(2))
+            if self.log_var_smoothness_weight > 0:
+                log_var_smooth = sum(
+                    edge_aware_smoothness(params.var[:, k : k + 1].log(), scaled_target) for k in range(2)
+                )
+            else:
+                log_var_smooth = torch.zeros((), device=raw.device)
+            full = params.resized(size)
+            per_source = [self._component_errors(full, target, sources[n], transforms[n], K) for n in sources]
+            means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
+            mean, var, usable, automasked = min_over_sources(means, variances, valids, identity)
+            weights = selection_weights(mean, var, full.alpha, self.selection)
+            gate = component_gate(weights, full.alpha, self.gate)
+            maps = mixture_loss_maps(mean, var, full.alpha, weights, gate)
+            pixels = usable.any(dim=1, keepdim=True)
+            terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
+            scale_factor = 2.0**scale
+            scale_loss = (
+                terms["mu"]
+                + terms["sigma"]
+                + self.alpha_weight * terms["alpha"]
+                + self.smoothness_weight * smooth / scale_factor
+                + self.log_var_smoothness_weight * log_var_smooth / scale_factor
+            )
+            accumulate("loss", scale_loss)
+            for key, value in terms.items():
+                accumulate(f"loss/{key}", value.detach())
+            accumulate("loss/smooth", (smooth / scale_factor).detach())
+            with torch.no_grad():
+                accumulate("stats/automasked", automasked.float().mean())
+                accumulate("stats/w1", weights[:, 0].mean())
+                accumulate("stats/alpha", full.alpha.mean())
+                accumulate("stats/sigma_disp", full.var.sqrt().mean())
+                accumulate("stats/error_std", var.sqrt().mean())
+                gap = (full.mu[:, 0] - full.mu[:, 1]).abs() / full.mu.mean(1).clamp(min=1e-6)
+                accumulate("stats/component_gap", gap.mean())
+        return totals

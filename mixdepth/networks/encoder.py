@@ -1,0 +1,91 @@
+"""Feature encoders built from timm backbones."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import timm
+import torch
+from torch import nn
+
+from mixdepth.networks.layers import DEEPEST_REDUCTION, check_image, imagenet_normalize
+
+
+def create_feature_model(
+    name: str,
+    pretrained: bool = False,
+    weights_path: str | os.PathLike[str] | None = None,
+    in_chans: int = 3,
+    **timm_kwargs: Any,
+) -> nn.Module:
+    """Build a timm backbone in ``features_only`` mode, optionally from a local weights file.
+
+    Args:
+        name: timm architecture name, e.g. ``"convnext_base"`` or ``"resnet18"``.
+        pretrained: load ImageNet weights. With ``weights_path`` they come from that file, otherwise from the
+            Hugging Face hub (needs internet access).
+        weights_path: local checkpoint of the *full* timm classification model (a ``state_dict`` saved with
+            ``torch.save`` or a ``.safetensors`` file, as distributed by timm). Only allowed with
+            ``pretrained=True``. When ``in_chans != 3``, timm adapts the first convolution of the 3-channel
+            checkpoint itself.
+        in_chans: number of input channels.
+        **timm_kwargs: forwarded to ``timm.create_model``.
+
+    Returns:
+        The timm ``features_only`` module; its ``feature_info`` gives channels and strides.
+
+    Raises:
+        FileNotFoundError: ``weights_path`` does not name an existing file.
+        ValueError: ``weights_path`` given with ``pretrained=False``, or an unknown architecture.
+    """
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"name must be a non-empty timm model name, got {name!r}")
+    if weights_path is not None and not pretrained:
+        raise ValueError(f"weights_path={str(weights_path)!r} was given but pretrained=False; set pretrained=True")
+    if not timm.is_model(name):
+        raise ValueError(f"unknown timm architecture name={name!r}")
+    kwargs: dict[str, Any] = dict(timm_kwargs)
+    if pretrained and weights_path is not None:
+        weights_path = os.fspath(weights_path)
+        if not os.path.isfile(weights_path):
+            raise FileNotFoundError(f"pretrained weights file not found: {weights_path}")
+        kwargs["pretrained_cfg_overlay"] = dict(file=weights_path)
+    return timm.create_model(name, features_only=True, pretrained=pretrained, in_chans=in_chans, **kwargs)
+
+
+class TimmEncoder(nn.Module):
+    """Multi-scale image encoder wrapping a timm backbone.
+
+    ImageNet mean/std normalisation happens inside ``forward``, so the input is an image in [0, 1].
+
+    Args:
+        name: timm architecture, e.g. ``"convnext_base"`` (4 maps, strides 4, 8, 16, 32) or ``"resnet18"``
+            (5 maps, strides 2, 4, 8, 16, 32).
+        pretrained: load ImageNet weights (see :func:`create_feature_model`).
+        weights_path: local weights file for ``pretrained=True``; ``None`` downloads from the hub.
+
+    Attributes:
+        channels: channel count of each returned feature map, shallowest first.
+        reductions: stride of each returned feature map relative to the input, shallowest first.
+
+    Shape:
+        - Input: (B, 3, H, W), values in [0, 1], H and W multiples of 32.
+        - Output: list, item i of shape (B, channels[i], H / reductions[i], W / reductions[i]).
+    """
+
+    def __init__(self, name: str, pretrained: bool = False, weights_path: str | None = None) -> None:
+        super().__init__()
+        self.name = name
+        self.model = create_feature_model(name, pretrained=pretrained, weights_path=weights_path)
+        self.channels: list[int] = list(self.model.feature_info.channels())
+        self.reductions: list[int] = list(self.model.feature_info.reduction())
+        if self.reductions[-1] != DEEPEST_REDUCTION:
+            raise ValueError(
+                f"encoder {name!r} has feature strides {self.reductions}; the decoders need the deepest at "
+                f"{DEEPEST_REDUCTION}"
+            )
+
+    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
+        check_image(image, "image")
+        return list(self.model(imagenet_normalize(image)))

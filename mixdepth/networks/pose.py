@@ -1,0 +1,79 @@
+"""Relative camera pose network."""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from torch import nn
+
+from mixdepth.networks.encoder import create_feature_model
+from mixdepth.networks.layers import check_image, imagenet_normalize
+
+# Monodepth2 scales the raw pose output so that a freshly initialised network predicts near-identity motion.
+POSE_OUTPUT_SCALE = 0.01
+
+
+class PoseNet(nn.Module):
+    """Predict the relative motion between two frames from their channel-wise concatenation.
+
+    A timm ResNet with 6 input channels encodes ``cat(normalise(image_a), normalise(image_b))``; its deepest
+    feature goes through a 1x1 conv to 256 + ReLU, two 3x3 convs (256) + ReLU, and a 1x1 conv to 6 channels, which
+    are averaged over space and scaled by 0.01.
+
+    Convention: the network has no built-in notion of direction; it learns whatever motion the loss asks for. We
+    follow Monodepth2 so that it always sees the pair in temporal order: with
+    ``mixdepth.geometry.pose_vec_to_matrix``,
+
+    - source after the target (frame id ``"1"``): ``T_src_from_tgt = pose_vec_to_matrix(*net(target, source))``;
+    - source before the target (frame id ``"-1"``):
+      ``T_src_from_tgt = pose_vec_to_matrix(*net(source, target), invert=True)``.
+
+    The inversion is the caller's business; ``forward`` only returns the two vectors.
+
+    Args:
+        encoder_name: timm ResNet-like architecture, default ``"resnet18"``.
+        pretrained: load ImageNet weights; timm adapts the 3-channel first convolution to 6 channels.
+        weights_path: local weights file of the full 3-channel timm model (see
+            :func:`~mixdepth.networks.encoder.create_feature_model`); ``None`` with ``pretrained`` uses the hub.
+
+    Shape:
+        - Input: ``image_a``, ``image_b``: (B, 3, H, W) in [0, 1], H and W multiples of 32.
+        - Output: ``axisangle`` (B, 3) and ``translation`` (B, 3).
+    """
+
+    def __init__(
+        self,
+        encoder_name: str = "resnet18",
+        pretrained: bool = False,
+        weights_path: str | os.PathLike[str] | None = None,
+    ) -> None:
+        super().__init__()
+        self.encoder = create_feature_model(encoder_name, pretrained=pretrained, weights_path=weights_path, in_chans=6)
+        deepest_channels = self.encoder.feature_info.channels()[-1]
+        width = 256
+        self.head = nn.Sequential(
+            nn.Conv2d(deepest_channels, width, kernel_size=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(width, width, kernel_size=3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(width, width, kernel_size=3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(width, 6, kernel_size=1),
+        )
+        # Small (but non-zero, so both inputs still matter) last layer: the first poses are near identity.
+        last = self.head[-1]
+        nn.init.normal_(last.weight, std=1e-2)
+        nn.init.zeros_(last.bias)
+
+    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        check_image(image_a, "image_a")
+        check_image(image_b, "image_b")
+        if image_a.shape != image_b.shape:
+            raise ValueError(
+                f"image_a and image_b must have the same shape, got {tuple(image_a.shape)} and {tuple(image_b.shape)}"
+            )
+        pair = torch.cat([imagenet_normalize(image_a), imagenet_normalize(image_b)], dim=1)
+        deepest = self.encoder(pair)[-1]
+        pose = POSE_OUTPUT_SCALE * self.head(deepest).mean(dim=(2, 3))
+        return pose[:, :3], pose[:, 3:]

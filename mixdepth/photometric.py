@@ -1,0 +1,184 @@
+"""Photometric error and its first-order distribution (paper Section 3.3, eq. 8).
+
+The error is the Monodepth convention ``E = 0.85 (1 - SSIM) / 2 + 0.15 |C - T|`` averaged over colour channels, with
+SSIM on a 3x3 box window, reflect padding, ``C1 = 0.01^2``, ``C2 = 0.03^2`` and the SSIM term clamped to
+``[0, 1]``. Window sums use Kornia's ``box_blur``; Kornia's own ``ssim`` uses a Gaussian window, not this one.
+
+:func:`error_moments` propagates the colour sensitivity ``s = dC/dd`` (from
+:func:`mixdepth.propagation.warp_with_sensitivity`) into the mean and variance of ``E``; the derivation is written out
+in ``docs/method.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from kornia.filters import box_blur
+
+__all__ = [
+    "SSIM_C1",
+    "SSIM_C2",
+    "SSIM_WEIGHT",
+    "ssim",
+    "photometric_error",
+    "error_moments",
+]
+
+SSIM_C1 = 0.01**2
+SSIM_C2 = 0.03**2
+SSIM_WEIGHT = 0.85
+
+ErrorVarianceMethod = Literal["window", "center"]
+
+
+def _check_pair(x: torch.Tensor, y: torch.Tensor) -> None:
+    if x.ndim != 4 or x.shape != y.shape:
+        raise ValueError(f"images must both be (B, C, H, W) of one shape, got {tuple(x.shape)} and {tuple(y.shape)}")
+    if x.shape[-1] < 2 or x.shape[-2] < 2:
+        raise ValueError(f"images must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
+
+
+def _window(x: torch.Tensor) -> torch.Tensor:
+    # The non-separable 3x3 kernel is faster than two 1-D passes at this size on CPU.
+    return box_blur(x, (3, 3), border_type="reflect", separable=False)
+
+
+def _ssim_parts(x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
+    # One window pass over all five statistics instead of five calls.
+    stats = _window(torch.cat([x, y, x * x, y * y, x * y], dim=1))
+    mx, my, mxx, myy, mxy = torch.chunk(stats, 5, dim=1)
+    var_x = mxx - mx * mx
+    var_y = myy - my * my
+    cov_xy = mxy - mx * my
+    n1 = 2 * mx * my + SSIM_C1
+    n2 = 2 * cov_xy + SSIM_C2
+    d1 = mx * mx + my * my + SSIM_C1
+    d2 = var_x + var_y + SSIM_C2
+    return {"mx": mx, "my": my, "n1": n1, "n2": n2, "d1": d1, "d2": d2, "ssim": (n1 * n2) / (d1 * d2)}
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Structural similarity on a 3x3 box window with reflect padding.
+
+    Args:
+        x, y: ``(B, C, H, W)`` images in ``[0, 1]``.
+
+    Returns:
+        ``(B, C, H, W)`` SSIM map.
+    """
+    _check_pair(x, y)
+    return _ssim_parts(x, y)["ssim"]
+
+
+def photometric_error(pred: torch.Tensor, target: torch.Tensor, ssim_weight: float = SSIM_WEIGHT) -> torch.Tensor:
+    """Per-pixel ``E = w (1 - SSIM) / 2 + (1 - w) |pred - target|`` averaged over channels (paper eq. 8).
+
+    Args:
+        pred: ``(B, C, H, W)`` synthesised image.
+        target: ``(B, C, H, W)`` target image.
+        ssim_weight: ``w``, 0.85 by convention.
+
+    Returns:
+        ``(B, 1, H, W)`` error.
+    """
+    _check_pair(pred, target)
+    ssim_term = ((1 - ssim(pred, target)) / 2).clamp(0, 1)
+    l1 = (pred - target).abs()
+    return (ssim_weight * ssim_term + (1 - ssim_weight) * l1).mean(1, keepdim=True)
+
+
+def _reflect_multiplicity(size: int, offset: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """How often the pixel at ``index + offset`` enters pixel ``index``'s reflect-padded 3-tap window.
+
+    At the first index the offset -1 reflects onto +1 (so +1 counts twice and -1 not at all); likewise at the end.
+    """
+    weights = torch.ones(size, device=device, dtype=dtype)
+    if offset == -1:
+        weights[0], weights[-1] = 0.0, 2.0
+    elif offset == 1:
+        weights[0], weights[-1] = 2.0, 0.0
+    return weights
+
+
+def error_moments(
+    color_mean: torch.Tensor,
+    sensitivity: torch.Tensor,
+    disp_var: torch.Tensor,
+    target: torch.Tensor,
+    method: ErrorVarianceMethod = "window",
+    ssim_weight: float = SSIM_WEIGHT,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """First-order mean and variance of the photometric error of one mixture component.
+
+    Each warped pixel ``j`` carries colour ``C_j = x_j + s_j (D_j - mu_j)`` with independent ``D_j ~ N(mu_j,
+    sigma_j^2)``; the colour channels of one pixel are correlated because they share ``D_j``.
+
+    * ``method="window"`` (default, principled): ``var(E_i) = sum_{j in 3x3(i)} (dE_i/dd_j)^2 sigma_j^2``, exact for
+      the reflect-padded window.
+    * ``method="center"`` (the paper's released code): SSIM sensitivity through the centre pixel only, L1 standard
+      deviation equal to the colour standard deviation, and standard deviations added,
+      ``sigma_E = w sigma_SSIM + (1 - w) sigma_L1``.
+
+    Args:
+        color_mean: ``(B, C, H, W)`` warped colour at the component mean.
+        sensitivity: ``(B, C, H, W)`` ``dC/dd`` (zero where the warp is invalid).
+        disp_var: ``(B, 1, H, W)`` disparity variance of the component.
+        target: ``(B, C, H, W)`` target image.
+        method: ``"window"`` or ``"center"``.
+        ssim_weight: weight ``w`` of the SSIM term.
+
+    Returns:
+        ``mean`` ``(B, 1, H, W)`` (= ``E`` at the mean colour) and ``var`` ``(B, 1, H, W)``.
+    """
+    _check_pair(color_mean, target)
+    if sensitivity.shape != color_mean.shape:
+        raise ValueError(f"sensitivity must match color_mean {tuple(color_mean.shape)}, got {tuple(sensitivity.shape)}")
+    batch, channels, height, width = color_mean.shape
+    if disp_var.shape != (batch, 1, height, width):
+        raise ValueError(f"disp_var must be {(batch, 1, height, width)}, got {tuple(disp_var.shape)}")
+    if method not in ("window", "center"):
+        raise ValueError(f"method must be 'window' or 'center', got {method!r}")
+
+    x, y = color_mean, target
+    parts = _ssim_parts(x, y)
+    s = parts["ssim"]
+    ssim_term = (1 - s) / 2
+    mean = (ssim_weight * ssim_term.clamp(0, 1) + (1 - ssim_weight) * (x - y).abs()).mean(1, keepdim=True)
+
+    # dSSIM_i/dx_j = w_ij (a_i + 2 b_i x_j + g_i y_j), from SSIM's dependence on the window mean, variance, covariance.
+    d1d2 = parts["d1"] * parts["d2"]
+    ds_dmean = 2 * parts["my"] * parts["n2"] / d1d2 - s * 2 * parts["mx"] / parts["d1"]
+    ds_dvar = -s / parts["d2"]
+    ds_dcov = 2 * parts["n1"] / d1d2
+    coef_const = ds_dmean - 2 * ds_dvar * parts["mx"] - ds_dcov * parts["my"]
+    # d[(1 - SSIM)/2]/dSSIM = -1/2 where the clamp is inactive; per-channel average divides by C.
+    unclamped = ((ssim_term > 0) & (ssim_term < 1)).to(x.dtype)
+    scale = -ssim_weight / (2 * channels) * unclamped
+    coef_const, coef_x, coef_y = scale * coef_const, scale * 2 * ds_dvar, scale * ds_dcov
+    l1_term = (1 - ssim_weight) / channels * (torch.sign(x - y) * sensitivity).sum(1, keepdim=True)
+
+    if method == "center":
+        centre = (coef_const + coef_x * x + coef_y * y) * sensitivity / 9.0
+        sigma_ssim = centre.sum(1, keepdim=True).abs() / ssim_weight
+        sigma_l1 = sensitivity.abs().mean(1, keepdim=True)
+        std = disp_var.clamp(min=0).sqrt()
+        return mean, ((ssim_weight * sigma_ssim + (1 - ssim_weight) * sigma_l1) * std).square()
+
+    pad = (1, 1, 1, 1)
+    fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity, disp_var], dim=1)
+    padded = F.pad(fields, pad, mode="reflect")
+    var = torch.zeros_like(mean)
+    for dy in (-1, 0, 1):
+        row_weight = _reflect_multiplicity(height, dy, x.device, x.dtype).view(1, 1, height, 1)
+        for dx in (-1, 0, 1):
+            col_weight = _reflect_multiplicity(width, dx, x.device, x.dtype).view(1, 1, 1, width)
+            shifted = padded[:, :, 1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
+            s_j, xs_j, ys_j, var_j = torch.split(shifted, [channels, channels, channels, 1], dim=1)
+            grad = (coef_const * s_j + coef_x * xs_j + coef_y * ys_j).sum(1, keepdim=True)
+            grad = grad * (row_weight * col_weight / 9.0)
+            if dx == 0 and dy == 0:
+                grad = grad + l1_term
+            var = var + grad.square() * var_j
+    return mean, var

@@ -1,0 +1,200 @@
+"""Propagation of the disparity variance through reprojection and bilinear colour sampling (paper eqs. 3-7).
+
+For one mixture component ``D ~ N(mu, sigma^2)`` the warped colour is ``s(D) = C(f_reproj(D))``. The delta method
+gives ``mean = s(mu)`` and ``var = s'(mu)^2 sigma^2`` with ``s'(mu) = grad C . f'_reproj(mu)`` (paper eq. 4).
+
+``f'_reproj`` is analytic (:func:`mixdepth.geometry.pixel_derivative_wrt_disparity`). ``grad C`` is the *exact*
+derivative of bilinear interpolation (paper eq. 3): inside a cell with corners ``C00, C01, C10, C11`` and
+fractional position ``(fx, fy)``,
+
+    dC/dx = (1 - fy) (C01 - C00) + fy (C11 - C10),      dC/dy = (1 - fx) (C10 - C00) + fx (C11 - C01).
+
+``dC/dx`` is therefore the forward difference image ``C[:, x+1] - C[:, x]`` sampled at the *integer* column
+``floor(x)`` and interpolated linearly in ``y``; we evaluate it with the same bilinear sampler (Kornia ``remap``)
+at ``(floor(x), y)``, so every operation is an ordinary differentiable tensor op and autograd carries gradients to
+the disparity mean, the disparity variance, the pose and the source image. (PyTorch has no forward-mode rule for
+``grid_sample``, so ``torch.func.jvp`` cannot produce ``s'`` for us.)
+"""
+
+from __future__ import annotations
+
+import torch
+from kornia.geometry.transform import remap
+
+from mixdepth.geometry import (
+    MIN_HOMOGENEOUS_DEPTH,
+    check_intrinsics,
+    check_transform,
+    pixel_derivative_wrt_disparity,
+    project_disparity,
+    reprojection_terms,
+)
+
+__all__ = [
+    "bilinear_sample",
+    "bilinear_sample_with_gradient",
+    "warp",
+    "warp_with_sensitivity",
+    "warp_with_variance",
+    "ColorPropagation",
+]
+
+
+def _check_image(image: torch.Tensor, name: str) -> None:
+    if not isinstance(image, torch.Tensor) or image.ndim != 4:
+        raise ValueError(f"{name} must be a (B, C, H, W) tensor, got {getattr(image, 'shape', type(image))}")
+    if not image.is_floating_point():
+        raise ValueError(f"{name} must be floating point, got dtype {image.dtype}")
+
+
+def _check_map(x: torch.Tensor, name: str, like: torch.Tensor) -> None:
+    batch, _, height, width = like.shape
+    if not isinstance(x, torch.Tensor) or x.shape != (batch, 1, height, width):
+        raise ValueError(f"{name} must have shape {(batch, 1, height, width)}, got {getattr(x, 'shape', type(x))}")
+
+
+def bilinear_sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Sample ``image`` at continuous pixel positions with bilinear interpolation (zeros outside).
+
+    Args:
+        image: ``(B, C, H_s, W_s)`` image to sample.
+        uv: ``(B, 2, H, W)`` positions in pixels of ``image`` (pixel centres at integers).
+
+    Returns:
+        ``(B, C, H, W)`` sampled values.
+    """
+    return remap(image, uv[:, 0], uv[:, 1], mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+def bilinear_sample_with_gradient(
+    image: torch.Tensor, uv: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Bilinear sample and its exact spatial derivative at ``uv``.
+
+    Args:
+        image: ``(B, C, H_s, W_s)`` image, ``H_s, W_s >= 2``.
+        uv: ``(B, 2, H, W)`` positions in pixels of ``image``.
+
+    Returns:
+        ``(value, d value / du, d value / dv)``, each ``(B, C, H, W)``. At exact integer positions the one-sided
+        (right/lower cell) derivative is returned; on the last column/row the last cell's derivative.
+    """
+    height, width = image.shape[-2:]
+    if height < 2 or width < 2:
+        raise ValueError(f"image must be at least 2x2 to have a bilinear derivative, got {height}x{width}")
+    value = bilinear_sample(image, uv)
+    # floor() has zero derivative, so the cell index carries no gradient: exactly the bilinear derivative.
+    u_cell = uv[:, 0].detach().floor().clamp(0, width - 2)
+    v_cell = uv[:, 1].detach().floor().clamp(0, height - 2)
+    diff_u = image[..., :, 1:] - image[..., :, :-1]  # (B, C, H_s, W_s - 1)
+    diff_v = image[..., 1:, :] - image[..., :-1, :]  # (B, C, H_s - 1, W_s)
+    # remap works in pixels of the image it samples, so the narrower difference images keep the same indices.
+    d_du = remap(diff_u, u_cell, uv[:, 1], mode="bilinear", padding_mode="border", align_corners=True)
+    d_dv = remap(diff_v, uv[:, 0], v_cell, mode="bilinear", padding_mode="border", align_corners=True)
+    return value, d_du, d_dv
+
+
+def _inside(uv: torch.Tensor, q: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    u, v = uv[:, 0:1], uv[:, 1:2]
+    return (q[:, 2:3] > MIN_HOMOGENEOUS_DEPTH) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+
+
+def _reproject(
+    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    _check_image(source, "source")
+    _check_map(disp_mean, "disp_mean", source)
+    batch, _, height, width = source.shape
+    check_intrinsics(K, batch)
+    check_transform(T_src_from_tgt, batch)
+    # The sampling grid stays in float32 (or float64) even under autocast: half precision is off by pixels.
+    with torch.autocast(device_type=source.device.type, enabled=False):
+        work = torch.promote_types(disp_mean.dtype, torch.float32)
+        r, t_prime = reprojection_terms(K.to(work), K.to(work), T_src_from_tgt.to(work), height, width)
+        uv, q = project_disparity(disp_mean.to(work), r, t_prime)
+    valid = _inside(uv, q, height, width)
+    return uv, q, t_prime, valid
+
+
+def warp(
+    source: torch.Tensor, disp: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Synthesise the target view from ``source`` given a single disparity map (no variance).
+
+    Args:
+        source: ``(B, C, H, W)`` source image.
+        disp: ``(B, 1, H, W)`` target disparity.
+        K: ``(B, 3, 3)`` intrinsics (shared by both views).
+        T_src_from_tgt: ``(B, 4, 4)``.
+
+    Returns:
+        ``(B, C, H, W)`` warped colour and ``(B, 1, H, W)`` bool validity (in front of the source camera and
+        inside the source image).
+    """
+    uv, _, _, valid = _reproject(source, disp, K, T_src_from_tgt)
+    return bilinear_sample(source, uv.to(source.dtype)), valid
+
+
+def warp_with_sensitivity(
+    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Warped colour and its derivative with respect to the disparity (paper eq. 4, ``s'(mu)``).
+
+    Args:
+        source: ``(B, C, H, W)`` source image.
+        disp_mean: ``(B, 1, H, W)`` target disparity (the component mean).
+        K: ``(B, 3, 3)`` intrinsics.
+        T_src_from_tgt: ``(B, 4, 4)``.
+
+    Returns:
+        ``color_mean`` ``(B, C, H, W)``, ``sensitivity`` ``(B, C, H, W)`` = ``dC/dd`` per channel (zero where
+        invalid) and ``valid`` ``(B, 1, H, W)`` bool.
+    """
+    uv, q, t_prime, valid = _reproject(source, disp_mean, K, T_src_from_tgt)
+    duv_dd = pixel_derivative_wrt_disparity(q, t_prime)
+    color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv.to(source.dtype))
+    sensitivity = dc_du * duv_dd[:, 0:1].to(source.dtype) + dc_dv * duv_dd[:, 1:2].to(source.dtype)
+    sensitivity = torch.where(valid, sensitivity, torch.zeros_like(sensitivity))
+    return color, sensitivity, valid
+
+
+def warp_with_variance(
+    source: torch.Tensor,
+    disp_mean: torch.Tensor,
+    disp_var: torch.Tensor,
+    K: torch.Tensor,
+    T_src_from_tgt: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """First-order colour distribution of the target view synthesised from ``source`` (paper eqs. 6-7).
+
+    Args:
+        source: ``(B, C, H, W)`` source image.
+        disp_mean: ``(B, 1, H, W)`` disparity mean ``mu`` of the target pixels.
+        disp_var: ``(B, 1, H, W)`` disparity variance ``sigma^2`` (``>= 0``).
+        K: ``(B, 3, 3)`` intrinsics in pixels of this resolution, pixel centres at integer coordinates.
+        T_src_from_tgt: ``(B, 4, 4)`` maps target-camera points to source-camera points.
+
+    Returns:
+        ``color_mean`` ``(B, C, H, W)`` = ``C(f_reproj(mu))``, ``color_var`` ``(B, C, H, W)`` =
+        ``(grad C . f'_reproj(mu))^2 sigma^2`` (zero where invalid) and ``valid`` ``(B, 1, H, W)`` bool.
+    """
+    _check_map(disp_var, "disp_var", source)
+    color, sensitivity, valid = warp_with_sensitivity(source, disp_mean, K, T_src_from_tgt)
+    return color, sensitivity.square() * disp_var.to(color.dtype), valid
+
+
+class ColorPropagation(torch.nn.Module):
+    """Module form of :func:`warp_with_variance` for use inside ``nn.Sequential``-style pipelines.
+
+    Stateless: exists so the propagation can be swapped (e.g. for a constant colour variance) by configuration.
+    """
+
+    def forward(
+        self,
+        source: torch.Tensor,
+        disp_mean: torch.Tensor,
+        disp_var: torch.Tensor,
+        K: torch.Tensor,
+        T_src_from_tgt: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return warp_with_variance(source, disp_mean, disp_var, K, T_src_from_tgt)

@@ -1,0 +1,298 @@
+"""Tests for mixdepth.networks: encoders, decoders, pose and depth networks (tiny models, tiny images)."""
+
+from __future__ import annotations
+
+import pytest
+import timm
+import torch
+import torch.nn.functional as F
+
+from mixdepth.networks import (
+    DepthNet,
+    FeatureFusionSE,
+    HRDepthDecoder,
+    MD2Decoder,
+    PoseNet,
+    TimmEncoder,
+    build_decoder,
+)
+
+HEIGHT, WIDTH = 64, 96
+ENCODERS = ["convnext_atto", "resnet18"]
+DECODERS = {"md2": MD2Decoder, "hrdepth": HRDepthDecoder}
+IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+
+
+@pytest.fixture(scope="module")
+def encoders() -> dict[str, TimmEncoder]:
+    torch.manual_seed(0)
+    return {name: TimmEncoder(name).eval() for name in ENCODERS}
+
+
+def _random_features(encoder: TimmEncoder) -> list[torch.Tensor]:
+    layout = zip(encoder.channels, encoder.reductions, strict=True)
+    return [torch.randn(1, c, HEIGHT // r, WIDTH // r) for c, r in layout]
+
+
+def test_encoder_feature_layout(encoders):
+    # Published layouts of these timm models.
+    assert encoders["convnext_atto"].channels == [40, 80, 160, 320]
+    assert encoders["convnext_atto"].reductions == [4, 8, 16, 32]
+    assert encoders["resnet18"].channels == [64, 64, 128, 256, 512]
+    assert encoders["resnet18"].reductions == [2, 4, 8, 16, 32]
+    image = torch.rand(1, 3, HEIGHT, WIDTH)
+    for encoder in encoders.values():
+        features = encoder(image)
+        for feature, c, r in zip(features, encoder.channels, encoder.reductions, strict=True):
+            assert feature.shape == (1, c, HEIGHT // r, WIDTH // r)
+
+
+@pytest.mark.parametrize("encoder_name", ENCODERS)
+@pytest.mark.parametrize("kind", list(DECODERS))
+@pytest.mark.parametrize("out_channels", [1, 5])
+def test_decoder_output_shapes(encoders, encoder_name, kind, out_channels):
+    encoder = encoders[encoder_name]
+    decoder = build_decoder(kind, encoder, out_channels)
+    assert isinstance(decoder, DECODERS[kind])
+    with torch.no_grad():
+        outputs = DepthNet(encoder, decoder)(torch.rand(2, 3, HEIGHT, WIDTH))
+    assert len(outputs) == 4
+    for s, output in enumerate(outputs):
+        assert output.shape == (2, out_channels, HEIGHT // 2**s, WIDTH // 2**s)
+        assert torch.isfinite(output).all()
+    # Raw logits: nothing squashes them into (0, 1).
+    assert any((o < 0).any() for o in outputs)
+
+
+@pytest.mark.parametrize("kind", list(DECODERS))
+def test_five_scales(encoders, kind):
+    decoder = build_decoder(kind, encoders["resnet18"], 1, num_scales=5)
+    with torch.no_grad():
+        outputs = decoder(encoders["resnet18"](torch.rand(1, 3, HEIGHT, WIDTH)))
+    assert [o.shape[-2:] for o in outputs] == [(HEIGHT // 2**s, WIDTH // 2**s) for s in range(5)]
+
+
+@pytest.mark.parametrize("encoder_name", ENCODERS)
+@pytest.mark.parametrize("kind", list(DECODERS))
+def test_skip_routing_by_stride(encoders, encoder_name, kind):
+    """Output scale s (stride 2^s) may only depend on encoder features of stride >= 2^s; a finer one must
+    reach every scale at or below its stride (both decoders work deep-to-fine)."""
+    encoder = encoders[encoder_name]
+    torch.manual_seed(1)
+    decoder = build_decoder(kind, encoder, 1).eval()
+    torch.manual_seed(2)
+    features = _random_features(encoder)
+    with torch.no_grad():
+        reference = decoder(features)
+        for index, stride in enumerate(encoder.reductions[:-1]):
+            perturbed = list(features)
+            perturbed[index] = features[index] + torch.randn_like(features[index])
+            outputs = decoder(perturbed)
+            for s, (out, ref) in enumerate(zip(outputs, reference, strict=True)):
+                changed = not torch.allclose(out, ref)
+                assert changed == (2**s <= stride), (index, stride, s)
+
+
+@pytest.mark.parametrize("encoder_name", ENCODERS)
+@pytest.mark.parametrize("kind", list(DECODERS))
+def test_gradients_reach_encoder_stem_from_every_scale(encoder_name, kind):
+    torch.manual_seed(0)
+    encoder = TimmEncoder(encoder_name)
+    net = DepthNet(encoder, build_decoder(kind, encoder, 5))
+    first_name, first_param = next(iter(encoder.model.named_parameters()))
+    outputs = net(torch.rand(1, 3, HEIGHT, WIDTH))
+    for s, output in enumerate(outputs):
+        net.zero_grad(set_to_none=True)
+        output.sum().backward(retain_graph=s < len(outputs) - 1)
+        grad = first_param.grad
+        assert grad is not None and torch.isfinite(grad).all(), (first_name, s)
+        assert grad.abs().sum() > 0, (first_name, s)
+
+
+@pytest.mark.parametrize("encoder_name", ENCODERS)
+def test_imagenet_normalisation_applied(encoders, encoder_name):
+    encoder = encoders[encoder_name]
+    raw = timm.create_model(encoder_name, features_only=True, pretrained=False).eval()
+    raw.load_state_dict(encoder.model.state_dict())
+    image = torch.rand(2, 3, HEIGHT, WIDTH)
+    with torch.no_grad():
+        ours = encoder(image)
+        expected = raw((image - IMAGENET_MEAN) / IMAGENET_STD)
+        unnormalised = raw(image)
+    for a, b in zip(ours, expected, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(ours[-1], unnormalised[-1], atol=1e-3)
+
+
+def _save_full_model(name: str, path, seed: int = 123) -> dict[str, torch.Tensor]:
+    torch.manual_seed(seed)
+    state = timm.create_model(name, pretrained=False).state_dict()
+    torch.save(state, path)
+    return state
+
+
+@pytest.mark.parametrize(
+    ("name", "key_pairs"),
+    [
+        ("resnet18", [("conv1.weight", "conv1.weight"), ("layer4.1.conv2.weight", "layer4.1.conv2.weight")]),
+        (
+            "convnext_atto",
+            [
+                ("stem_0.weight", "stem.0.weight"),
+                ("stages_3.blocks.1.conv_dw.weight", "stages.3.blocks.1.conv_dw.weight"),
+            ],
+        ),
+    ],
+)
+def test_encoder_loads_local_weights(tmp_path, name, key_pairs):
+    path = tmp_path / f"{name}.pth"
+    saved = _save_full_model(name, path)
+    torch.manual_seed(999)  # a different random init, so a silent failure to load would show
+    loaded = TimmEncoder(name, pretrained=True, weights_path=str(path)).model.state_dict()
+    for ours, theirs in key_pairs:
+        torch.testing.assert_close(loaded[ours], saved[theirs], rtol=0, atol=0)
+    # Every backbone tensor (all but the classifier head) comes from the file, in registration order.
+    backbone = [v for k, v in saved.items() if not k.startswith(("fc.", "head."))]
+    assert len(backbone) == len(loaded)
+    for a, b in zip(loaded.values(), backbone, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_pose_net_adapts_local_three_channel_weights(tmp_path):
+    path = tmp_path / "resnet18.pth"
+    saved = _save_full_model("resnet18", path)
+    pose = PoseNet(pretrained=True, weights_path=path)
+    first = pose.encoder.conv1.weight
+    assert first.shape == (64, 6, 7, 7)
+    # timm spreads the 3-channel filters over both images, halving them so the response scale is kept.
+    torch.testing.assert_close(first[:, :3] + first[:, 3:], saved["conv1.weight"])
+    torch.testing.assert_close(pose.encoder.layer3[0].conv1.weight, saved["layer3.0.conv1.weight"])
+
+
+def test_missing_weights_file_names_path(tmp_path):
+    missing = tmp_path / "does_not_exist.pth"
+    with pytest.raises(FileNotFoundError, match="does_not_exist.pth"):
+        TimmEncoder("resnet18", pretrained=True, weights_path=str(missing))
+    with pytest.raises(FileNotFoundError, match="does_not_exist.pth"):
+        PoseNet(pretrained=True, weights_path=str(missing))
+    with pytest.raises(ValueError, match="pretrained=False"):
+        TimmEncoder("resnet18", pretrained=False, weights_path=str(missing))
+    with pytest.raises(ValueError, match="unknown timm"):
+        TimmEncoder("not_a_model")
+
+
+@pytest.fixture(scope="module")
+def pose_net() -> PoseNet:
+    torch.manual_seed(0)
+    return PoseNet().eval()
+
+
+def test_pose_net_shapes_small_and_order_sensitive(pose_net):
+    torch.manual_seed(3)
+    a, b = torch.rand(2, 3, HEIGHT, WIDTH), torch.rand(2, 3, HEIGHT, WIDTH)
+    with torch.no_grad():
+        axisangle, translation = pose_net(a, b)
+        axisangle_swapped, translation_swapped = pose_net(b, a)
+    assert axisangle.shape == (2, 3) and translation.shape == (2, 3)
+    assert axisangle.abs().max() < 1e-3 and translation.abs().max() < 1e-3
+    assert (axisangle.abs().max() > 0) and (translation.abs().max() > 0)
+    forward = torch.cat([axisangle, translation], dim=1)
+    swapped = torch.cat([axisangle_swapped, translation_swapped], dim=1)
+    assert (forward - swapped).abs().max() > 1e-3 * forward.abs().max()
+
+
+def test_pose_net_trains():
+    """The output head and the 6-channel stem both receive gradients."""
+    net = PoseNet()
+    axisangle, translation = net(torch.rand(1, 3, HEIGHT, WIDTH), torch.rand(1, 3, HEIGHT, WIDTH))
+    (axisangle.sum() + translation.sum()).backward()
+    for param in (net.encoder.conv1.weight, net.head[0].weight, net.head[-1].weight):
+        assert param.grad is not None and param.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (torch.rand(3, HEIGHT, WIDTH), r"\(B, 3, H, W\)"),
+        (torch.rand(1, 4, HEIGHT, WIDTH), r"\(B, 3, H, W\)"),
+        (torch.rand(1, 3, 70, WIDTH), "multiples of 32"),
+        (torch.rand(1, 3, HEIGHT, 100), "multiples of 32"),
+    ],
+)
+def test_bad_image_shapes_raise(encoders, pose_net, bad, match):
+    with pytest.raises(ValueError, match=match):
+        encoders["resnet18"](bad)
+    with pytest.raises(ValueError, match=match):
+        pose_net(bad, bad)
+
+
+def test_bad_inputs_raise(encoders, pose_net):
+    with pytest.raises(TypeError, match="floating"):
+        encoders["resnet18"](torch.zeros(1, 3, HEIGHT, WIDTH, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="same shape"):
+        pose_net(torch.rand(1, 3, HEIGHT, WIDTH), torch.rand(1, 3, HEIGHT, 2 * WIDTH))
+    with pytest.raises(ValueError, match="md2.*hrdepth|hrdepth.*md2"):
+        build_decoder("unet", encoders["resnet18"], 1)
+    encoder = encoders["convnext_atto"]
+    features = encoder(torch.rand(1, 3, HEIGHT, WIDTH))
+    for cls in DECODERS.values():
+        decoder = cls(encoder.channels, encoder.reductions, 1)
+        with pytest.raises(ValueError, match="expected 4 encoder features"):
+            decoder(features[1:])
+        with pytest.raises(ValueError, match=r"features\[1\]"):
+            decoder([features[0], features[1][:, :10], *features[2:]])
+        with pytest.raises(ValueError, match="at least 64x64"):
+            decoder(encoder(torch.rand(1, 3, 32, 64)))
+    with pytest.raises(ValueError, match="stride 32"):
+        MD2Decoder([8, 16], [2, 4], 1)
+    with pytest.raises(ValueError, match="consecutive"):
+        HRDepthDecoder([8, 16, 32], [4, 16, 32], 1)
+    with pytest.raises(ValueError, match="num_scales"):
+        MD2Decoder(encoder.channels, encoder.reductions, 1, num_scales=6)
+
+
+def test_fse_block():
+    torch.manual_seed(0)
+    block = FeatureFusionSE(48, 20)
+    x = torch.randn(2, 48, 5, 7) * 3
+    weights = block.channel_weights(x)
+    assert weights.shape == (2, 48)
+    assert (weights > 0).all() and (weights < 1).all()
+    out = block(x)
+    assert out.shape == (2, 20, 5, 7) and (out >= 0).all()
+    # With both FC layers zeroed every channel weight is sigmoid(0) = 1/2; the rest is a 1x1 conv + ReLU.
+    with torch.no_grad():
+        for fc in (block.squeeze, block.excite):
+            fc.weight.zero_()
+            fc.bias.zero_()
+        expected = torch.einsum("oc,bchw->bohw", block.project.weight[:, :, 0, 0], 0.5 * x)
+        expected = F.relu(expected + block.project.bias.view(1, -1, 1, 1))
+        torch.testing.assert_close(block.channel_weights(x), torch.full((2, 48), 0.5))
+        torch.testing.assert_close(block(x), expected)
+    assert block.squeeze.out_features == 3  # 48 / 16
+
+
+def test_hrdepth_structure(encoders):
+    for name, num_synth in [("convnext_atto", 1), ("resnet18", 0)]:
+        decoder = build_decoder("hrdepth", encoders[name], 1)
+        assert len(decoder.synthesis) == num_synth
+        # The four nodes of the deepest path (X31, X22, X13, X04) fuse with fSE.
+        assert sum(isinstance(m, FeatureFusionSE) for m in decoder.modules()) == 4
+
+
+def test_hrdepth_outputs_come_from_deepest_path_nodes(encoders):
+    """Scale s >= 1 is read from the fSE node X[s-1][5-s]: it receives gradient from that scale, while the
+    finer diagonal nodes do not."""
+    encoder = encoders["resnet18"]
+    decoder = build_decoder("hrdepth", encoder, 1)
+    features = _random_features(encoder)
+    outputs = decoder(features)
+    diagonal = {s: decoder.fusions[f"{s - 1}_{5 - s}"] for s in range(1, 5)}
+    for s in range(1, 4):
+        decoder.zero_grad(set_to_none=True)
+        outputs[s].sum().backward(retain_graph=True)
+        for t, node in diagonal.items():
+            grad = node.project.weight.grad
+            reached = grad is not None and grad.abs().sum() > 0
+            assert reached == (t >= s), (s, t)
