@@ -1,0 +1,44 @@
+# Built-in procedurally rendered street scenes with exact ground truth (nothing to download).
+height: 192
+width: 640
+batch_size: 8
+num_workers: 2
+eval_min_depth: 1.0e-3
+eval_max_depth: 80.0
+train_samples: 2000
+val_samples: 32
+test_samples: 64
+supersample: 2
+
+datamodule:
+  _target_: mixdepth.data.datamodule.DepthDataModule
+  batch_size: ${data.batch_size}
+  num_workers: ${data.num_workers}
+  train:
+    _target_: mixdepth.data.synthetic.SyntheticDataset
+    split: train
+    num_samples: ${data.train_samples}
+    height: ${data.height}
+    width: ${data.width}
+    frame_ids: ${mode.source_ids}
+    seed: ${seed}
+    augment: true
+    supersample: ${data.supersample}
+  val:
+    _target_: mixdepth.data.synthetic.SyntheticDataset
+    split: val
+    num_samples: ${data.val_samples}
+    height: ${data.height}
+    width: ${data.width}
+    frame_ids: []
+    seed: ${seed}
+    supersample: ${data.supersample}
+  test:
+    _target_: mixdepth.data.synthetic.SyntheticDataset
+    split: test
+    num_samples: ${data.test_samples}
+    height: ${data.height}
+    width: ${data.width}
+    frame_ids: []
+    seed: ${seed}
+    supersample: ${data.supersample}

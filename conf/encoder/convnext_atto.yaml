@@ -1,0 +1,6 @@
+# timm backbone (features_only). Set pretrained=true with weights_path=/path/to/convnext_atto.safetensors (a timm
+# classification checkpoint) where the hub cannot be reached.
+_target_: mixdepth.networks.TimmEncoder
+name: convnext_atto
+pretrained: false
+weights_path: null

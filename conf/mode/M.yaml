@@ -1,0 +1,9 @@
+# Monocular video: previous and next frames, pose network, per-image median scaling at evaluation.
+name: M
+source_ids: ["-1", "1"]
+median_scaling: true
+pose_net:
+  _target_: mixdepth.networks.PoseNet
+  encoder_name: resnet18
+  pretrained: false
+  weights_path: null

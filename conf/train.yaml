@@ -1,0 +1,49 @@
+# Training entry point (mixdepth-train). Defaults are the paper's (Section "Implementation Details") on the
+# built-in synthetic data; `experiment=synthetic_cpu` is the small CPU preset used by `make train`.
+defaults:
+  - _self_
+  - data: synthetic
+  - model: mixture
+  - variance: per_pixel
+  - encoder: convnext_base
+  - decoder: md2
+  - mode: M
+  - trainer: cpu
+  - logger: tensorboard
+  - callbacks: default
+  - paths: default
+  - hydra: default
+  - debug: null
+  - experiment: null
+
+task_name: train
+seed: 42
+# Run the test split with the best checkpoint after fitting and write metrics.json.
+test_after_fit: true
+# Resume from a Lightning checkpoint.
+ckpt_path: null
+
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-4
+
+scheduler:
+  _target_: torch.optim.lr_scheduler.StepLR
+  _partial_: true
+  step_size: 15
+  gamma: 0.1
+
+system:
+  _target_: mixdepth.system.DepthSystem
+  encoder: ${encoder}
+  decoder: ${decoder}
+  method: ${model}
+  source_ids: ${mode.source_ids}
+  pose_net: ${mode.pose_net}
+  optimizer: ${optimizer}
+  scheduler: ${scheduler}
+  median_scaling: ${mode.median_scaling}
+  eval_min_depth: ${data.eval_min_depth}
+  eval_max_depth: ${data.eval_max_depth}
+  num_logged_images: 2

@@ -1,0 +1,6 @@
+# Disparity variance variant (paper Table 4 and text ablation); ignored by model=baseline.
+_target_: mixdepth.distribution.VarianceModel
+variant: per_pixel
+init_log_var: -9.0
+min_log_var: -20.0
+max_log_var: 2.0

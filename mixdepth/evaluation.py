@@ -1,0 +1,148 @@
+"""The evaluation protocol: resize to ground truth, select the component, scale, measure, aggregate.
+
+Per image: the network predicts at its input size; mixture parameters are upsampled to the ground-truth resolution
+*before* the component is selected; depths are clamped to the dataset's range; monocular models are median-scaled
+per image, stereo-trained ones are taken as metric. Image and point-cloud metrics use the valid ground-truth pixels;
+edge accuracy/completeness and FlyingPoints need dense ground truth and are computed only when ``dense_gt``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from mixdepth.metrics import (
+    edge_accuracy_completeness,
+    edge_entropy_map,
+    flying_points_counts,
+    image_metrics,
+    median_scale,
+    pointcloud_metrics,
+)
+
+__all__ = ["METRIC_KEYS", "scale_intrinsics", "evaluate", "write_results"]
+
+METRIC_KEYS = (
+    "MAE",
+    "RMSE",
+    "AbsRel",
+    "LogSI",
+    "Chamfer",
+    "F-Score",
+    "IoU",
+    "EdgeEntropy",
+    "EdgeAcc",
+    "EdgeComp",
+    "FlyingPoints",
+)
+
+
+def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple[int, int]) -> torch.Tensor:
+    """Rescale ``(..., 3, 3)`` intrinsics from image size ``(H0, W0)`` to ``(H1, W1)``.
+
+    Pixel centres at integers: ``fx' = fx W1/W0``, ``cx' = (cx + 0.5) W1/W0 - 0.5`` (same for y).
+    """
+    (h0, w0), (h1, w1) = from_size, to_size
+    sx, sy = w1 / w0, h1 / h0
+    out = K.clone()
+    out[..., 0, 0] = K[..., 0, 0] * sx
+    out[..., 1, 1] = K[..., 1, 1] * sy
+    out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+    out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+    return out
+
+
+@torch.no_grad()
+def evaluate(
+    system: Any,
+    batches: Iterable[dict[str, Any]],
+    min_depth: float = 1e-3,
+    max_depth: float = 80.0,
+    median_scaling: bool = True,
+    dense_gt: bool = False,
+    pointcloud: bool = True,
+    device: torch.device | str = "cpu",
+    progress: bool = True,
+    total: int | None = None,
+) -> tuple[dict[str, float], list[dict[str, float]]]:
+    """Evaluate ``system`` (a :class:`~mixdepth.system.DepthSystem`) on batches carrying ``depth_gt``.
+
+    Returns:
+        the mean over images of every metric (``EdgeEntropy`` pooled over all edge pixels of the set, as in the
+        paper) and the per-image rows.
+    """
+    system.eval().to(device)
+    rows: list[dict[str, float]] = []
+    entropy_sum, edge_count = 0.0, 0
+    flying, discontinuities = 0, 0
+    seen = 0
+    for batch in batches:
+        if "depth_gt" not in batch:
+            raise KeyError("evaluation batches need 'depth_gt'; this split has no ground truth")
+        gt_all = batch["depth_gt"].to(device)
+        image = batch["inputs"]["0"].to(device)
+        pred_all = system.predict_depth(image, size=tuple(gt_all.shape[-2:]))["depth"]
+        K_all = scale_intrinsics(batch["K"].to(device).double(), tuple(image.shape[-2:]), tuple(gt_all.shape[-2:]))
+        for i in range(gt_all.shape[0]):
+            gt = gt_all[i, 0]
+            valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
+            if not bool(valid.any()):
+                raise ValueError(f"image {seen} (dataset index {int(batch['index'][i])}) has no valid ground truth")
+            pred = pred_all[i, 0].clamp(min_depth, max_depth)
+            if median_scaling:
+                pred = median_scale(pred, gt, valid).clamp(min_depth, max_depth)
+            row = {"index": int(batch["index"][i])}
+            row.update(image_metrics(pred, gt, valid))
+            if pointcloud:
+                row.update(pointcloud_metrics(pred, gt, K_all[i].float(), valid))
+            entropy, edges = edge_entropy_map(pred[None, None])
+            n_edges = int(edges.sum())
+            row["EdgeEntropy"] = float(entropy.sum() / n_edges) if n_edges else 0.0
+            entropy_sum, edge_count = entropy_sum + float(entropy.sum()), edge_count + n_edges
+            if dense_gt:
+                row.update(edge_accuracy_completeness(pred, gt, valid))
+                n_fly, n_disc = flying_points_counts(pred, gt, valid)
+                row["FlyingPoints"] = 100.0 * n_fly / n_disc if n_disc else 0.0
+                flying, discontinuities = flying + n_fly, discontinuities + n_disc
+            rows.append(row)
+            seen += 1
+        if progress:
+            suffix = f"/{total}" if total else ""
+            print(f"\revaluated {seen}{suffix} images", end="", flush=True)
+    if progress:
+        print()
+    if not rows:
+        raise ValueError("the evaluation split is empty")
+    summary = {key: sum(r[key] for r in rows) / len(rows) for key in METRIC_KEYS if key in rows[0]}
+    summary["EdgeEntropy"] = entropy_sum / edge_count if edge_count else 0.0
+    if dense_gt:
+        summary["FlyingPoints"] = 100.0 * flying / discontinuities if discontinuities else 0.0
+    summary["num_images"] = len(rows)
+    return summary, rows
+
+
+def write_results(
+    output_dir: str | Path, summary: dict[str, float], rows: list[dict[str, float]], config: dict | None = None
+) -> dict[str, Path]:
+    """Write ``metrics.json``, ``per_image.csv`` and (if given) ``eval_config.json`` under ``output_dir``."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    for key, value in summary.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise FloatingPointError(f"metric {key} is not finite ({value}); refusing to write metrics.json")
+    paths = {"metrics": output_dir / "metrics.json", "per_image": output_dir / "per_image.csv"}
+    paths["metrics"].write_text(json.dumps(summary, indent=2))
+    with paths["per_image"].open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    if config is not None:
+        paths["config"] = output_dir / "eval_config.json"
+        paths["config"].write_text(json.dumps(config, indent=2, default=str))
+    return paths

@@ -1,0 +1,29 @@
+"""Evaluation metrics: image (MAE, RMSE, AbsRel, LogSI), point cloud (Chamfer, F-Score, IoU), edge entropy,
+edge accuracy / completeness, and FlyingPoints. Plain functions on tensors (numpy arrays are accepted too)."""
+
+from mixdepth.metrics.edges import (
+    depth_edges,
+    edge_accuracy_completeness,
+    edge_entropy,
+    edge_entropy_map,
+    local_patch_entropy,
+)
+from mixdepth.metrics.flying_points import depth_discontinuities, flying_points, flying_points_counts
+from mixdepth.metrics.image import image_metrics, image_metrics_batch, median_scale
+from mixdepth.metrics.pointcloud import backproject_to_points, pointcloud_metrics
+
+__all__ = [
+    "backproject_to_points",
+    "depth_discontinuities",
+    "depth_edges",
+    "edge_accuracy_completeness",
+    "edge_entropy",
+    "edge_entropy_map",
+    "flying_points",
+    "flying_points_counts",
+    "image_metrics",
+    "image_metrics_batch",
+    "local_patch_entropy",
+    "median_scale",
+    "pointcloud_metrics",
+]

@@ -1,0 +1,116 @@
+"""Point-cloud metrics (Chamfer distance, F-Score, IoU) between back-projected predicted and ground-truth depth.
+
+Both clouds are back-projected from the same pixels (the ground-truth-valid ones), so they hold the same number of
+points; nearest neighbours are searched in both directions with ``scipy.spatial.cKDTree`` (a full-resolution KITTI
+ground truth of ~20k points takes a few tens of milliseconds on one core).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from mixdepth.metrics.image import (
+    ArrayLike,
+    _as_depth_image,
+    _as_mask,
+    _as_tensor,
+    _check_positive_at,
+    _check_same_shape,
+    _default_valid,
+)
+
+__all__ = ["backproject_to_points", "pointcloud_metrics"]
+
+
+def _as_intrinsics(K: ArrayLike) -> np.ndarray:
+    K_t = _as_tensor(K, "K")
+    if K_t.ndim == 3 and K_t.shape[0] == 1:
+        K_t = K_t[0]
+    if K_t.shape != (3, 3):
+        raise ValueError(f"K must be a (3, 3) intrinsic matrix (or (1, 3, 3)), got {tuple(K_t.shape)}")
+    K_np = K_t.detach().cpu().double().numpy()
+    if not np.isfinite(K_np).all() or abs(np.linalg.det(K_np)) < 1e-12:
+        raise ValueError(f"K must be finite and invertible, got {K_np.tolist()}")
+    return K_np
+
+
+def backproject_to_points(depth: ArrayLike, K: ArrayLike, mask: ArrayLike) -> np.ndarray:
+    """Back-project the masked pixels of a depth map to 3-D camera-frame points.
+
+    Pixel centres are at integer coordinates (the top-left centre is (0, 0)): the point of pixel (u, v) with depth
+    z is ``z * K^-1 [u, v, 1]^T``, so z is the distance along the optical axis, not along the ray.
+
+    Args:
+        depth: depth ``(H, W)`` (or ``(1, H, W)``, ``(1, 1, H, W)``), metres.
+        K: intrinsics ``(3, 3)`` at the depth's resolution.
+        mask: boolean ``(H, W)``; pixels to back-project.
+
+    Returns:
+        float64 array ``(N, 3)`` with N = number of True pixels, in row-major pixel order.
+    """
+    depth_t = _as_depth_image(depth, "depth")
+    mask_t = _as_mask(mask, "mask", depth_t.shape)
+    K_inv = np.linalg.inv(_as_intrinsics(K))
+    depth_np = depth_t.detach().cpu().double().numpy()
+    rows, cols = np.nonzero(mask_t.detach().cpu().numpy())
+    pixels = np.stack([cols, rows, np.ones_like(cols)], axis=0).astype(np.float64)
+    rays = K_inv @ pixels
+    return (rays * depth_np[rows, cols]).T
+
+
+def pointcloud_metrics(
+    pred: ArrayLike,
+    gt: ArrayLike,
+    K: ArrayLike,
+    mask: ArrayLike | None = None,
+    threshold: float = 0.1,
+) -> dict[str, float]:
+    """Chamfer distance, F-Score and IoU between the point clouds of a predicted and a ground-truth depth map.
+
+    With d(x, Y) the distance from x to its nearest neighbour in Y, P the pred points and G the GT points:
+    Chamfer = mean_{x in P} d(x, G) + mean_{y in G} d(y, P) (metres);
+    precision p = share of P with d(x, G) < threshold, recall r = share of G with d(y, P) < threshold;
+    F-Score = 100 * 2pr / (p + r); IoU = 100 * pr / (p + r - pr); both 0 when p = r = 0.
+
+    Args:
+        pred: predicted depth ``(H, W)`` (or ``(1, H, W)``, ``(1, 1, H, W)``), metres, positive at ``mask``.
+        gt: ground-truth depth of the same size, metres.
+        K: intrinsics ``(3, 3)`` at the depth resolution, pixel centres at integer coordinates.
+        mask: boolean ``(H, W)`` of the pixels to compare, typically the GT-valid ones; default ``gt > 0`` and
+            finite. Both clouds come from the same pixels.
+        threshold: distance for F-Score and IoU, metres (0.1 in the protocol).
+
+    Returns:
+        dict with float values for ``Chamfer`` (m), ``F-Score`` (%) and ``IoU`` (%).
+    """
+    pred_t = _as_depth_image(pred, "pred")
+    gt_t = _as_depth_image(gt, "gt")
+    _check_same_shape(pred_t, gt_t, "pred", "gt")
+    mask_t = _default_valid(gt_t) if mask is None else _as_mask(mask, "mask", gt_t.shape).to(gt_t.device)
+    if not isinstance(threshold, int | float) or not threshold > 0:
+        raise ValueError(f"threshold must be a positive number of metres, got {threshold!r}")
+    if not bool(mask_t.any()):
+        raise ValueError("mask selects no pixel")
+    _check_positive_at(gt_t, mask_t, "gt")
+    _check_positive_at(pred_t, mask_t, "pred")
+
+    pred_points = backproject_to_points(pred_t, K, mask_t)
+    gt_points = backproject_to_points(gt_t, K, mask_t)
+    # workers=1: the protocol budget is one core per image, and evaluation may run images in parallel
+    pred_to_gt, _ = cKDTree(gt_points).query(pred_points, k=1, workers=1)
+    gt_to_pred, _ = cKDTree(pred_points).query(gt_points, k=1, workers=1)
+
+    precision = float(np.mean(pred_to_gt < threshold))
+    recall = float(np.mean(gt_to_pred < threshold))
+    both = precision * recall
+    if precision + recall > 0:
+        f_score = 100.0 * 2.0 * both / (precision + recall)
+        iou = 100.0 * both / (precision + recall - both)
+    else:
+        f_score = iou = 0.0
+    return {
+        "Chamfer": float(pred_to_gt.mean() + gt_to_pred.mean()),
+        "F-Score": f_score,
+        "IoU": iou,
+    }

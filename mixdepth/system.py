@@ -1,0 +1,187 @@
+"""The LightningModule: frames per training mode -> depth and pose networks -> method loss -> logs."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.loggers import TensorBoardLogger
+from torch import nn
+
+from mixdepth.geometry import pose_vec_to_matrix
+from mixdepth.metrics import edge_entropy, image_metrics_batch, median_scale
+from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
+from mixdepth.visualize import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
+
+__all__ = ["DepthSystem", "VALID_SOURCE_IDS"]
+
+VALID_SOURCE_IDS = ("-1", "1", "s")
+
+
+class DepthSystem(L.LightningModule):
+    """Self-supervised depth training for modes M (temporal), S (stereo) and MS (both).
+
+    Args:
+        encoder: depth encoder.
+        decoder: a decoder module, or a factory (e.g. a Hydra ``_partial_``) called as ``decoder(encoder_channels=...,
+            encoder_reductions=..., out_channels=method.out_channels)``.
+        method: :class:`~mixdepth.methods.MixtureMethod` or :class:`~mixdepth.methods.BaselineMethod`.
+        source_ids: source frames, a subset of ``("-1", "1", "s")``.
+        pose_net: required when a temporal source (``"-1"`` or ``"1"``) is used.
+        optimizer: factory ``optimizer(params)`` (Hydra ``_partial_``); default Adam 1e-4.
+        scheduler: factory ``scheduler(optimizer)`` stepped per epoch, or ``None``.
+        median_scaling: scale predictions per image to the ground-truth median in validation (monocular models).
+        eval_min_depth, eval_max_depth: ground-truth range used in validation.
+        num_logged_images: validation images sent to TensorBoard each validation epoch.
+    """
+
+    def __init__(
+        self,
+        encoder: TimmEncoder,
+        decoder: nn.Module | Callable[..., nn.Module],
+        method: nn.Module,
+        source_ids: Sequence[str] = ("-1", "1"),
+        pose_net: PoseNet | None = None,
+        optimizer: Callable[..., torch.optim.Optimizer] | None = None,
+        scheduler: Callable[..., Any] | None = None,
+        median_scaling: bool = True,
+        eval_min_depth: float = 1e-3,
+        eval_max_depth: float = 80.0,
+        num_logged_images: int = 2,
+    ) -> None:
+        super().__init__()
+        source_ids = [str(s) for s in source_ids]
+        unknown = sorted(set(source_ids) - set(VALID_SOURCE_IDS))
+        if not source_ids or unknown:
+            raise ValueError(f"source_ids must be a non-empty subset of {VALID_SOURCE_IDS}, got {source_ids}")
+        if any(s != "s" for s in source_ids) and pose_net is None:
+            raise ValueError(f"source_ids {source_ids} include temporal frames, which need a pose_net")
+        if not isinstance(decoder, nn.Module):
+            decoder = decoder(
+                encoder_channels=encoder.channels,
+                encoder_reductions=encoder.reductions,
+                out_channels=method.out_channels,
+            )
+        self.depth_net = DepthNet(encoder, decoder)
+        self.pose_net = pose_net if any(s != "s" for s in source_ids) else None
+        self.method = method
+        self.source_ids = source_ids
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.median_scaling = median_scaling
+        self.eval_min_depth, self.eval_max_depth = eval_min_depth, eval_max_depth
+        self.num_logged_images = num_logged_images
+        # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
+        self.run_config: dict | None = None
+
+    # ----------------------------------------------------------------------------------------------- inference
+    def predict_depth(self, image: torch.Tensor, size: tuple[int, int] | None = None) -> dict[str, torch.Tensor]:
+        """Depth (and mixture maps) for ``image`` ``(B, 3, H, W)`` in ``[0, 1]``, resized to ``size`` (default
+        ``(H, W)``) before the component is selected."""
+        outputs = self.depth_net(image)
+        return self.method.predict(outputs[0], tuple(size) if size is not None else tuple(image.shape[-2:]))
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        """Selected depth ``(B, 1, H, W)`` for ``image`` ``(B, 3, H, W)``."""
+        return self.predict_depth(image)["depth"]
+
+    # ------------------------------------------------------------------------------------------------ training
+    def source_transforms(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """``T_src_from_tgt`` for every source: predicted by the pose net for temporal frames (Monodepth2 order:
+        the pair is fed in time order and inverted for a preceding frame), the known stereo extrinsics for "s"."""
+        inputs = batch["inputs"]
+        transforms = {}
+        for source in self.source_ids:
+            if source == "s":
+                if "T_stereo" not in batch:
+                    raise KeyError("mode uses the stereo source 's' but the batch has no 'T_stereo'")
+                transforms[source] = batch["T_stereo"]
+            elif int(source) < 0:
+                axisangle, translation = self.pose_net(inputs[source], inputs["0"])
+                transforms[source] = pose_vec_to_matrix(axisangle, translation, invert=True)
+            else:
+                axisangle, translation = self.pose_net(inputs["0"], inputs[source])
+                transforms[source] = pose_vec_to_matrix(axisangle, translation)
+        return transforms
+
+    def compute_losses(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """All loss terms of one batch (see the method's ``forward``)."""
+        missing = [s for s in ["0", *self.source_ids] if s not in batch["frames"]]
+        if missing:
+            raise KeyError(
+                f"batch lacks frames {missing} needed by sources {self.source_ids}; it has {sorted(batch['frames'])}"
+            )
+        outputs = self.depth_net(batch["inputs"]["0"])
+        sources = {s: batch["frames"][s] for s in self.source_ids}
+        return self.method(outputs, batch["frames"]["0"], sources, self.source_transforms(batch), batch["K"])
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        losses = self.compute_losses(batch)
+        bad = [key for key, value in losses.items() if not torch.isfinite(torch.as_tensor(value)).all()]
+        if bad:
+            values = {key: float(losses[key]) for key in bad}
+            raise FloatingPointError(f"non-finite loss at step {self.global_step} (batch {batch_idx}): {values}")
+        batch_size = batch["frames"]["0"].shape[0]
+        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=batch_size)
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
+        return losses["loss"]
+
+    # ---------------------------------------------------------------------------------------------- validation
+    def evaluate_batch(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Per-image AbsRel, RMSE and the batch edge entropy against ``batch["depth_gt"]``, plus the predictions."""
+        gt = batch["depth_gt"]
+        pred = self.predict_depth(batch["inputs"]["0"], size=tuple(gt.shape[-2:]))
+        depth = pred["depth"].clamp(self.eval_min_depth, self.eval_max_depth)
+        valid = (gt > self.eval_min_depth) & (gt < self.eval_max_depth)
+        if self.median_scaling:
+            depth = median_scale(depth, gt, valid).clamp(self.eval_min_depth, self.eval_max_depth)
+        metrics = image_metrics_batch(depth, gt, valid)
+        metrics = {"AbsRel": metrics["AbsRel"], "RMSE": metrics["RMSE"]}
+        metrics["EdgeEntropy"] = torch.tensor(edge_entropy(depth))
+        return metrics, pred
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        if "depth_gt" not in batch:
+            return
+        metrics, pred = self.evaluate_batch(batch)
+        batch_size = batch["depth_gt"].shape[0]
+        for key, value in metrics.items():
+            self.log(f"val/{key}", value.float().mean(), batch_size=batch_size, prog_bar=key == "AbsRel")
+        if batch_idx == 0:
+            self.log_images(batch, pred)
+
+    def log_images(self, batch: dict[str, Any], pred: dict[str, torch.Tensor]) -> None:
+        """Input, depth, mixture weight and relative component difference (paper Fig. 3) to TensorBoard."""
+        if not isinstance(self.logger, TensorBoardLogger):
+            return
+        writer = self.logger.experiment
+        for i in range(min(self.num_logged_images, batch["inputs"]["0"].shape[0])):
+            panels = {
+                "input": to_uint8_image(batch["inputs"]["0"][i]),
+                "depth": colorize_depth(pred["depth"][i]),
+                "depth_gt": colorize_depth(batch["depth_gt"][i].clamp(min=self.eval_min_depth)),
+            }
+            if "alpha" in pred:
+                panels["alpha"] = colorize_alpha(pred["alpha"][i])
+                panels["component_difference"] = colorize_relative_difference(pred["mu"][i])
+            for name, image in panels.items():
+                writer.add_image(f"val_{i}/{name}", image, self.global_step, dataformats="HWC")
+
+    # ----------------------------------------------------------------------------------------------- optimiser
+    def configure_optimizers(self) -> Any:
+        factory = self.optimizer_factory or (lambda params: torch.optim.Adam(params, lr=1e-4))
+        optimizer = factory(self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["mixdepth"] = {
+            "config": self.run_config,
+            "method": type(self.method).__name__,
+            "out_channels": self.method.out_channels,
+            "source_ids": self.source_ids,
+        }

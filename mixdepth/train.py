@@ -1,0 +1,92 @@
+"""Training task: ``mixdepth-train`` / ``python -m mixdepth.train`` (Hydra app over ``conf/train.yaml``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from mixdepth.config import CONFIG_DIR, check_config
+from mixdepth.evaluation import evaluate, write_results
+
+__all__ = ["train", "main"]
+
+
+def _instantiate_dict(nodes: DictConfig | None) -> list[Any]:
+    return [instantiate(node) for node in (nodes or {}).values() if node is not None]
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Fit a :class:`~mixdepth.system.DepthSystem` and (optionally) evaluate it on the test split.
+
+    Everything is written under ``cfg.paths.output_dir``: ``checkpoints/{best,last}.ckpt``, ``tensorboard/`` and
+    ``metrics.json``. Returns the test metrics (empty when not evaluated) and the artifact paths.
+    """
+    check_config(cfg)
+    L.seed_everything(cfg.seed, workers=True)
+    output_dir = Path(cfg.paths.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, output_dir / "config.yaml", resolve=True)
+
+    datamodule = instantiate(cfg.data.datamodule)
+    system = instantiate(cfg.system)
+    system.run_config = OmegaConf.to_container(cfg, resolve=True)
+    callbacks = _instantiate_dict(cfg.get("callbacks"))
+    loggers = _instantiate_dict(cfg.get("logger"))
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    trainer.fit(system, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+
+    result: dict[str, Any] = {"output_dir": str(output_dir), "metrics": {}}
+    checkpoint_dir = output_dir / "checkpoints"
+    if (checkpoint_dir / "last.ckpt").exists():
+        result["last_ckpt"] = str(checkpoint_dir / "last.ckpt")
+    best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
+    if best:
+        result["best_ckpt"] = best
+    if cfg.get("test_after_fit") and not cfg.trainer.get("fast_dev_run"):
+        if best:
+            state = torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
+            system.load_state_dict(state)
+        datamodule.setup("test")
+        loader = datamodule.test_dataloader()
+        summary, rows = evaluate(
+            system,
+            loader,
+            min_depth=cfg.data.eval_min_depth,
+            max_depth=cfg.data.eval_max_depth,
+            median_scaling=cfg.mode.median_scaling,
+            dense_gt=cfg.data.get("dense_gt", False),
+            total=len(loader.dataset),
+        )
+        paths = write_results(output_dir, summary, rows)
+        result["metrics"] = summary
+        result["metrics_path"] = str(paths["metrics"])
+    _print_summary(result)
+    return result
+
+
+def _print_summary(result: dict[str, Any]) -> None:
+    out = result["output_dir"]
+    print(f"\nrun directory: {out}")
+    print(f"  TensorBoard:  tensorboard --logdir {Path(out) / 'tensorboard'}")
+    for key in ("last_ckpt", "best_ckpt", "metrics_path"):
+        if key in result:
+            print(f"  {key:12s}  {result[key]}")
+    for key, value in result["metrics"].items():
+        print(f"  {key:12s}  {value:.4f}" if isinstance(value, float) else f"  {key:12s}  {value}")
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
+def main(cfg: DictConfig) -> None:
+    """Console entry point."""
+    torch.set_float32_matmul_precision("high")
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()
