@@ -11,6 +11,7 @@ sigmoid. ``alpha`` is the weight of component 2: ``p(d) = (1 - alpha) N(mu1, s1^
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,6 +24,7 @@ __all__ = [
     "VARIANCE_VARIANTS",
     "MixtureParams",
     "disparity_from_logits",
+    "disparity_logit_offset",
     "soft_clamp",
     "VarianceModel",
     "decode_mixture",
@@ -66,6 +68,22 @@ def disparity_from_logits(logits: torch.Tensor, min_depth: float, max_depth: flo
         raise ValueError(f"need 0 < min_depth < max_depth, got min_depth={min_depth}, max_depth={max_depth}")
     min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
     return min_disp + (max_disp - min_disp) * torch.sigmoid(logits)
+
+
+def disparity_logit_offset(init_depth: float | None, min_depth: float, max_depth: float) -> float:
+    """Logit added to the raw disparity output so that a raw 0 means ``init_depth``.
+
+    With a metric stereo baseline, the sigmoid's mid-range disparity (depth ~0.2 m for ``[0.1, 100]`` m) moves every
+    pixel out of the partner image, leaving no photometric signal at the start of training; starting at a plausible
+    depth avoids that. ``None`` keeps the plain sigmoid (offset 0).
+    """
+    if init_depth is None:
+        return 0.0
+    if not min_depth < init_depth < max_depth:
+        raise ValueError(f"init_depth must lie in ({min_depth}, {max_depth}), got {init_depth}")
+    min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
+    fraction = (1.0 / init_depth - min_disp) / (max_disp - min_disp)
+    return math.log(fraction / (1.0 - fraction))
 
 
 def soft_clamp(x: torch.Tensor, low: float, high: float) -> torch.Tensor:
@@ -146,7 +164,11 @@ class VarianceModel(nn.Module):
 
 
 def decode_mixture(
-    raw: torch.Tensor, variance: VarianceModel, min_depth: float = 0.1, max_depth: float = 100.0
+    raw: torch.Tensor,
+    variance: VarianceModel,
+    min_depth: float = 0.1,
+    max_depth: float = 100.0,
+    logit_offset: float = 0.0,
 ) -> MixtureParams:
     """Turn the five raw channels into mixture parameters (paper Section 3.1).
 
@@ -154,13 +176,14 @@ def decode_mixture(
         raw: ``(B, 5, H, W)`` network output, channel order ``mu1, mu2, log s1^2, log s2^2, alpha``.
         variance: the :class:`VarianceModel` in use.
         min_depth, max_depth: depth range of the disparity sigmoid.
+        logit_offset: added to the mean logits (see :func:`disparity_logit_offset`).
 
     Returns:
         :class:`MixtureParams` at the resolution of ``raw``.
     """
     if raw.ndim != 4 or raw.shape[1] != MIXTURE_CHANNELS:
         raise ValueError(f"raw must be (B, {MIXTURE_CHANNELS}, H, W), got {tuple(raw.shape)}")
-    mu = disparity_from_logits(raw[:, 0:2], min_depth, max_depth)
+    mu = disparity_from_logits(raw[:, 0:2] + logit_offset, min_depth, max_depth)
     return MixtureParams(mu=mu, var=variance(raw[:, 2:4]), alpha=torch.sigmoid(raw[:, 4:5]))
 
 

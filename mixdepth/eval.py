@@ -31,6 +31,8 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     with open_dict(cfg):
         cfg.data.height = cfg.input_height or trained["height"]
         cfg.data.width = cfg.input_width or trained["width"]
+        # The data config refers to the training mode (its train split's frames); take the checkpoint's.
+        cfg.mode = train_cfg["mode"]
     split = cfg.split
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")

@@ -5,6 +5,7 @@ trainer:
   limit_train_batches: 3
   limit_val_batches: 1
   limit_test_batches: 1
+  log_every_n_steps: 1
 data:
   num_workers: 0
   train_samples: 16

@@ -3,6 +3,8 @@ _target_: mixdepth.methods.MixtureMethod
 variance: ${variance}
 min_depth: 0.1
 max_depth: 100.0
+# Depth a raw network output of 0 maps to (keeps reprojections in view at the start; null = sigmoid mid-range).
+init_depth: 10.0
 # window: first-order variance over the SSIM window (default); center: the released code's simplification.
 error_variance: window
 # cdf: paper eq. 12; posterior: released code (alpha * Phi).

@@ -10,4 +10,3 @@ check_val_every_n_epoch: 1
 num_sanity_val_steps: 0
 # grid_sample's CUDA backward has no deterministic kernel: "warn" instead of raising.
 deterministic: warn
-benchmark: true

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.distribution import disparity_from_logits, upsample
+from mixdepth.distribution import disparity_from_logits, disparity_logit_offset, upsample
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
@@ -20,6 +20,7 @@ class BaselineMethod(nn.Module):
 
     Args:
         min_depth, max_depth: range of the disparity sigmoid.
+        init_depth: depth that a raw output of 0 means (``None``: the sigmoid's mid-range).
         smoothness_weight: ``lambda_s`` (1e-3).
         automask: let identity errors join the minimum.
         ssim_weight: SSIM weight of the photometric error (0.85).
@@ -31,6 +32,7 @@ class BaselineMethod(nn.Module):
         self,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
+        init_depth: float | None = 10.0,
         smoothness_weight: float = 1e-3,
         automask: bool = True,
         ssim_weight: float = SSIM_WEIGHT,
@@ -39,13 +41,14 @@ class BaselineMethod(nn.Module):
         if not 0 < min_depth < max_depth:
             raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
         self.min_depth, self.max_depth = min_depth, max_depth
+        self.logit_offset = disparity_logit_offset(init_depth, min_depth, max_depth)
         self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight
 
     def decode(self, raw: torch.Tensor) -> torch.Tensor:
         """``(B, 1, h, w)`` raw output -> ``(B, 1, h, w)`` disparity."""
         if raw.ndim != 4 or raw.shape[1] != 1:
             raise ValueError(f"raw must be (B, 1, h, w), got {tuple(raw.shape)}")
-        return disparity_from_logits(raw, self.min_depth, self.max_depth)
+        return disparity_from_logits(raw + self.logit_offset, self.min_depth, self.max_depth)
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
         """``disp`` and ``depth`` ``(B, 1, H, W)`` at ``size``."""

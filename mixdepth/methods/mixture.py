@@ -5,7 +5,14 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.distribution import MIXTURE_CHANNELS, MixtureParams, VarianceModel, decode_mixture, predict_mixture
+from mixdepth.distribution import (
+    MIXTURE_CHANNELS,
+    MixtureParams,
+    VarianceModel,
+    decode_mixture,
+    disparity_logit_offset,
+    predict_mixture,
+)
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
@@ -36,6 +43,7 @@ class MixtureMethod(nn.Module):
     Args:
         variance: disparity variance model (ablation variant); default per-pixel.
         min_depth, max_depth: range of the disparity sigmoid.
+        init_depth: depth that a raw output of 0 means (``None``: the sigmoid's mid-range).
         error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
         selection: ``"cdf"`` (paper eq. 12) or ``"posterior"`` (released code, ``alpha * Phi``).
         gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).
@@ -53,6 +61,7 @@ class MixtureMethod(nn.Module):
         variance: VarianceModel | None = None,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
+        init_depth: float | None = 10.0,
         error_variance: ErrorVarianceMethod = "window",
         selection: SelectionRule = "cdf",
         gate: GateRule = "w",
@@ -73,6 +82,7 @@ class MixtureMethod(nn.Module):
             raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
         self.variance = variance if variance is not None else VarianceModel()
         self.min_depth, self.max_depth = min_depth, max_depth
+        self.logit_offset = disparity_logit_offset(init_depth, min_depth, max_depth)
         self.error_variance = error_variance
         self.selection, self.gate = selection, gate
         self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
@@ -81,7 +91,7 @@ class MixtureMethod(nn.Module):
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
-        return decode_mixture(raw, self.variance, self.min_depth, self.max_depth)
+        return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.logit_offset)
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
         """Inference outputs at ``size`` (see :func:`mixdepth.distribution.predict_mixture`)."""

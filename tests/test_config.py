@@ -1,0 +1,143 @@
+"""Every option of every config group composes and instantiates; bad options fail with clear messages."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hydra.errors import ConfigCompositionException, InstantiationException, MissingConfigException
+from hydra.utils import instantiate
+
+from mixdepth.config import CONFIG_DIR, check_config, compose_config
+from mixdepth.distribution import VarianceModel
+from mixdepth.methods import BaselineMethod, MixtureMethod
+from mixdepth.system import DepthSystem
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+# Small encoder and input so that building a whole system stays cheap.
+SMALL = ["encoder=convnext_atto", "data.height=64", "data.width=96"]
+
+
+def test_groups_have_the_documented_options():
+    assert set(options("model")) == {"mixture", "baseline"}
+    assert set(options("decoder")) == {"md2", "hrdepth"}
+    assert set(options("mode")) == {"M", "S", "MS"}
+    assert set(options("variance")) == {"per_pixel", "const1", "const2", "const_color"}
+    assert {"convnext_base", "convnext_tiny", "convnext_atto", "resnet18", "resnet50"} <= set(options("encoder"))
+    assert {"cpu", "gpu", "ddp"} <= set(options("trainer"))
+    assert {"fdr", "limit", "overfit", "profiler"} <= set(options("debug"))
+
+
+def test_paper_defaults(tmp_path):
+    cfg = compose_config("train", [], output_dir=tmp_path)
+    assert cfg.encoder.name == "convnext_base"
+    assert (cfg.data.height, cfg.data.width, cfg.data.batch_size) == (192, 640, 8)
+    assert cfg.trainer.max_epochs == 30
+    assert cfg.optimizer.lr == pytest.approx(1e-4)
+    assert (cfg.scheduler.step_size, cfg.scheduler.gamma) == (15, 0.1)
+    assert cfg.model.alpha_weight == pytest.approx(0.1) and cfg.model.smoothness_weight == pytest.approx(1e-3)
+
+
+@pytest.mark.parametrize("name", options("encoder"))
+def test_encoder_options_instantiate(name, tmp_path):
+    cfg = compose_config("train", [f"encoder={name}"], output_dir=tmp_path)
+    encoder = instantiate(cfg.encoder)
+    assert len(encoder.channels) in (4, 5) and encoder.reductions[-1] == 32
+
+
+@pytest.mark.parametrize("variance", options("variance"))
+def test_variance_options_instantiate(variance, tmp_path):
+    cfg = compose_config("train", [f"variance={variance}"], output_dir=tmp_path)
+    method = instantiate(cfg.model)
+    assert isinstance(method, MixtureMethod) and isinstance(method.variance, VarianceModel)
+    assert method.variance.variant == variance
+
+
+@pytest.mark.parametrize("model", options("model"))
+@pytest.mark.parametrize("mode", options("mode"))
+@pytest.mark.parametrize("decoder", options("decoder"))
+def test_system_instantiates_for_every_model_mode_decoder(model, mode, decoder, tmp_path):
+    cfg = compose_config("train", [*SMALL, f"model={model}", f"mode={mode}", f"decoder={decoder}"], tmp_path)
+    system = instantiate(cfg.system)
+    assert isinstance(system, DepthSystem)
+    assert isinstance(system.method, MixtureMethod if model == "mixture" else BaselineMethod)
+    assert (system.pose_net is None) == (mode == "S")
+    outputs = system.depth_net(torch.rand(1, 3, 64, 96))
+    assert [o.shape[1] for o in outputs] == [system.method.out_channels] * 4
+
+
+@pytest.mark.parametrize("trainer", options("trainer"))
+def test_trainer_options_compose(trainer, tmp_path):
+    cfg = compose_config("train", [f"trainer={trainer}"], output_dir=tmp_path)
+    assert cfg.trainer._target_ == "lightning.pytorch.Trainer"
+    if trainer == "cpu":
+        instantiated = instantiate(cfg.trainer, logger=False, enable_checkpointing=False)
+        assert instantiated.max_epochs == 30
+    else:
+        # No GPU here: check the trainer instantiates once pointed at the CPU with the same other settings.
+        overrides = {"accelerator": "cpu", "devices": 1, "strategy": "auto", "sync_batchnorm": False}
+        instantiated = instantiate(cfg.trainer, **overrides, logger=False, enable_checkpointing=False)
+        assert cfg.trainer.accelerator == "gpu"
+        assert instantiated.max_epochs == 30
+    if trainer == "ddp":
+        assert cfg.trainer.strategy == "ddp"
+
+
+@pytest.mark.parametrize("debug", options("debug"))
+def test_debug_options_compose(debug, tmp_path):
+    cfg = compose_config("train", [f"debug={debug}"], output_dir=tmp_path)
+    instantiate(cfg.trainer, logger=False, enable_checkpointing=False)
+
+
+@pytest.mark.parametrize("experiment", options("experiment"))
+def test_experiment_options_compose_and_instantiate(experiment, tmp_path):
+    cfg = compose_config("train", [f"experiment={experiment}"], output_dir=tmp_path)
+    check_config(cfg)
+    assert isinstance(instantiate(cfg.model), (MixtureMethod, BaselineMethod))
+    datamodule = instantiate(cfg.data.datamodule)
+    assert datamodule.batch_size == cfg.data.batch_size
+
+
+def test_data_options_instantiate(tmp_path):
+    for data in options("data"):
+        cfg = compose_config("train", [f"data={data}", *SMALL], output_dir=tmp_path)
+        if data == "synthetic":
+            datamodule = instantiate(cfg.data.datamodule)
+            sample = datamodule.train_set[0]
+            assert sample["frames"]["0"].shape == (3, 64, 96)
+
+
+def test_callbacks_and_logger_instantiate(tmp_path):
+    cfg = compose_config("train", [], output_dir=tmp_path)
+    callbacks = [instantiate(node) for node in cfg.callbacks.values()]
+    checkpoint = next(c for c in callbacks if type(c).__name__ == "ModelCheckpoint")
+    assert checkpoint.monitor == "val/AbsRel" and checkpoint.mode == "min" and checkpoint.save_last
+    logger = instantiate(cfg.logger.tensorboard)
+    assert str(tmp_path) in logger.log_dir and logger.log_dir.rstrip("/").endswith("tensorboard")
+
+
+def test_unknown_group_option_lists_valid_ones(tmp_path):
+    with pytest.raises((MissingConfigException, ConfigCompositionException)) as info:
+        compose_config("train", ["decoder=unet9000"], output_dir=tmp_path)
+    assert "md2" in str(info.value) and "hrdepth" in str(info.value)
+
+
+def test_unknown_key_is_rejected(tmp_path):
+    with pytest.raises(ConfigCompositionException) as info:
+        compose_config("train", ["model.no_such_option=3"], output_dir=tmp_path)
+    assert "no_such_option" in str(info.value)
+
+
+def test_bad_values_name_the_key(tmp_path):
+    cfg = compose_config("train", ["data.height=100"], output_dir=tmp_path)
+    with pytest.raises(ValueError, match="data.height"):
+        check_config(cfg)
+    cfg = compose_config("train", ["model.selection=majority"], output_dir=tmp_path)
+    with pytest.raises(InstantiationException, match="majority"):
+        instantiate(cfg.model)
+    cfg = compose_config("train", ["variance.variant=per_image"], output_dir=tmp_path)
+    with pytest.raises(InstantiationException, match="per_image"):
+        instantiate(cfg.variance)
