@@ -166,19 +166,18 @@ def error_moments(
         std = disp_var.clamp(min=0).sqrt()
         return mean, ((ssim_weight * sigma_ssim + (1 - ssim_weight) * sigma_l1) * std).square()
 
-    pad = (1, 1, 1, 1)
-    fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity, disp_var], dim=1)
-    padded = F.pad(fields, pad, mode="reflect")
+    # One product with the stacked coefficients per window offset keeps the loop to a few kernels.
+    coefs = torch.cat([coef_const, coef_x, coef_y], dim=1)  # (B, 3C, H, W), at pixel i
+    fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity, disp_var], dim=1)  # at pixel j
+    padded = F.pad(fields, (1, 1, 1, 1), mode="reflect")
     var = torch.zeros_like(mean)
     for dy in (-1, 0, 1):
         row_weight = _reflect_multiplicity(height, dy, x.device, x.dtype).view(1, 1, height, 1)
         for dx in (-1, 0, 1):
             col_weight = _reflect_multiplicity(width, dx, x.device, x.dtype).view(1, 1, 1, width)
             shifted = padded[:, :, 1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
-            s_j, xs_j, ys_j, var_j = torch.split(shifted, [channels, channels, channels, 1], dim=1)
-            grad = (coef_const * s_j + coef_x * xs_j + coef_y * ys_j).sum(1, keepdim=True)
-            grad = grad * (row_weight * col_weight / 9.0)
+            grad = (coefs * shifted[:, : 3 * channels]).sum(1, keepdim=True) * (row_weight * col_weight / 9.0)
             if dx == 0 and dy == 0:
                 grad = grad + l1_term
-            var = var + grad.square() * var_j
+            var = var + grad.square() * shifted[:, 3 * channels :]
     return mean, var
