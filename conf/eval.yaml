@@ -15,3 +15,9 @@ input_width: null
 # null: as in training (monocular -> per-image median scaling; stereo-trained -> metric).
 median_scaling: null
 device: auto
+# Write Figure 3 / Figure 4 style pictures of the first N images under <run dir>/figures (0 = none).
+save_figures: 0
+# Image row (fraction of the height) used for the Figure 4 profile.
+figures_row: 0.5
+# Also write a coloured PLY point cloud per figure image.
+save_ply: false

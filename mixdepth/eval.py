@@ -55,6 +55,18 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
         total=len(dataset),
     )
     output_dir = Path(cfg.paths.output_dir)
+    if cfg.get("save_figures", 0) > 0:
+        from mixdepth.figures import save_eval_figures
+
+        save_eval_figures(
+            system,
+            loader,
+            output_dir / "figures",
+            cfg.save_figures,
+            cfg.figures_row,
+            cfg.save_ply,
+            device=_device(cfg.device),
+        )
     config = {"eval": OmegaConf.to_container(cfg, resolve=True), "train": train_cfg}
     paths = write_results(output_dir, summary, rows, config)
     print(f"\nmetrics: {paths['metrics']}")

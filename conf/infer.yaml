@@ -1,0 +1,33 @@
+# Inference on one's own images (mixdepth-infer ckpt_path=... input=FILE_OR_DIR output=DIR).
+# Writes per image NAME: NAME_depth.png (uint16, depth*256), NAME_depth.npy (float32 metres), NAME_depth_color.png,
+# and for mixture models NAME_alpha.png, NAME_uncertainty.png/.npy; NAME.ply with ply=true. See docs/evaluation.md.
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+
+task_name: infer
+ckpt_path: ???
+# An image file or a folder of images.
+input: ???
+output: ${paths.output_dir}
+# Also look into sub-folders of a folder input (outputs are named with the sub-folder path joined by "_").
+recursive: false
+# Ignore files whose extension is not an image one instead of reporting them as failures.
+skip_non_images: false
+# Network input size; null = the checkpoint's training size (data.height / data.width).
+input_height: null
+input_width: null
+device: auto
+progress: true
+# Coloured point cloud per image.
+ply: false
+ply_binary: true
+ply_max_depth: null
+# Intrinsics in pixels of the input image. All null: the checkpoint's data.normalized_intrinsics if it has them,
+# else KITTI-like fx = 0.581 W, fy = 1.924 H, principal point near the centre. One focal length given: square pixels;
+# cx/cy null: image centre.
+fx: null
+fy: null
+cx: null
+cy: null

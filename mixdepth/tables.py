@@ -1,0 +1,426 @@
+"""Regenerate the paper's Tables 1-4 from a directory of runs (``mixdepth-tables``).
+
+A *run* is a directory holding ``metrics.json`` next to either ``config.yaml`` (a training run, evaluated on its
+test split) or ``eval_config.json`` (a ``mixdepth-eval`` run: the model from its ``train`` part, the evaluation
+data from its ``eval`` part). Each run is classified by model (``mixture`` / ``baseline``), decoder (``md2`` /
+``hrdepth``), training mode (M / S / MS), variance variant and the dataset it was evaluated on; runs of one dataset
+and encoder make one set of tables. Several runs in one cell (seeds) are averaged and the count is shown; a cell
+without runs stays empty.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from mixdepth.tables_layout import (
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PAPER_TABLE3,
+    PAPER_TABLE4,
+    Block,
+    Cell,
+    Column,
+    Row,
+    Table,
+    render_latex,
+    render_markdown,
+)
+
+__all__ = [
+    "RunRecord",
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "PAPER_TABLE3",
+    "PAPER_TABLE4",
+    "classify_config",
+    "dataset_name",
+    "find_runs",
+    "build_tables",
+    "write_tables",
+    "generate_tables",
+]
+
+MODES = ("M", "S", "MS")  # Table 1 block order
+EDGE_TABLE_MODES = ("M", "MS", "S")  # column order of Tables 2 and 3
+METHODS = (("baseline", "md2", "MD2"), ("mixture", "md2", "Ours MD2"), ("baseline", "hrdepth", "HR-Depth"))
+METHODS += (("mixture", "hrdepth", "Ours HR-Depth"),)
+ABLATION = (("per_pixel", "Ours MD2"), ("const1", "1 Constant"), ("const2", "2 Constants"))
+ABLATION += (("const_color", "Const. colour var."),)
+
+IMAGE_COLUMNS = [Column(k, k) for k in ("MAE", "RMSE", "AbsRel", "LogSI")]
+POINT_COLUMNS = [Column("Chamfer", "Chamfer"), Column("F-Score", "F-Score", True), Column("IoU", "IoU", True)]
+METRIC_GROUPS = [("Image-based", 4), ("Pointcloud-based", 3)]
+
+_DATASET_TITLES = {
+    "kitti": "KITTI",
+    "kitti_benchmark": "the KITTI Eigen Benchmark test set",
+    "vkitti2": "VKITTIv2",
+    "synthetic": "the synthetic test set",
+    "nyu": "NYU-Depth v2",
+}
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One evaluated run and what it is: ``model`` ``"mixture"``/``"baseline"``, ``decoder`` ``"md2"``/
+    ``"hrdepth"``, ``mode`` ``"M"``/``"S"``/``"MS"``, ``variance`` (mixture only), evaluation ``dataset``."""
+
+    path: Path
+    model: str
+    decoder: str
+    mode: str
+    variance: str | None
+    encoder: str
+    dataset: str
+    metrics: dict[str, float]
+    config: dict[str, Any]
+
+
+def _suffix_of_target(node: Any, what: str) -> str:
+    target = node.get("_target_") if isinstance(node, dict) else None
+    if not isinstance(target, str):
+        raise ValueError(f"config has no {what}._target_")
+    return target.rsplit(".", 1)[-1]
+
+
+def dataset_name(data: dict[str, Any]) -> str:
+    """Short name of the data config ``data``: its ``name`` key, else the class of its test (or val/train) dataset
+    without the ``Dataset`` suffix, lower-cased (``SyntheticDataset`` -> ``synthetic``, ``VKITTI2Dataset`` ->
+    ``vkitti2``)."""
+    if not isinstance(data, dict):
+        raise TypeError(f"data must be a dict, got {type(data).__name__}")
+    if isinstance(data.get("name"), str) and data["name"]:
+        return data["name"].lower()
+    datamodule = data.get("datamodule") or {}
+    for split in ("test", "val", "train"):
+        node = datamodule.get(split)
+        if isinstance(node, dict) and isinstance(node.get("_target_"), str):
+            name = node["_target_"].rsplit(".", 1)[-1]
+            name = name[: -len("Dataset")] if name.endswith("Dataset") and len(name) > 7 else name
+            return name.lower()
+    return "unknown"
+
+
+def classify_config(train_config: dict[str, Any]) -> dict[str, str | None]:
+    """``model``, ``decoder``, ``mode``, ``variance`` and ``encoder`` of a resolved training config."""
+    model_cls = _suffix_of_target(train_config.get("model"), "model")
+    models = {"MixtureMethod": "mixture", "BaselineMethod": "baseline"}
+    if model_cls not in models:
+        raise ValueError(f"model._target_ {model_cls!r} is neither MixtureMethod nor BaselineMethod")
+    decoder_cls = _suffix_of_target(train_config.get("decoder"), "decoder")
+    decoders = {"MD2Decoder": "md2", "HRDepthDecoder": "hrdepth"}
+    if decoder_cls not in decoders:
+        raise ValueError(f"decoder._target_ {decoder_cls!r} is neither MD2Decoder nor HRDepthDecoder")
+    mode = (train_config.get("mode") or {}).get("name")
+    if mode not in MODES:
+        raise ValueError(f"mode.name must be one of {MODES}, got {mode!r}")
+    variance = None
+    if models[model_cls] == "mixture":
+        node = train_config["model"].get("variance") or train_config.get("variance") or {}
+        variance = node.get("variant", "per_pixel")
+    encoder = (train_config.get("encoder") or {}).get("name", "unknown")
+    return {"model": models[model_cls], "decoder": decoders[decoder_cls], "mode": mode, "variance": variance,
+            "encoder": encoder}  # fmt: skip
+
+
+def _read_run(directory: Path) -> RunRecord:
+    metrics = json.loads((directory / "metrics.json").read_text())
+    if (directory / "config.yaml").is_file():
+        train_config = OmegaConf.to_container(OmegaConf.load(directory / "config.yaml"), resolve=True)
+        eval_data = train_config.get("data") or {}
+    else:
+        both = json.loads((directory / "eval_config.json").read_text())
+        train_config, eval_data = both["train"], both["eval"].get("data") or {}
+    kinds = classify_config(train_config)
+    values = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float)) and k != "num_images"}
+    return RunRecord(path=directory, dataset=dataset_name(eval_data), metrics=values, config=train_config, **kinds)
+
+
+def find_runs(root: str | Path, warn: bool = True) -> list[RunRecord]:
+    """Every run under ``root`` (itself a run, a folder of runs or a multirun folder), searched recursively.
+
+    Directories whose config cannot be classified are skipped with a warning on stderr naming them.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"runs directory not found: {root}")
+    runs = []
+    for metrics_path in sorted(root.rglob("metrics.json")):
+        directory = metrics_path.parent
+        if not ((directory / "config.yaml").is_file() or (directory / "eval_config.json").is_file()):
+            continue
+        try:
+            runs.append(_read_run(directory))
+        except (ValueError, KeyError, TypeError, json.JSONDecodeError) as error:
+            if warn:
+                print(f"warning: skipping {directory}: {error}", file=sys.stderr)
+    return runs
+
+
+def _cell(runs: Iterable[RunRecord], key: str) -> Cell | None:
+    values = [run.metrics[key] for run in runs if key in run.metrics]
+    return Cell(sum(values) / len(values), len(values)) if values else None
+
+
+def _select(runs: list[RunRecord], **fields: Any) -> list[RunRecord]:
+    return [run for run in runs if all(getattr(run, name) == value for name, value in fields.items())]
+
+
+def _method_runs(runs: list[RunRecord], model: str, decoder: str, mode: str) -> list[RunRecord]:
+    chosen = _select(runs, model=model, decoder=decoder, mode=mode)
+    return [run for run in chosen if model == "baseline" or run.variance == "per_pixel"]
+
+
+def _metric_row(labels: list[str], runs: list[RunRecord], keys: Iterable[str]) -> Row:
+    return Row(labels, {key: _cell(runs, key) for key in keys})
+
+
+def _paper_row(labels: list[str], values: Iterable[float], keys: Iterable[str]) -> Row:
+    return Row(labels, {k: Cell(v) for k, v in zip(keys, values, strict=True)}, ranked=False)
+
+
+def _common_notes(paper_reference: bool, dataset_title: str) -> list[str]:
+    notes = [
+        "Bold: best, underlined: second best per column within each block (measured rows only).",
+        "(n=k): mean of k runs. Empty cell: no run found.",
+    ]
+    if paper_reference:
+        notes.append(f"Rows marked (paper) are the paper's published figures, not measured on {dataset_title}.")
+    return notes
+
+
+def _table1(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+    blocks = []
+    keys = [c.key for c in IMAGE_COLUMNS + POINT_COLUMNS]
+    for mode in MODES:
+        measured = [_metric_row([label, mode], _method_runs(runs, m, d, mode), keys) for m, d, label in METHODS]
+        sections = [measured]
+        if paper_reference:
+            sections.append([_paper_row([f"{name} (paper)", mode], v, keys) for name, v in PAPER_TABLE1[mode]])
+        blocks.append(Block(sections))
+    return Table(
+        number=1,
+        label="tab:KEB",
+        caption=f"Image and point-cloud metrics on {dataset_title} by method and training data "
+        "(M: monocular video, S: stereo pairs, MS: both).",
+        label_headers=["Method", "Train Data"],
+        columns=IMAGE_COLUMNS + POINT_COLUMNS,
+        column_groups=METRIC_GROUPS,
+        blocks=blocks,
+        notes=_common_notes(paper_reference, dataset_title),
+    )
+
+
+def _edge_table(
+    runs: list[RunRecord], metric: str, decimals: int, paper: dict, paper_reference: bool
+) -> tuple[list[Block], list[Column]]:
+    columns = [Column(mode, mode, decimals=decimals, arrow=False) for mode in EDGE_TABLE_MODES]
+    blocks = []
+    for decoder in ("md2", "hrdepth"):
+        methods = [(m, label) for m, d, label in METHODS if d == decoder]
+        measured = [
+            Row([label], {c.key: _cell(_method_runs(runs, model, decoder, c.key), metric) for c in columns})
+            for model, label in methods
+        ]
+        sections = [measured]
+        if paper_reference:
+            sections.append(
+                [
+                    Row([f"{label} (paper)"], {k: Cell(v) for k, v in paper[label].items()}, False)
+                    for _, label in methods
+                ]
+            )
+        blocks.append(Block(sections))
+    return blocks, columns
+
+
+def _table2(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+    blocks, columns = _edge_table(runs, "EdgeEntropy", 3, PAPER_TABLE2, paper_reference)
+    return Table(
+        number=2,
+        label="tab:edge_entropy",
+        caption=f"Edge sharpness measure (edge entropy) on {dataset_title} for all methods and training data. "
+        "Lower values indicate sharper edges.",
+        label_headers=["Method"],
+        columns=columns,
+        blocks=blocks,
+        notes=_common_notes(paper_reference, dataset_title),
+    )
+
+
+def _table3(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+    blocks, columns = _edge_table(runs, "EdgeComp", 2, PAPER_TABLE3, paper_reference)
+    return Table(
+        number=3,
+        label="tab:edge_completeness",
+        caption=f"Edge completeness on {dataset_title}: average distance in pixels from ground-truth edges to "
+        "predicted edges, lower is better.",
+        label_headers=["Method"],
+        columns=columns,
+        blocks=blocks,
+        notes=_common_notes(paper_reference, dataset_title),
+    )
+
+
+def _ablation_mode(runs: list[RunRecord], requested: str) -> str:
+    if requested != "auto":
+        if requested not in MODES:
+            raise ValueError(f"ablation_mode must be 'auto' or one of {MODES}, got {requested!r}")
+        return requested
+    for mode in MODES:
+        if _select(runs, model="mixture", decoder="md2", mode=mode):
+            return mode
+    return "M"
+
+
+def _table4(runs: list[RunRecord], dataset_title: str, paper_reference: bool, ablation_mode: str) -> Table:
+    mode = _ablation_mode(runs, ablation_mode)
+    keys = [c.key for c in IMAGE_COLUMNS + POINT_COLUMNS]
+    mixture = _select(runs, model="mixture", decoder="md2", mode=mode)
+    measured = [_metric_row([label], _select(mixture, variance=variant), keys) for variant, label in ABLATION]
+    sections = [measured]
+    if paper_reference:
+        sections.append([_paper_row([f"{name} (paper)"], values, keys) for name, values in PAPER_TABLE4])
+    notes = _common_notes(paper_reference, dataset_title)
+    if paper_reference and mode != "M":
+        notes.append("The paper's ablation rows are for monocular (M) training.")
+    return Table(
+        number=4,
+        label="tab:ablation",
+        caption=f"Ablation on {dataset_title} (MD2 decoder, training data {mode}): one variance prediction per pixel "
+        "(Ours MD2), 1 constant variance for both components (1 Constant), 1 constant variance for each component "
+        "(2 Constants), and constant colour variance without propagation (Const. colour var.).",
+        label_headers=["Method"],
+        columns=IMAGE_COLUMNS + POINT_COLUMNS,
+        column_groups=METRIC_GROUPS,
+        blocks=[Block(sections)],
+        notes=notes,
+    )
+
+
+def build_tables(
+    runs: list[RunRecord], dataset: str, paper_reference: bool = False, ablation_mode: str = "auto"
+) -> dict[str, Table]:
+    """Tables 1-4 (keys ``table1`` ... ``table4``) from ``runs`` evaluated on ``dataset``.
+
+    Args:
+        runs: runs of one dataset and encoder (see :func:`find_runs`); others are ignored by the caller's choice.
+        dataset: dataset name used in the captions.
+        paper_reference: add the paper's figures as unranked "(paper)" rows.
+        ablation_mode: training mode of Table 4 (``"auto"``: M if an MD2 mixture run with M exists, else S, MS).
+    """
+    title = _DATASET_TITLES.get(dataset, dataset)
+    return {
+        "table1": _table1(runs, title, paper_reference),
+        "table2": _table2(runs, title, paper_reference),
+        "table3": _table3(runs, title, paper_reference),
+        "table4": _table4(runs, title, paper_reference, ablation_mode),
+    }
+
+
+def write_tables(tables: dict[str, Table], output_dir: str | Path) -> list[Path]:
+    """Write ``<name>.md`` and ``<name>.tex`` for every table; returns the written paths."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, table in tables.items():
+        for suffix, render in ((".md", render_markdown), (".tex", render_latex)):
+            path = output_dir / f"{name}{suffix}"
+            path.write_text(render(table))
+            written.append(path)
+    return written
+
+
+_IGNORED_KEYS = {"seed", "paths", "output_dir", "dirpath", "save_dir", "ckpt_path", "task_name", "hydra"}
+
+
+def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out = {}
+        for key, value in node.items():
+            if str(key) not in _IGNORED_KEYS:
+                out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: json.dumps(node, sort_keys=True, default=str)}
+
+
+def _config_differences(runs: list[RunRecord]) -> list[str]:
+    flat = [_flatten(run.config) for run in runs]
+    keys = set().union(*flat)
+    return sorted(k for k in keys if len({f.get(k) for f in flat}) > 1)
+
+
+def _runs_index(runs: list[RunRecord]) -> tuple[str, list[str]]:
+    """A Markdown list of the runs used and warnings for cells that average runs with different configs."""
+    lines = ["| run | dataset | encoder | model | decoder | mode | variance |", "|---|---|---|---|---|---|---|"]
+    cells: dict[tuple, list[RunRecord]] = defaultdict(list)
+    for run in runs:
+        lines.append(
+            f"| {run.path} | {run.dataset} | {run.encoder} | {run.model} | {run.decoder} | {run.mode} | "
+            f"{run.variance or ''} |"
+        )
+        cells[(run.dataset, run.encoder, run.model, run.decoder, run.mode, run.variance)].append(run)
+    warnings = []
+    for key, members in cells.items():
+        if len(members) > 1:
+            differing = _config_differences(members)
+            if differing:
+                shown = ", ".join(differing[:8]) + (" ..." if len(differing) > 8 else "")
+                warnings.append(f"{len(members)} runs averaged for {key} differ in more than the seed: {shown}")
+    if warnings:
+        lines += ["", *[f"- warning: {w}" for w in warnings]]
+    return "\n".join(lines) + "\n", warnings
+
+
+def generate_tables(
+    runs_dir: str | Path,
+    output_dir: str | Path,
+    paper_reference: bool = False,
+    dataset: str | None = None,
+    encoder: str | None = None,
+    ablation_mode: str = "auto",
+) -> dict[str, list[Path]]:
+    """Find the runs under ``runs_dir`` and write Tables 1-4 (Markdown and LaTeX) plus ``runs.md`` under
+    ``output_dir``.
+
+    Runs are grouped by (evaluation dataset, encoder). One group is written to ``output_dir`` itself; several go to
+    ``output_dir/<dataset>`` (``<dataset>_<encoder>`` when a dataset was evaluated with several encoders).
+    ``dataset`` / ``encoder`` keep only matching runs. Without any run, empty tables are written (paper rows
+    only if asked).
+
+    Returns:
+        ``{group name: written paths}``.
+    """
+    runs = find_runs(runs_dir)
+    if dataset is not None:
+        runs = [run for run in runs if run.dataset == dataset.lower()]
+    if encoder is not None:
+        runs = [run for run in runs if run.encoder == encoder]
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
+    for run in runs:
+        groups[(run.dataset, run.encoder)].append(run)
+    if not groups:
+        groups[(dataset.lower() if dataset else "unknown", encoder or "")] = []
+    output_dir = Path(output_dir)
+    encoders_per_dataset: dict[str, set[str]] = defaultdict(set)
+    for ds, enc in groups:
+        encoders_per_dataset[ds].add(enc)
+    written = {}
+    for (ds, enc), members in sorted(groups.items()):
+        name = ds if len(encoders_per_dataset[ds]) == 1 else f"{ds}_{enc}"
+        target = output_dir if len(groups) == 1 else output_dir / name
+        paths = write_tables(build_tables(members, ds, paper_reference, ablation_mode), target)
+        index, warnings = _runs_index(members)
+        (target / "runs.md").write_text(index)
+        for warning in warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+        written[name] = [*paths, target / "runs.md"]
+    return written
