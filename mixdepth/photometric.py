@@ -33,11 +33,13 @@ SSIM_WEIGHT = 0.85
 ErrorVarianceMethod = Literal["window", "center"]
 
 
-def _check_pair(x: torch.Tensor, y: torch.Tensor) -> None:
-    if x.ndim != 4 or x.shape != y.shape:
-        raise ValueError(f"images must both be (B, C, H, W) of one shape, got {tuple(x.shape)} and {tuple(y.shape)}")
+def _check_pair(x: torch.Tensor, y: torch.Tensor, names: tuple[str, str] = ("pred", "target")) -> None:
+    if not isinstance(x, torch.Tensor) or x.ndim != 4:
+        raise ValueError(f"{names[0]} must be a (B, C, H, W) tensor, got {getattr(x, 'shape', type(x))}")
+    if not isinstance(y, torch.Tensor) or y.shape != x.shape:
+        raise ValueError(f"{names[1]} must have the shape of {names[0]} {tuple(x.shape)}, got {getattr(y, 'shape', y)}")
     if x.shape[-1] < 2 or x.shape[-2] < 2:
-        raise ValueError(f"images must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
+        raise ValueError(f"{names[0]} must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
 
 
 def _window(x: torch.Tensor) -> torch.Tensor:
@@ -68,7 +70,7 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(B, C, H, W)`` SSIM map.
     """
-    _check_pair(x, y)
+    _check_pair(x, y, ("x", "y"))
     return _ssim_parts(x, y)["ssim"]
 
 
@@ -132,7 +134,7 @@ def error_moments(
     Returns:
         ``mean`` ``(B, 1, H, W)`` (= ``E`` at the mean colour) and ``var`` ``(B, 1, H, W)``.
     """
-    _check_pair(color_mean, target)
+    _check_pair(color_mean, target, ("color_mean", "target"))
     if sensitivity.shape != color_mean.shape:
         raise ValueError(f"sensitivity must match color_mean {tuple(color_mean.shape)}, got {tuple(sensitivity.shape)}")
     batch, channels, height, width = color_mean.shape

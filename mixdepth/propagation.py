@@ -178,6 +178,7 @@ def warp_with_variance(
         ``color_mean`` ``(B, C, H, W)`` = ``C(f_reproj(mu))``, ``color_var`` ``(B, C, H, W)`` =
         ``(grad C . f'_reproj(mu))^2 sigma^2`` (zero where invalid) and ``valid`` ``(B, 1, H, W)`` bool.
     """
+    _check_image(source, "source")
     _check_map(disp_var, "disp_var", source)
     color, sensitivity, valid = warp_with_sensitivity(source, disp_mean, K, T_src_from_tgt)
     return color, sensitivity.square() * disp_var.to(color.dtype), valid

@@ -164,6 +164,8 @@ class MixtureMethod(nn.Module):
             mean, var, usable, automasked = min_over_sources(means, variances, valids, identity)
             weights = selection_weights(mean, var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
+            # A component whose every candidate warp is invalid must not be trained; use the other one there.
+            gate = torch.where(usable.all(dim=1, keepdim=True), gate, usable.to(gate.dtype))
             maps = mixture_loss_maps(mean, var, full.alpha, weights, gate)
             pixels = usable.any(dim=1, keepdim=True)
             terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
