@@ -97,17 +97,67 @@ def test_experiment_options_compose_and_instantiate(experiment, tmp_path):
     cfg = compose_config("train", [f"experiment={experiment}"], output_dir=tmp_path)
     check_config(cfg)
     assert isinstance(instantiate(cfg.model), (MixtureMethod, BaselineMethod))
-    datamodule = instantiate(cfg.data.datamodule)
-    assert datamodule.batch_size == cfg.data.batch_size
+    if cfg.data.datamodule.train._target_.endswith("SyntheticDataset"):
+        # Real datasets need their files on disk; their loaders are tested on generated trees elsewhere.
+        datamodule = instantiate(cfg.data.datamodule)
+        assert datamodule.batch_size == cfg.data.batch_size
 
 
-def test_data_options_instantiate(tmp_path):
-    for data in options("data"):
-        cfg = compose_config("train", [f"data={data}", *SMALL], output_dir=tmp_path)
-        if data == "synthetic":
-            datamodule = instantiate(cfg.data.datamodule)
-            sample = datamodule.train_set[0]
-            assert sample["frames"]["0"].shape == (3, 64, 96)
+def _tiny_data_root(data: str, root):
+    """A tiny on-disk tree in the real format of each dataset config (None for the built-in synthetic data)."""
+    import data_trees
+
+    if data == "synthetic":
+        return None
+    if data in ("kitti", "kitti_benchmark"):
+        from mixdepth.data.kitti_benchmark import build_benchmark_list
+
+        tree = data_trees.write_kitti_tree(root, frames=range(4), gt_frames=(1, 2))
+        eigen, benchmark = root / "splits/eigen/test_files.txt", root / "splits/eigen_benchmark/test_files.txt"
+        build_benchmark_list(eigen, root / "data_depth_annotated", benchmark)
+        return tree.root
+    if data == "vkitti2":
+        data_trees.write_vkitti2_tree(root, scenes=("Scene01", "Scene02", "Scene06", "Scene18", "Scene20"), frames=3)
+        return root
+    if data == "nyu":
+        pytest.importorskip("h5py")
+        data_trees.write_nyu_labeled(root, count=3, train=(1,), test=(2, 3))
+        data_trees.write_nyu_frames(root / "nyudepthv2")
+        return root
+    if data == "folder":
+        return data_trees.write_folder_tree(root).root
+    raise AssertionError(f"no tiny tree for data={data}: add one to this test")
+
+
+@pytest.mark.parametrize("data", options("data"))
+def test_data_options_instantiate(data, tmp_path):
+    """Every data config follows the contract the training/eval code relies on and builds on a tiny tree."""
+    assert {"synthetic", "kitti", "kitti_benchmark", "vkitti2", "nyu", "folder"} <= set(options("data"))
+    root = _tiny_data_root(data, tmp_path / "data")
+    overrides = [f"data={data}", *SMALL, "data.num_workers=0"] + ([f"data.root={root}"] if root else [])
+    cfg = compose_config("train", overrides, output_dir=tmp_path)
+    for key in ("height", "width", "batch_size", "num_workers", "eval_min_depth", "eval_max_depth"):
+        assert key in cfg.data, f"data={data} lacks {key}"
+    if data != "synthetic":
+        assert isinstance(cfg.data.dense_gt, bool)
+    node = cfg.data.datamodule
+    assert node._target_ == "mixdepth.data.datamodule.DepthDataModule"
+    assert node.batch_size == cfg.data.batch_size and node.num_workers == cfg.data.num_workers
+    for split in ("train", "val", "test"):
+        assert split in node, f"data={data}: datamodule.{split} must be given (null where the split does not exist)"
+    if node.train is not None:
+        assert list(node.train.frame_ids) == list(cfg.mode.source_ids)
+    for split in ("val", "test"):
+        if node[split] is not None:
+            assert list(node[split].frame_ids) == []
+    datamodule = instantiate(node)
+    if datamodule.train_set is not None:
+        sample = datamodule.train_set[0]
+        assert set(sample["frames"]) == {"0", *cfg.mode.source_ids}
+        assert sample["frames"]["0"].shape == (3, 64, 96)
+    test_sample = datamodule.test_set[0]
+    assert test_sample["inputs"]["0"].shape == (3, 64, 96) and test_sample["K"].shape == (3, 3)
+    assert test_sample["depth_gt"].ndim == 3 and test_sample["depth_gt"].shape[0] == 1
 
 
 def test_callbacks_and_logger_instantiate(tmp_path):
