@@ -131,7 +131,7 @@ def read_depth_npy(path: str | Path) -> np.ndarray:
 def check_readable(path: str | Path) -> str | None:
     """Cheap readability check used by ``mixdepth-data check``: None when fine, otherwise the reason.
 
-    Images are checked with PIL's ``verify`` (container and checksums, no full decode); ``.npy`` by its header.
+    Images are fully decoded with OpenCV; ``.npy`` files are checked by their header.
     """
     path = Path(path)
     if not path.is_file():
@@ -139,10 +139,8 @@ def check_readable(path: str | Path) -> str | None:
     suffix = path.suffix.lower()
     try:
         if suffix in IMAGE_SUFFIXES:
-            from PIL import Image
-
-            with Image.open(path) as image:
-                image.verify()
+            if cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is None:
+                return "unreadable (OpenCV cannot decode it)"
         elif suffix == ".npy":
             np.load(path, mmap_mode="r", allow_pickle=False)
         elif suffix in (".h5", ".mat"):
@@ -152,7 +150,7 @@ def check_readable(path: str | Path) -> str | None:
                 pass
         elif path.stat().st_size == 0:
             return "empty file"
-    except Exception as error:  # PIL raises many unrelated types for corrupt files
+    except Exception as error:  # numpy and h5py raise many unrelated types for corrupt files
         return f"unreadable ({type(error).__name__}: {error})"
     return None
 
