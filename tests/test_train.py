@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
@@ -44,8 +43,16 @@ def test_tensorboard_has_losses_and_images(tiny_run):
     events = EventAccumulator(str(out / "tensorboard"), size_guidance={"images": 0, "scalars": 0})
     events.Reload()
     scalars = set(events.Tags()["scalars"])
-    for tag in ("train/loss", "train/loss/mu", "train/loss/sigma", "train/loss/alpha", "train/loss/smooth",
-                "val/AbsRel", "val/RMSE", "val/EdgeEntropy"):
+    for tag in (
+        "train/loss",
+        "train/loss/mu",
+        "train/loss/sigma",
+        "train/loss/alpha",
+        "train/loss/smooth",
+        "val/AbsRel",
+        "val/RMSE",
+        "val/EdgeEntropy",
+    ):
         assert tag in scalars, f"{tag} missing from {sorted(scalars)}"
     assert any(tag.startswith("lr") for tag in scalars)
     images = set(events.Tags()["images"])
