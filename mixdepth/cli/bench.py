@@ -1,8 +1,9 @@
 """``make bench`` / ``python -m mixdepth.cli.bench``: loss, training-step and evaluation throughput.
 
-Prints a table and writes ``bench_results/bench.json``. Targets (checked and reported, never asserted in tests):
+Prints the results and writes ``bench_results/bench.json``. Targets (checked and reported, never asserted in tests):
 the mixture loss at most 2.5x the baseline loss, memory saved for backward proportional to ``B x H x W``, and a
-mixture training step at most 1.15x the baseline step for ConvNeXt-Base at 192x640.
+mixture training step at most 1.15x the baseline step for ConvNeXt-Base at 192x640, loading a KITTI-sized batch
+faster than one training step, and the metric suite's images per second at KITTI resolution.
 """
 
 from __future__ import annotations
@@ -158,7 +159,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--decoder", default="md2", choices=["md2", "hrdepth"])
     parser.add_argument("--step-batch", type=int, default=None, help="batch of the training-step benchmark")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--skip", nargs="*", default=[], choices=["loss", "step", "eval"])
+    parser.add_argument("--workers", type=int, default=2, help="DataLoader workers of the data benchmark")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["loss", "step", "eval", "data"])
     parser.add_argument("--output", default="bench_results/bench.json")
     args = parser.parse_args(argv)
     device = torch.device(
@@ -187,6 +189,16 @@ def main(argv: list[str] | None = None) -> dict:
         print("evaluation: full metric suite at 1242x375, ~20k valid points per image")
         report["eval"] = bench_eval(images=4, points=20000, repeats=args.repeats)
         print(json.dumps(report["eval"], indent=2))
+    if "data" not in args.skip:
+        from mixdepth.cli.bench_data import bench_data_loading
+
+        print(f"data: KITTI-sized batch of 8 (1242x375 PNG -> 640x192, augmented), {args.workers} workers")
+        report["data"] = bench_data_loading(num_workers=args.workers, batch_size=8)
+        # Target: loading beats one CPU training step of the smallest encoder (the cheapest, baseline, step).
+        smallest = bench_step("convnext_atto", "md2", 8, 192, 640, 2, torch.device("cpu"))
+        report["data"]["smallest_encoder_cpu_step_s"] = smallest["baseline_s"]
+        report["data"]["faster_than_training_step"] = report["data"]["seconds_per_batch"] < smallest["baseline_s"]
+        print(json.dumps(report["data"], indent=2))
     output = Path(args.output)
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(json.dumps(report, indent=2))
