@@ -41,10 +41,21 @@ def check_loss_inputs(
 
 def automask_errors(
     target: torch.Tensor, sources: dict[str, torch.Tensor], ssim_weight: float = SSIM_WEIGHT
-) -> list[torch.Tensor]:
-    """Identity errors of every source against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking)."""
+) -> list[torch.Tensor] | None:
+    """Identity errors of the temporal sources against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking).
+
+    The stereo partner ``"s"`` never joins: automasking detects pixels that do not move between *frames* (static
+    camera, objects moving with it). For a stereo pair the unwarped partner wins wherever the current disparity is
+    worse than zero disparity, e.g. at every far pixel early in training, which would never receive a gradient.
+
+    Returns:
+        one map per temporal source, or ``None`` when there is none (mode S).
+    """
+    temporal = [image for name, image in sources.items() if name != "s"]
+    if not temporal:
+        return None
     with torch.no_grad():
-        return identity_errors([photometric_error(image, target, ssim_weight) for image in sources.values()])
+        return identity_errors([photometric_error(image, target, ssim_weight) for image in temporal])
 
 
 def image_at(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
