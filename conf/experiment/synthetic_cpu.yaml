@@ -18,8 +18,8 @@ optimizer:
   lr: 2.0e-4
 
 scheduler:
-  step_size: 5
+  step_size: 4
 
 trainer:
-  max_epochs: 6
+  max_epochs: 5
   log_every_n_steps: 10
