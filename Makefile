@@ -35,6 +35,9 @@ test-full: $(STAMP)  ## All tests including the slow end-to-end ones
 bench: $(STAMP)  ## Benchmarks: loss and training-step time, mixture vs baseline (writes bench_results/*.json)
 	$(PY) -m mixdepth.cli.bench $(ARGS)
 
+reproduce-synthetic: $(STAMP)  ## The sharper-boundaries claim at synthetic scale (CPU, <= 1 h): runs, tables, figures
+	$(PY) -m mixdepth.cli.reproduce $(ARGS)
+
 lint: $(STAMP)  ## ruff check and format check
 	$(VENV)/bin/ruff check mixdepth tests
 	$(VENV)/bin/ruff format --check mixdepth tests

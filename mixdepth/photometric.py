@@ -14,8 +14,9 @@ from __future__ import annotations
 from typing import Literal
 
 import torch
-import torch.nn.functional as F
 from kornia.filters import box_blur
+
+from mixdepth.window_variance import window_variance
 
 __all__ = [
     "SSIM_C1",
@@ -168,18 +169,16 @@ def error_moments(
         std = disp_var.clamp(min=0).sqrt()
         return mean, ((ssim_weight * sigma_ssim + (1 - ssim_weight) * sigma_l1) * std).square()
 
-    # One product with the stacked coefficients per window offset keeps the loop to a few kernels.
     coefs = torch.cat([coef_const, coef_x, coef_y], dim=1)  # (B, 3C, H, W), at pixel i
-    fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity, disp_var], dim=1)  # at pixel j
-    padded = F.pad(fields, (1, 1, 1, 1), mode="reflect")
-    var = torch.zeros_like(mean)
-    for dy in (-1, 0, 1):
-        row_weight = _reflect_multiplicity(height, dy, x.device, x.dtype).view(1, 1, height, 1)
-        for dx in (-1, 0, 1):
-            col_weight = _reflect_multiplicity(width, dx, x.device, x.dtype).view(1, 1, 1, width)
-            shifted = padded[:, :, 1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
-            grad = (coefs * shifted[:, : 3 * channels]).sum(1, keepdim=True) * (row_weight * col_weight / 9.0)
-            if dx == 0 and dy == 0:
-                grad = grad + l1_term
-            var = var + grad.square() * shifted[:, 3 * channels :]
+    fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity], dim=1)  # at pixel j
+    multiplicity = torch.stack(
+        [
+            _reflect_multiplicity(height, dy, x.device, x.dtype).view(1, 1, height, 1)
+            * _reflect_multiplicity(width, dx, x.device, x.dtype).view(1, 1, 1, width)
+            / 9.0
+            for dy in (-1, 0, 1)
+            for dx in (-1, 0, 1)
+        ]
+    )
+    var = window_variance(coefs, fields, disp_var.to(x.dtype), l1_term, multiplicity)
     return mean, var

@@ -35,13 +35,7 @@ MIN_DISP, MAX_DISP = 0.01, 10.0  # the methods' defaults: depth in [0.1, 100]
 FIRST_VALID_COLUMN = 8
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # These tensors are tiny: intra-op threads only add spin-wait overhead, badly so on a shared CPU.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def _texture(a: torch.Tensor, v: torch.Tensor, seed: int, base: tuple[float, float, float]) -> torch.Tensor:

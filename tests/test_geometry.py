@@ -20,13 +20,7 @@ from mixdepth.geometry import (
 HEIGHT, WIDTH = 6, 8
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # These tensors are tiny: intra-op threads only add spin-wait overhead, badly so on a shared CPU.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def _intrinsics(batch: int = 1, dtype: torch.dtype = torch.float64) -> torch.Tensor:

@@ -20,14 +20,7 @@ from mixdepth.losses import (
 from mixdepth.losses.reprojection import INVALID_ERROR
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # These tensors are tiny: intra-op threads only add spin-wait overhead, badly so on a shared CPU.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def _maps(*values: float) -> torch.Tensor:

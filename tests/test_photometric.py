@@ -13,14 +13,7 @@ from torch.autograd.functional import jacobian
 
 from mixdepth.photometric import SSIM_C1, SSIM_C2, error_moments, photometric_error, ssim
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # These tensors are tiny: intra-op threads only add spin-wait overhead, badly so on a shared CPU.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def _numpy_ssim(x: np.ndarray, y: np.ndarray) -> np.ndarray:

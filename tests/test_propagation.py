@@ -32,13 +32,7 @@ MC_SAMPLES, MC_BATCH = 3000, 500
 MC_POSITION_STD_PX = 0.03
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # These tensors are tiny: intra-op threads only add spin-wait overhead, badly so on a shared CPU.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def _smooth_image(height: int, width: int, seed: int) -> torch.Tensor:

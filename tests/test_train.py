@@ -117,7 +117,7 @@ def _batch(datamodule) -> dict:
 
 
 @pytest.mark.parametrize(
-    "mode,decoder", [("M", "md2"), ("S", "md2"), ("MS", "md2"), ("M", "hrdepth"), ("S", "hrdepth")]
+    "mode,decoder", [("M", "md2"), ("S", "md2"), ("MS", "md2"), ("M", "hrdepth"), ("S", "hrdepth"), ("MS", "hrdepth")]
 )
 def test_optimisation_steps_reduce_the_loss(mode, decoder, tmp_path):
     torch.manual_seed(0)
@@ -131,7 +131,7 @@ def test_optimisation_steps_reduce_the_loss(mode, decoder, tmp_path):
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert min(losses[-3:]) < losses[0], losses
 
 

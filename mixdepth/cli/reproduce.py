@@ -1,0 +1,187 @@
+"""``make reproduce-synthetic``: the sharper-boundaries claim measured end to end on the built-in synthetic data.
+
+Trains the baseline and the mixture (same encoder, decoder, resolution, steps and seed) in each requested mode,
+then the variance ablation, evaluates every run on the synthetic test split with the full metric suite, regenerates
+the paper's tables with ``mixdepth-tables``, draws Figure 3 / Figure 4 style pictures of the same test images for
+both models, and writes ``results.md`` with the command, the machine, the wall time, the tables and the targets.
+
+    python -m mixdepth.cli.reproduce --output logs/reproduce/<time> [--modes M S] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+
+from mixdepth.checkpoint import load_system
+from mixdepth.config import compose_config
+from mixdepth.figures import compare_checkpoints, save_eval_figures, save_png
+from mixdepth.tables import generate_tables
+from mixdepth.train import train
+
+# Targets of the reproduction issue, per mode: mixture / baseline ratios.
+TARGETS = {"EdgeEntropy": 0.65, "FlyingPoints": 0.5, "AbsRel": 1.05}
+ABLATION_VARIANTS = ("const1", "const2", "const_color")
+# A few dozen steps: checks that every table and figure is produced (the slow test), not a result.
+QUICK = [
+    "data.train_samples=16",
+    "data.val_samples=4",
+    "data.test_samples=4",
+    "trainer.max_epochs=2",
+    "data.height=64",
+    "data.width=96",
+    "data.num_workers=0",
+    "data.batch_size=2",
+]
+
+
+def plan_runs(modes: list[str], ablation_mode: str | None) -> list[tuple[str, list[str]]]:
+    """``(name, overrides)`` of every run: baseline and mixture per mode, then the ablation variants."""
+    runs = []
+    for mode in modes:
+        runs.append((f"baseline_{mode}", ["model=baseline", f"mode={mode}"]))
+        runs.append((f"mixture_{mode}", ["model=mixture", f"mode={mode}", "variance=per_pixel"]))
+    if ablation_mode:
+        for variant in ABLATION_VARIANTS:
+            runs.append(
+                (
+                    f"mixture_{ablation_mode}_{variant}",
+                    ["model=mixture", f"mode={ablation_mode}", f"variance={variant}"],
+                )
+            )
+    return runs
+
+
+def target_checks(metrics: dict[str, dict], modes: list[str]) -> list[dict]:
+    """Mixture / baseline ratio of each target metric per mode, and whether the target is met."""
+    checks = []
+    for mode in modes:
+        base, mix = metrics.get(f"baseline_{mode}"), metrics.get(f"mixture_{mode}")
+        if not base or not mix:
+            continue
+        for key, bound in TARGETS.items():
+            if key not in base or key not in mix:
+                continue
+            ratio = mix[key] / base[key] if base[key] else float("inf")
+            checks.append(
+                {
+                    "mode": mode,
+                    "metric": key,
+                    "baseline": base[key],
+                    "mixture": mix[key],
+                    "ratio": ratio,
+                    "target": bound,
+                    "met": ratio <= bound,
+                }
+            )
+    return checks
+
+
+def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images: int) -> list[Path]:
+    written = []
+    for mode in modes:
+        names = (f"baseline_{mode}", f"mixture_{mode}")
+        if not all(n in run_dirs for n in names):
+            continue
+        checkpoints = [run_dirs[n] / "checkpoints" / "best.ckpt" for n in names]
+        images = None
+        for name, ckpt in zip(names, checkpoints, strict=True):
+            system, config = load_system(ckpt)
+            # The same test images for both models: the (resolved) test split of the run's own config.
+            dataset = instantiate(config["data"]["datamodule"]["test"])
+            loader = torch.utils.data.DataLoader(dataset, batch_size=num_images)
+            written += save_eval_figures(system, loader, out / "figures" / name, num_images)
+            if images is None:
+                images = next(iter(loader))["inputs"]["0"]
+        comparison = compare_checkpoints(checkpoints[0], checkpoints[1], images, labels=["baseline", "mixture"])
+        written.append(save_png(out / "figures" / f"compare_{mode}.png", comparison))
+    return written
+
+
+def _results_page(
+    out: Path, command: str, wall: dict[str, float], checks: list[dict], tables_dir: Path, figures: list[Path]
+) -> Path:
+    lines = [
+        "# Synthetic-scale reproduction",
+        "",
+        f"Command: `{command}`",
+        "",
+        f"Machine: {platform.platform()}, {os.cpu_count()} CPU cores, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads.",
+        "",
+        f"Wall time: {sum(wall.values()) / 60:.1f} min in total; per run (min): "
+        + ", ".join(f"{k} {v / 60:.1f}" for k, v in wall.items()),
+        "",
+        "## Targets (mixture / baseline)",
+        "",
+        "| mode | metric | baseline | mixture | ratio | target | met |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in checks:
+        lines.append(
+            f"| {c['mode']} | {c['metric']} | {c['baseline']:.3f} | {c['mixture']:.3f} | {c['ratio']:.2f} "
+            f"| <= {c['target']} | {'yes' if c['met'] else 'no'} |"
+        )
+    lines += ["", "## Tables", ""]
+    for md in sorted(tables_dir.rglob("table*.md")):
+        lines += [f"### {md.stem}", "", md.read_text().strip(), ""]
+    lines += ["## Figures", ""]
+    for fig in figures:
+        if fig.suffix == ".png":
+            lines.append(f"![{fig.stem}]({fig.relative_to(out)})")
+    page = out / "results.md"
+    page.write_text("\n".join(lines) + "\n")
+    return page
+
+
+def reproduce(
+    output: str | Path, modes: list[str], ablation_mode: str | None, overrides: list[str], num_images: int = 3
+) -> dict:
+    """Run the whole reproduction under ``output``; returns metrics, checks and written paths."""
+    out = Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    command = "python -m mixdepth.cli.reproduce " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    metrics, wall, run_dirs = {}, {}, {}
+    for name, run_overrides in plan_runs(modes, ablation_mode):
+        run_dir = out / "runs" / name
+        cfg = compose_config("train", ["experiment=synthetic_repro", *run_overrides, *overrides], run_dir)
+        print(f"\n=== {name}: {' '.join(run_overrides)}", flush=True)
+        start = time.perf_counter()
+        result = train(cfg)
+        wall[name] = time.perf_counter() - start
+        metrics[name], run_dirs[name] = result["metrics"], run_dir
+    tables_dir = out / "tables"
+    generate_tables(out / "runs", tables_dir)
+    figures = _figures(run_dirs, modes, out, num_images)
+    checks = target_checks(metrics, modes)
+    (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": wall, "checks": checks}, indent=2))
+    page = _results_page(out, command, wall, checks, tables_dir, figures)
+    print(f"\nresults: {page}")
+    return {"metrics": metrics, "checks": checks, "results": page, "figures": figures, "tables": tables_dir}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--output", default=f"logs/reproduce/{time.strftime('%Y-%m-%d_%H-%M-%S')}")
+    parser.add_argument("--modes", nargs="+", default=["M", "S"], choices=["M", "S", "MS"])
+    parser.add_argument("--ablation-mode", default="S", help="mode of the variance ablation ('none' to skip)")
+    parser.add_argument("--quick", action="store_true", help="a few dozen steps: checks the pipeline only")
+    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
+    args = parser.parse_args(argv)
+    overrides = (QUICK if args.quick else []) + args.overrides
+    ablation = None if args.ablation_mode == "none" else args.ablation_mode
+    reproduce(args.output, args.modes, ablation, overrides)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""Autograd function for the 3x3-window variance sum of :func:`mixdepth.photometric.error_moments`.
+
+The variance of the error at pixel ``i`` is a sum over the nine window offsets ``o`` (``j = i + o``, reflect-padded):
+
+    var(i) = sum_o g_o(i)^2 V(j),      g_o(i) = m_o(i) sum_k c_k(i) F_k(j) + [o = 0] L(i),
+
+with per-pixel coefficients ``c`` (``(B, K, H, W)``), fields ``F`` (``(B, K, H, W)``), the disparity variance ``V``
+(``(B, 1, H, W)``), the L1 term ``L`` (``(B, 1, H, W)``) and the window multiplicities ``m_o`` (``(1, 1, H, W)``).
+Written with plain tensor ops, autograd keeps every shifted slice and its backward allocates a zero-filled padded
+tensor per slice; here the backward recomputes ``g_o`` and accumulates the gradients of the padded fields directly,
+so memory stays at a few ``B x K x H x W`` buffers and the time roughly halves.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
+
+__all__ = ["window_variance"]
+
+_PAD = (1, 1, 1, 1)
+OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
+
+
+def _slice(padded: torch.Tensor, dy: int, dx: int, height: int, width: int) -> torch.Tensor:
+    return padded[:, :, 1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
+
+
+class _WindowVariance(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, coefs, fields, disp_var, l1_term, multiplicity):  # noqa: D102 - see module docstring
+        height, width = coefs.shape[-2:]
+        padded_fields = F.pad(fields, _PAD, mode="reflect")
+        padded_var = F.pad(disp_var, _PAD, mode="reflect")
+        var = torch.zeros_like(l1_term)
+        for index, (dy, dx) in enumerate(OFFSETS):
+            g = (coefs * _slice(padded_fields, dy, dx, height, width)).sum(1, keepdim=True) * multiplicity[index]
+            if dy == 0 and dx == 0:
+                g = g + l1_term
+            var = var + g.square() * _slice(padded_var, dy, dx, height, width)
+        ctx.save_for_backward(coefs, fields, disp_var, l1_term, multiplicity)
+        return var
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_var):  # noqa: D102
+        coefs, fields, disp_var, l1_term, multiplicity = ctx.saved_tensors
+        height, width = coefs.shape[-2:]
+        padded_fields = F.pad(fields, _PAD, mode="reflect")
+        padded_var = F.pad(disp_var, _PAD, mode="reflect")
+        grad_coefs = torch.zeros_like(coefs)
+        grad_padded_fields = torch.zeros_like(padded_fields)
+        grad_padded_var = torch.zeros_like(padded_var)
+        grad_l1 = None
+        for index, (dy, dx) in enumerate(OFFSETS):
+            shifted = _slice(padded_fields, dy, dx, height, width)
+            weight = multiplicity[index]
+            g = (coefs * shifted).sum(1, keepdim=True) * weight
+            if dy == 0 and dx == 0:
+                g = g + l1_term
+            upstream = 2 * grad_var * g * _slice(padded_var, dy, dx, height, width)  # d var / d g_o
+            if dy == 0 and dx == 0:
+                grad_l1 = upstream
+            scaled = upstream * weight
+            grad_coefs += scaled * shifted
+            _slice(grad_padded_fields, dy, dx, height, width).add_(scaled * coefs)
+            _slice(grad_padded_var, dy, dx, height, width).add_(grad_var * g.square())
+        grad_fields = torch.ops.aten.reflection_pad2d_backward(grad_padded_fields, fields, list(_PAD))
+        grad_disp_var = torch.ops.aten.reflection_pad2d_backward(grad_padded_var, disp_var, list(_PAD))
+        return grad_coefs, grad_fields, grad_disp_var, grad_l1, None
+
+
+def window_variance(
+    coefs: torch.Tensor,
+    fields: torch.Tensor,
+    disp_var: torch.Tensor,
+    l1_term: torch.Tensor,
+    multiplicity: torch.Tensor,
+) -> torch.Tensor:
+    """``sum_o g_o(i)^2 V(i + o)`` over the reflect-padded 3x3 window (see the module docstring).
+
+    Args:
+        coefs: ``(B, K, H, W)`` coefficients at the centre pixel.
+        fields: ``(B, K, H, W)`` fields at the neighbour.
+        disp_var: ``(B, 1, H, W)`` disparity variance at the neighbour.
+        l1_term: ``(B, 1, H, W)`` derivative of the L1 term (centre offset only).
+        multiplicity: ``(9, 1, 1, H, W)`` window weight of each offset (row-major ``dy, dx`` in ``-1, 0, 1``),
+            including the ``1/9`` box normalisation and reflect-padding multiplicities.
+
+    Returns:
+        ``(B, 1, H, W)``.
+    """
+    if coefs.shape != fields.shape or coefs.ndim != 4:
+        raise ValueError(
+            f"coefs and fields must be equal (B, K, H, W), got {tuple(coefs.shape)}, {tuple(fields.shape)}"
+        )
+    expected = (coefs.shape[0], 1, *coefs.shape[-2:])
+    if tuple(disp_var.shape) != expected or tuple(l1_term.shape) != expected:
+        raise ValueError(
+            f"disp_var and l1_term must be {expected}, got {tuple(disp_var.shape)}, {tuple(l1_term.shape)}"
+        )
+    if tuple(multiplicity.shape) != (9, 1, 1, *coefs.shape[-2:]):
+        raise ValueError(f"multiplicity must be (9, 1, 1, H, W), got {tuple(multiplicity.shape)}")
+    return _WindowVariance.apply(coefs, fields, disp_var, l1_term, multiplicity)

@@ -1,0 +1,60 @@
+"""Slow end-to-end runs: the Hydra multirun sweep and the shortened synthetic reproduction."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mixdepth.cli.reproduce import reproduce
+
+pytestmark = pytest.mark.slow
+
+
+def test_multirun_over_decoder_mode_model_runs_every_job(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "mixdepth.train",
+        "-m",
+        "debug=fdr",
+        "encoder=convnext_atto",
+        "data.height=64",
+        "data.width=96",
+        "data.batch_size=2",
+        "decoder=md2,hrdepth",
+        "mode=M,S,MS",
+        "model=mixture,baseline",
+        f"hydra.sweep.dir={tmp_path}",
+    ]
+    completed = subprocess.run(command, capture_output=True, text=True, timeout=1800)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    jobs = sorted(p for p in tmp_path.iterdir() if p.is_dir() and p.name.isdigit())
+    assert len(jobs) == 12
+    for job in jobs:
+        assert (job / "config.yaml").is_file(), f"job {job.name} did not run"
+
+
+def test_shortened_reproduction_writes_every_table_and_figure(tmp_path):
+    quick = [
+        "data.train_samples=8",
+        "data.val_samples=2",
+        "data.test_samples=2",
+        "trainer.max_epochs=2",
+        "data.height=64",
+        "data.width=96",
+        "data.num_workers=0",
+        "data.batch_size=2",
+    ]
+    result = reproduce(tmp_path, ["M", "S"], "S", quick, num_images=2)
+    for table in ("table1", "table2", "table3", "table4"):
+        assert list(result["tables"].rglob(f"{table}.md")), f"{table}.md missing"
+        assert list(result["tables"].rglob(f"{table}.tex")), f"{table}.tex missing"
+    names = {p.name for p in result["figures"]}
+    assert {"compare_M.png", "compare_S.png", "figure3_grid.png", "000_profile.png"} <= names
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert {c["metric"] for c in summary["checks"]} >= {"EdgeEntropy", "FlyingPoints", "AbsRel"}
+    page = result["results"].read_text()
+    assert "Wall time" in page and "table1" in page and "compare_S.png" in page
