@@ -12,7 +12,7 @@ help:  ## List the targets
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --disable-pip-version-check -q -e ".[dev]"
+	$(PY) -m pip install --disable-pip-version-check -q -e ".[dev,nyu]"
 	@touch $(STAMP)
 
 venv: $(STAMP)  ## Create .venv and install mixdepth with its dev tools

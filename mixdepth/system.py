@@ -121,7 +121,7 @@ class DepthSystem(L.LightningModule):
         losses = self.compute_losses(batch)
         bad = [key for key, value in losses.items() if not torch.isfinite(torch.as_tensor(value)).all()]
         if bad:
-            values = {key: float(losses[key]) for key in bad}
+            values = {key: float(torch.as_tensor(losses[key]).detach()) for key in bad}
             raise FloatingPointError(f"non-finite loss at step {self.global_step} (batch {batch_idx}): {values}")
         batch_size = batch["frames"]["0"].shape[0]
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=batch_size)
