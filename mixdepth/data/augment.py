@@ -170,3 +170,15 @@ def color_jitter(image: torch.Tensor, params: ColorJitterParams) -> torch.Tensor
         hsv = torch.stack([(hsv[..., 0, :, :] + params.hue) % 1.0, hsv[..., 1, :, :], hsv[..., 2, :, :]], dim=-3)
         out = hsv_to_rgb(hsv).clamp(0.0, 1.0)
     return out
+
+
+def augment_training_sample(sample: dict) -> dict:
+    """The paper's training augmentation of one sample: a horizontal flip of the whole sample (frames, depth,
+    intrinsics, stereo sign, poses) and colour jitter of the network inputs only, each with probability 0.5; the
+    same jitter for every frame of the sample."""
+    if torch.rand(()).item() < 0.5:
+        sample = hflip_sample(sample)
+    if torch.rand(()).item() < 0.5:
+        params = sample_color_jitter_params()
+        sample["inputs"] = {fid: color_jitter(image, params) for fid, image in sample["frames"].items()}
+    return sample

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mixdepth.data.augment import color_jitter, hflip_sample, sample_color_jitter_params
+from mixdepth.data.augment import augment_training_sample
 from mixdepth.evaluation import scale_intrinsics
 
 __all__ = [
@@ -270,14 +270,7 @@ class OnDiskDataset(Dataset):
 
     def augment_sample(self, sample: dict) -> dict:
         """Random flip (whole sample) and colour jitter (inputs only), each with probability 0.5, when augmenting."""
-        if not self.augment:
-            return sample
-        if torch.rand(()).item() < 0.5:
-            sample = hflip_sample(sample)
-        if torch.rand(()).item() < 0.5:
-            params = sample_color_jitter_params()
-            sample["inputs"] = {fid: color_jitter(image, params) for fid, image in sample["frames"].items()}
-        return sample
+        return augment_training_sample(sample) if self.augment else sample
 
 
 def stereo_transform(translation_x: float) -> torch.Tensor:

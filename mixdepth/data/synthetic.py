@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mixdepth.data.augment import color_jitter, hflip_sample, sample_color_jitter_params
+from mixdepth.data.augment import augment_training_sample
 from mixdepth.data.synthetic_render import render_view
 from mixdepth.data.synthetic_scene import (
     MAX_SAMPLES_PER_SPLIT,
@@ -164,13 +164,7 @@ class SyntheticDataset(Dataset):
         temporal = {fid: torch.from_numpy(T.copy()) for fid, T in raw["poses"].items() if fid != "s"}
         if temporal:
             sample["poses_gt"] = temporal
-        if self.augment:
-            if torch.rand(()).item() < 0.5:
-                sample = hflip_sample(sample)
-            if torch.rand(()).item() < 0.5:
-                params = sample_color_jitter_params()
-                sample["inputs"] = {fid: color_jitter(image, params) for fid, image in sample["frames"].items()}
-        return sample
+        return augment_training_sample(sample) if self.augment else sample
 
     def __repr__(self) -> str:
         return (
