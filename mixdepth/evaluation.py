@@ -26,7 +26,7 @@ from mixdepth.metrics import (
     pointcloud_metrics,
 )
 
-__all__ = ["METRIC_KEYS", "scale_intrinsics", "evaluate", "write_results"]
+__all__ = ["METRIC_KEYS", "scale_intrinsics", "protocol_depth", "evaluate", "write_results"]
 
 METRIC_KEYS = (
     "MAE",
@@ -56,6 +56,24 @@ def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple
     out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
     out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
     return out
+
+
+def protocol_depth(
+    pred: torch.Tensor, gt: torch.Tensor, min_depth: float, max_depth: float, median_scaling: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Prediction as the protocol scores it: clamped to the range, median-scaled per image when monocular.
+
+    Args:
+        pred, gt: depth ``(H, W)`` or ``(B, 1, H, W)`` at the same resolution.
+
+    Returns:
+        the scored prediction (same shape) and the bool mask of ground truth inside ``(min_depth, max_depth)``.
+    """
+    valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
+    pred = pred.clamp(min_depth, max_depth)
+    if median_scaling:
+        pred = median_scale(pred, gt, valid).clamp(min_depth, max_depth)
+    return pred, valid
 
 
 @torch.no_grad()
@@ -94,9 +112,7 @@ def evaluate(
             valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
             if not bool(valid.any()):
                 raise ValueError(f"image {seen} (dataset index {int(batch['index'][i])}) has no valid ground truth")
-            pred = pred_all[i, 0].clamp(min_depth, max_depth)
-            if median_scaling:
-                pred = median_scale(pred, gt, valid).clamp(min_depth, max_depth)
+            pred, valid = protocol_depth(pred_all[i, 0], gt, min_depth, max_depth, median_scaling)
             row = {"index": int(batch["index"][i])}
             row.update(image_metrics(pred, gt, valid))
             if pointcloud:

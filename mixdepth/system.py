@@ -10,8 +10,9 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from torch import nn
 
+from mixdepth.evaluation import protocol_depth
 from mixdepth.geometry import pose_vec_to_matrix
-from mixdepth.metrics import edge_entropy, image_metrics_batch, median_scale
+from mixdepth.metrics import edge_entropy, image_metrics_batch
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
 from mixdepth.visualize import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
 
@@ -133,10 +134,7 @@ class DepthSystem(L.LightningModule):
         """Per-image AbsRel, RMSE and the batch edge entropy against ``batch["depth_gt"]``, plus the predictions."""
         gt = batch["depth_gt"]
         pred = self.predict_depth(batch["inputs"]["0"], size=tuple(gt.shape[-2:]))
-        depth = pred["depth"].clamp(self.eval_min_depth, self.eval_max_depth)
-        valid = (gt > self.eval_min_depth) & (gt < self.eval_max_depth)
-        if self.median_scaling:
-            depth = median_scale(depth, gt, valid).clamp(self.eval_min_depth, self.eval_max_depth)
+        depth, valid = protocol_depth(pred["depth"], gt, self.eval_min_depth, self.eval_max_depth, self.median_scaling)
         metrics = image_metrics_batch(depth, gt, valid)
         metrics = {"AbsRel": metrics["AbsRel"], "RMSE": metrics["RMSE"]}
         metrics["EdgeEntropy"] = torch.tensor(edge_entropy(depth))
