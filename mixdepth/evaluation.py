@@ -3,7 +3,9 @@
 Per image: the network predicts at its input size; mixture parameters are upsampled to the ground-truth resolution
 *before* the component is selected; depths are clamped to the dataset's range; monocular models are median-scaled
 per image, stereo-trained ones are taken as metric. Image and point-cloud metrics use the valid ground-truth pixels;
-edge accuracy/completeness and FlyingPoints need dense ground truth and are computed only when ``dense_gt``.
+edge accuracy/completeness and FlyingPoints need dense ground truth and are computed only when ``dense_gt``; so
+are, for mixture models, the diagnostics ComponentSplit and OracleFlyingPoints
+(:mod:`mixdepth.metrics.mixture_edges`), with both components scaled like the selected depth.
 """
 
 from __future__ import annotations
@@ -22,11 +24,12 @@ from mixdepth.metrics import (
     edge_entropy_map,
     flying_points_counts,
     image_metrics,
-    median_scale,
+    median_scale_factor,
     pointcloud_metrics,
 )
+from mixdepth.metrics.mixture_edges import component_edge_counts
 
-__all__ = ["METRIC_KEYS", "scale_intrinsics", "protocol_depth", "evaluate", "write_results"]
+__all__ = ["METRIC_KEYS", "MIXTURE_DIAGNOSTIC_KEYS", "scale_intrinsics", "protocol_depth", "evaluate", "write_results"]
 
 METRIC_KEYS = (
     "MAE",
@@ -41,6 +44,8 @@ METRIC_KEYS = (
     "EdgeComp",
     "FlyingPoints",
 )
+# Mixture models with dense ground truth only (percentages of the GT discontinuity pixels, pooled over the set).
+MIXTURE_DIAGNOSTIC_KEYS = ("ComponentSplit", "OracleFlyingPoints")
 
 
 def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple[int, int]) -> torch.Tensor:
@@ -59,24 +64,40 @@ def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple
 
 
 def protocol_depth(
-    pred: torch.Tensor, gt: torch.Tensor, min_depth: float, max_depth: float, median_scaling: bool
-) -> tuple[torch.Tensor, torch.Tensor]:
+    pred: torch.Tensor,
+    gt: torch.Tensor,
+    min_depth: float,
+    max_depth: float,
+    median_scaling: bool,
+    components: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor] | tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Prediction as the protocol scores it: clamped to the range, median-scaled per image when monocular.
 
     Args:
         pred, gt: depth ``(H, W)`` or ``(B, 1, H, W)`` at the same resolution.
+        components: optional ``(2, H, W)`` depths of the mixture components of a single image, given the scale and
+            clamping of ``pred``.
 
     Returns:
-        the scored prediction (same shape) and the bool mask of ground truth inside ``(min_depth, max_depth)``.
+        the scored prediction (same shape), the bool mask of ground truth inside ``(min_depth, max_depth)`` and,
+        when ``components`` is given, the scored components.
     """
     valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
     pred = pred.clamp(min_depth, max_depth)
-    if median_scaling:
-        pred = median_scale(pred, gt, valid).clamp(min_depth, max_depth)
-    return pred, valid
+    scale = median_scale_factor(pred, gt, valid).to(pred.dtype) if median_scaling else None
+
+    def scored(depth: torch.Tensor) -> torch.Tensor:
+        if scale is None:
+            return depth
+        return (depth * scale.reshape((-1,) + (1,) * (depth.ndim - 1))).clamp(min_depth, max_depth)
+
+    if components is None:
+        return scored(pred), valid
+    if scale is not None and scale.numel() != 1:
+        raise ValueError(f"components are scored for a single image, got a batch of {scale.numel()}")
+    return scored(pred), valid, scored(components.clamp(min_depth, max_depth))
 
 
-@torch.no_grad()
 def evaluate(
     system: Any,
     batches: Iterable[dict[str, Any]],
@@ -99,20 +120,31 @@ def evaluate(
     rows: list[dict[str, float]] = []
     entropy_sum, edge_count = 0.0, 0
     flying, discontinuities = 0, 0
+    component_counts = {"discontinuities": 0, "split": 0, "oracle_flying": 0}
     seen = 0
     for batch in batches:
         if "depth_gt" not in batch:
             raise KeyError("evaluation batches need 'depth_gt'; this split has no ground truth")
         gt_all = batch["depth_gt"].to(device)
         image = batch["inputs"]["0"].to(device)
-        pred_all = system.predict_depth(image, size=tuple(gt_all.shape[-2:]))["depth"]
+        prediction = system.predict_depth(image, size=tuple(gt_all.shape[-2:]))
+        pred_all = prediction["depth"]
+        mixture = dense_gt and "mu" in prediction
         K_all = scale_intrinsics(batch["K"].to(device).double(), tuple(image.shape[-2:]), tuple(gt_all.shape[-2:]))
         for i in range(gt_all.shape[0]):
             gt = gt_all[i, 0]
             valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
             if not bool(valid.any()):
                 raise ValueError(f"image {seen} (dataset index {int(batch['index'][i])}) has no valid ground truth")
-            pred, valid = protocol_depth(pred_all[i, 0], gt, min_depth, max_depth, median_scaling)
+            if mixture:
+                components = 1.0 / prediction["mu"][i].clamp(min=1e-12)
+                pred, valid, components = protocol_depth(
+                    pred_all[i, 0], gt, min_depth, max_depth, median_scaling, components
+                )
+                for key, count in component_edge_counts(components, gt, valid).items():
+                    component_counts[key] += count
+            else:
+                pred, valid = protocol_depth(pred_all[i, 0], gt, min_depth, max_depth, median_scaling)
             row = {"index": int(batch["index"][i])}
             row.update(image_metrics(pred, gt, valid))
             if pointcloud:
@@ -139,6 +171,10 @@ def evaluate(
     summary["EdgeEntropy"] = entropy_sum / edge_count if edge_count else 0.0
     if dense_gt:
         summary["FlyingPoints"] = 100.0 * flying / discontinuities if discontinuities else 0.0
+    if component_counts["discontinuities"]:
+        pooled = component_counts["discontinuities"]
+        summary["ComponentSplit"] = 100.0 * component_counts["split"] / pooled
+        summary["OracleFlyingPoints"] = 100.0 * component_counts["oracle_flying"] / pooled
     summary["num_images"] = len(rows)
     return summary, rows
 

@@ -23,6 +23,8 @@ __all__ = [
     "SSIM_C2",
     "SSIM_WEIGHT",
     "ssim",
+    "ssim_from_window_stats",
+    "ssim_partials",
     "photometric_error",
     "error_moments",
 ]
@@ -51,7 +53,20 @@ def _window(x: torch.Tensor) -> torch.Tensor:
 def _ssim_parts(x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
     # One window pass over all five statistics instead of five calls.
     stats = _window(torch.cat([x, y, x * x, y * y, x * y], dim=1))
-    mx, my, mxx, myy, mxy = torch.chunk(stats, 5, dim=1)
+    return ssim_from_window_stats(*torch.chunk(stats, 5, dim=1))
+
+
+def ssim_from_window_stats(
+    mx: torch.Tensor, my: torch.Tensor, mxx: torch.Tensor, myy: torch.Tensor, mxy: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """SSIM and its numerator / denominator factors from the window means of ``x, y, x^2, y^2, x y``.
+
+    Args:
+        mx, my, mxx, myy, mxy: ``(B, C, H, W)`` window means.
+
+    Returns:
+        dict of ``(B, C, H, W)`` maps ``mx, my, n1, n2, d1, d2`` and ``ssim = n1 n2 / (d1 d2)``.
+    """
     var_x = mxx - mx * mx
     var_y = myy - my * my
     cov_xy = mxy - mx * my
@@ -60,6 +75,25 @@ def _ssim_parts(x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
     d1 = mx * mx + my * my + SSIM_C1
     d2 = var_x + var_y + SSIM_C2
     return {"mx": mx, "my": my, "n1": n1, "n2": n2, "d1": d1, "d2": d2, "ssim": (n1 * n2) / (d1 * d2)}
+
+
+def ssim_partials(parts: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Partial derivatives of SSIM with respect to the window mean, variance and covariance of ``x`` (each holding
+    the other two fixed), from :func:`ssim_from_window_stats`'s output; each ``(B, C, H, W)``."""
+    s, d1d2 = parts["ssim"], parts["d1"] * parts["d2"]
+    ds_dmean = 2 * parts["my"] * parts["n2"] / d1d2 - s * 2 * parts["mx"] / parts["d1"]
+    return ds_dmean, -s / parts["d2"], 2 * parts["n1"] / d1d2
+
+
+def _check_moment_inputs(
+    color_mean: torch.Tensor, sensitivity: torch.Tensor, disp_var: torch.Tensor, target: torch.Tensor
+) -> None:
+    _check_pair(color_mean, target, ("color_mean", "target"))
+    if sensitivity.shape != color_mean.shape:
+        raise ValueError(f"sensitivity must match color_mean {tuple(color_mean.shape)}, got {tuple(sensitivity.shape)}")
+    batch, _, height, width = color_mean.shape
+    if disp_var.shape != (batch, 1, height, width):
+        raise ValueError(f"disp_var must be {(batch, 1, height, width)}, got {tuple(disp_var.shape)}")
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -135,12 +169,8 @@ def error_moments(
     Returns:
         ``mean`` ``(B, 1, H, W)`` (= ``E`` at the mean colour) and ``var`` ``(B, 1, H, W)``.
     """
-    _check_pair(color_mean, target, ("color_mean", "target"))
-    if sensitivity.shape != color_mean.shape:
-        raise ValueError(f"sensitivity must match color_mean {tuple(color_mean.shape)}, got {tuple(sensitivity.shape)}")
+    _check_moment_inputs(color_mean, sensitivity, disp_var, target)
     batch, channels, height, width = color_mean.shape
-    if disp_var.shape != (batch, 1, height, width):
-        raise ValueError(f"disp_var must be {(batch, 1, height, width)}, got {tuple(disp_var.shape)}")
     if method not in ("window", "center"):
         raise ValueError(f"method must be 'window' or 'center', got {method!r}")
 
@@ -151,10 +181,7 @@ def error_moments(
     mean = (ssim_weight * ssim_term.clamp(0, 1) + (1 - ssim_weight) * (x - y).abs()).mean(1, keepdim=True)
 
     # dSSIM_i/dx_j = w_ij (a_i + 2 b_i x_j + g_i y_j), from SSIM's dependence on the window mean, variance, covariance.
-    d1d2 = parts["d1"] * parts["d2"]
-    ds_dmean = 2 * parts["my"] * parts["n2"] / d1d2 - s * 2 * parts["mx"] / parts["d1"]
-    ds_dvar = -s / parts["d2"]
-    ds_dcov = 2 * parts["n1"] / d1d2
+    ds_dmean, ds_dvar, ds_dcov = ssim_partials(parts)
     coef_const = ds_dmean - 2 * ds_dvar * parts["mx"] - ds_dcov * parts["my"]
     # d[(1 - SSIM)/2]/dSSIM = -1/2 where the clamp is inactive; per-channel average divides by C.
     unclamped = ((ssim_term > 0) & (ssim_term < 1)).to(x.dtype)

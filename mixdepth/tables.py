@@ -242,32 +242,47 @@ def _edge_table(
     return blocks, columns
 
 
-def _table2(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
-    blocks, columns = _edge_table(runs, "EdgeEntropy", 3, PAPER_TABLE2, paper_reference)
+def _edge_metric_table(
+    runs: list[RunRecord], dataset_title: str, paper_reference: bool, number: int, metric: str
+) -> Table:
+    label, decimals, paper, caption = EDGE_TABLES[number]
+    blocks, columns = _edge_table(runs, metric, decimals, paper, paper_reference)
     return Table(
-        number=2,
-        label="tab:edge_entropy",
-        caption=f"Edge sharpness measure (edge entropy) on {dataset_title} for all methods and training data. "
-        "Lower values indicate sharper edges.",
+        number=number,
+        label=label,
+        caption=caption.format(dataset=dataset_title),
         label_headers=["Method"],
         columns=columns,
         blocks=blocks,
         notes=_common_notes(paper_reference, dataset_title),
     )
+
+
+# Tables 2 and 3: (LaTeX label, decimals, paper figures, caption) of the edge metric tables, by table number.
+EDGE_TABLES = {
+    2: (
+        "tab:edge_entropy",
+        3,
+        PAPER_TABLE2,
+        "Edge sharpness measure (edge entropy) on {dataset} for all methods and training data. "
+        "Lower values indicate sharper edges.",
+    ),
+    3: (
+        "tab:edge_completeness",
+        2,
+        PAPER_TABLE3,
+        "Edge completeness on {dataset}: average distance in pixels from ground-truth edges to predicted edges, "
+        "lower is better.",
+    ),
+}
+
+
+def _table2(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+    return _edge_metric_table(runs, dataset_title, paper_reference, 2, "EdgeEntropy")
 
 
 def _table3(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
-    blocks, columns = _edge_table(runs, "EdgeComp", 2, PAPER_TABLE3, paper_reference)
-    return Table(
-        number=3,
-        label="tab:edge_completeness",
-        caption=f"Edge completeness on {dataset_title}: average distance in pixels from ground-truth edges to "
-        "predicted edges, lower is better.",
-        label_headers=["Method"],
-        columns=columns,
-        blocks=blocks,
-        notes=_common_notes(paper_reference, dataset_title),
-    )
+    return _edge_metric_table(runs, dataset_title, paper_reference, 3, "EdgeComp")
 
 
 def _ablation_mode(runs: list[RunRecord], requested: str) -> str:

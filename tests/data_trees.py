@@ -12,6 +12,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
+
+from mixdepth.photometric import photometric_error
+from mixdepth.propagation import warp
 
 KITTI_DATE = "2011_09_26"
 KITTI_DRIVE = "2011_09_26_drive_0001_sync"
@@ -260,3 +264,18 @@ def write_nyu_frames(root: Path, scenes: dict[str, int] | None = None, split: st
             with h5py.File(folder / f"{i:05d}.h5", "w") as handle:
                 handle.create_dataset("rgb", data=texture(480, 640, 0.0, seed=10 * s_index + i).transpose(2, 0, 1))
                 handle.create_dataset("depth", data=np.full((480, 640), 2.0 + i, dtype=np.float32))
+
+
+def stereo_alignment_errors(sample: dict, depth: float) -> tuple[float, float, float]:
+    """Median photometric error of the stereo partner warped at the constant true ``depth`` with the sample's
+    ``T_stereo``, the same with the baseline's sign flipped, and the fraction of valid warped pixels."""
+    target, source = sample["frames"]["0"][None], sample["frames"]["s"][None]
+    K, T = sample["K"][None], sample["T_stereo"][None]
+    disp = torch.full((1, 1, *target.shape[-2:]), 1.0 / depth)
+    warped, valid = warp(source, disp, K, T)
+    wrong_T = T.clone()
+    wrong_T[:, 0, 3] *= -1
+    wrong, wrong_valid = warp(source, disp, K, wrong_T)
+    error = photometric_error(warped, target)[valid].median()
+    wrong_error = photometric_error(wrong, target)[wrong_valid].median()
+    return float(error), float(wrong_error), float(valid.float().mean())

@@ -93,12 +93,12 @@ def _fit(method: torch.nn.Module, raw: torch.Tensor, edge: float) -> dict[str, t
         return method.predict(raw, (HEIGHT, WIDTH))
 
 
-def _fit_mixture(edge: float, ssim_weight: float) -> dict[str, torch.Tensor]:
+def _fit_mixture(edge: float, ssim_weight: float, ssim_context: str = "component") -> dict[str, torch.Tensor]:
     # Both components start at the same plausible depth, a little apart (+-10 %) so that they can specialise.
     middle = 0.5 * (D_FG + D_BG)
     raw = torch.zeros(1, 5, HEIGHT // COARSE, WIDTH // COARSE)
     raw[:, 0], raw[:, 1] = _logit(1.1 * middle), _logit(0.9 * middle)
-    method = MixtureMethod(init_depth=None, automask=False, ssim_weight=ssim_weight)
+    method = MixtureMethod(init_depth=None, automask=False, ssim_weight=ssim_weight, ssim_context=ssim_context)
     return _fit(method, raw, edge)
 
 
@@ -183,3 +183,22 @@ def test_mixture_separates_where_baseline_blurs_default_loss():
     edge = 23.4
     _assert_baseline_blurs(_fit_baseline(edge, ssim_weight=0.85), edge)
     _assert_sharp_and_correct(_fit_mixture(edge, ssim_weight=0.85), edge)
+
+
+@pytest.mark.parametrize("edge", [21.6, 23.4])
+def test_selected_ssim_context_keeps_the_edge_sharp_with_the_default_loss(edge):
+    # The SSIM coupling of the test above, removed by filling each component's window from the selected image
+    # (model.ssim_context=selected): no intermediate disparity is left, where the paper's form keeps some.
+    columns = torch.arange(WIDTH)
+    valid = (columns >= FIRST_VALID_COLUMN) & (columns < WIDTH - 1)
+    selected = _fit_mixture(edge, ssim_weight=0.85, ssim_context="selected")["disp"][0, 0]
+    paper = _fit_mixture(edge, ssim_weight=0.85)["disp"][0, 0]
+    assert _intermediate(paper[:, valid]).any(), "the paper's form is sharp here: the mechanism is not shown"
+    assert not _intermediate(selected[:, valid]).any(), f"intermediate disparities left:\n{selected}"
+    # Correct on both sides: within 5 % away from the edge and from the border (SSIM's window reaches 2-3 px
+    # further into the untrained border columns than L1), within 15 % on the blended edge pixel and beside it.
+    relative = ((selected - _truth(edge)) / _truth(edge)).abs()
+    near_edge = (columns - edge).abs() <= 2
+    away = (columns >= FIRST_VALID_COLUMN + 4) & (columns < WIDTH - 1) & ~near_edge
+    assert relative[:, away].max() < 0.05, f"max relative error {relative[:, away].max():.3f}"
+    assert relative[:, near_edge].max() < 0.15, f"edge pixels: {selected[:, near_edge]}"

@@ -9,15 +9,13 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from data_trees import write_folder_tree, write_rgb
+from data_trees import stereo_alignment_errors, write_folder_tree, write_rgb
 
 from mixdepth.config import compose_config
 from mixdepth.data.augment import hflip_sample
 from mixdepth.data.calibration import CalibrationError
 from mixdepth.data.folder import FolderDataset
 from mixdepth.data.images import DatasetError
-from mixdepth.photometric import photometric_error
-from mixdepth.propagation import warp
 
 
 @pytest.fixture(scope="module")
@@ -60,17 +58,9 @@ def test_intrinsics_after_resize_crop_and_flip(tree):
 
 def test_stereo_pair_warped_with_true_depth_lines_up(tree):
     ds = FolderDataset(tree.root, 48, 128, ["s"])
-    disp = torch.full((1, 1, 48, 128), 1.0 / tree.depth)
     for sample in (ds[1], hflip_sample(ds[1])):
-        target, source = sample["frames"]["0"][None], sample["frames"]["s"][None]
-        K, T = sample["K"][None], sample["T_stereo"][None]
-        warped, valid = warp(source, disp, K, T)
-        error = photometric_error(warped, target)[valid].median()
-        wrong_T = T.clone()
-        wrong_T[:, 0, 3] *= -1
-        wrong, wrong_valid = warp(source, disp, K, wrong_T)
-        wrong_error = photometric_error(wrong, target)[wrong_valid].median()
-        assert error < 0.03 and wrong_error > 4 * error, (float(error), float(wrong_error))
+        error, wrong_error, _ = stereo_alignment_errors(sample, tree.depth)
+        assert error < 0.03 and wrong_error > 4 * error, (error, wrong_error)
 
 
 def test_ground_truth_from_npy_and_png(tree):

@@ -9,7 +9,14 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from data_trees import KITTI_DATE, KITTI_DRIVE, KITTI_FOLDER, write_kitti_tree, write_split
+from data_trees import (
+    KITTI_DATE,
+    KITTI_DRIVE,
+    KITTI_FOLDER,
+    stereo_alignment_errors,
+    write_kitti_tree,
+    write_split,
+)
 
 from mixdepth.config import compose_config
 from mixdepth.data.augment import hflip_sample
@@ -18,8 +25,6 @@ from mixdepth.data.images import DatasetError
 from mixdepth.data.kitti import KittiDataset
 from mixdepth.data.kitti_benchmark import build_benchmark_list
 from mixdepth.data.kitti_benchmark import main as keb_main
-from mixdepth.photometric import photometric_error
-from mixdepth.propagation import warp
 
 
 @pytest.fixture(scope="module")
@@ -68,18 +73,10 @@ def test_intrinsics_are_scaled_by_hand_and_the_baseline_comes_from_p_rect(tree):
 @pytest.mark.parametrize("size", [(64, 208), (64, 96)])
 def test_stereo_pair_warped_with_true_depth_lines_up(tree, size):
     ds = dataset(tree, "eigen_zhou/train_files.txt", frame_ids=("s",), height=size[0], width=size[1])
-    disp = torch.full((1, 1, *size), 1.0 / tree.depth)
     for index in (0, 1):  # left target, right target
         for sample in (ds[index], hflip_sample(ds[index])):
-            target, source = sample["frames"]["0"][None], sample["frames"]["s"][None]
-            K, T = sample["K"][None], sample["T_stereo"][None]
-            warped, valid = warp(source, disp, K, T)
-            error = photometric_error(warped, target)[valid].median()
-            wrong_T = T.clone()
-            wrong_T[:, 0, 3] *= -1
-            wrong, wrong_valid = warp(source, disp, K, wrong_T)
-            wrong_error = photometric_error(wrong, target)[wrong_valid].median()
-            assert valid.float().mean() > 0.8
+            error, wrong_error, valid_fraction = stereo_alignment_errors(sample, tree.depth)
+            assert valid_fraction > 0.8
             assert error < 0.03, f"sample {index}: error {error:.4f}"
             assert wrong_error > 4 * error, f"sample {index}: wrong sign {wrong_error:.4f} vs {error:.4f}"
 

@@ -283,7 +283,10 @@ POSES = {
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("pose", list(POSES))
-@pytest.mark.parametrize("options", [{}, {"error_variance": "center", "selection": "posterior", "gate": "alpha"}])
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"error_variance": "center", "selection": "posterior", "gate": "alpha"}, {"ssim_context": "selected"}],
+)
 def test_mixture_method_finite_values_and_gradients(dtype, pose, options):
     height, width = 12, 16
     target, source, K = _scene(dtype, height, width)
@@ -351,3 +354,23 @@ def test_mixture_method_never_trains_an_invalid_component(gate):
     assert out["loss/sigma"] <= 1.0
     out["loss"].backward()
     assert raw.grad.abs().max() < 1.0
+
+
+@pytest.mark.parametrize("variant", ["per_pixel", "const_color"])
+def test_selected_ssim_context_equals_the_paper_form_when_both_components_agree(variant):
+    # With identical components the selected image is each component's own image: the two forms must agree on the
+    # error means; the variance differs (centre disparity only), so only the means are compared, through L_mu.
+    height, width = 10, 12
+    target, source, K = _scene(torch.float64, height, width, seed=3)
+    T = pose_vec_to_matrix(
+        torch.zeros(1, 3, dtype=torch.float64), torch.tensor([[-0.1, 0.0, 0.0]], dtype=torch.float64)
+    )
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    raw[:, 1] = raw[:, 0]
+    terms = {}
+    for context in ("component", "selected"):
+        method = MixtureMethod(variance=VarianceModel(variant), ssim_context=context, automask=False).double()
+        terms[context] = method([raw], target, {"s": source}, {"s": T}, K)["loss/mu"]
+    torch.testing.assert_close(terms["selected"], terms["component"], rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="ssim_context"):
+        MixtureMethod(ssim_context="neighbours")

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from mixdepth.cli.reproduce import reproduce
+from mixdepth.cli.reproduce import QUICK, reproduce
 
 pytestmark = pytest.mark.slow
 
@@ -38,17 +38,7 @@ def test_multirun_over_decoder_mode_model_runs_every_job(tmp_path):
 
 
 def test_shortened_reproduction_writes_every_table_and_figure(tmp_path):
-    quick = [
-        "data.train_samples=8",
-        "data.val_samples=2",
-        "data.test_samples=2",
-        "trainer.max_epochs=2",
-        "data.height=64",
-        "data.width=96",
-        "data.num_workers=0",
-        "data.batch_size=2",
-    ]
-    result = reproduce(tmp_path, ["M", "S"], "S", quick, num_images=2)
+    result = reproduce(tmp_path, ["M", "S"], "S", QUICK, num_images=2)
     for table in ("table1", "table2", "table3", "table4"):
         assert list(result["tables"].rglob(f"{table}.md")), f"{table}.md missing"
         assert list(result["tables"].rglob(f"{table}.tex")), f"{table}.tex missing"
@@ -56,5 +46,17 @@ def test_shortened_reproduction_writes_every_table_and_figure(tmp_path):
     assert {"compare_M.png", "compare_S.png", "figure3_grid.png", "000_profile.png"} <= names
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert {c["metric"] for c in summary["checks"]} >= {"EdgeEntropy", "FlyingPoints", "AbsRel"}
+    assert {"curves_photometric.png", "curves_val_AbsRel.png", "curves_component_gap.png"} <= names
     page = result["results"].read_text()
     assert "Wall time" in page and "table1" in page and "compare_S.png" in page
+    assert (
+        "ComponentSplit" in summary["metrics"]["mixture_S"] and "ComponentSplit" not in summary["metrics"]["baseline_S"]
+    )
+
+    # reuse: nothing is trained again, the checkpoints are re-evaluated and every artifact is redrawn
+    checkpoint = tmp_path / "runs" / "mixture_S" / "checkpoints" / "best.ckpt"
+    before = checkpoint.stat().st_mtime_ns
+    again = reproduce(tmp_path, ["M", "S"], "S", QUICK, num_images=2, reuse=True)
+    assert checkpoint.stat().st_mtime_ns == before
+    assert again["metrics"]["mixture_S"]["AbsRel"] == pytest.approx(result["metrics"]["mixture_S"]["AbsRel"])
+    assert json.loads((tmp_path / "summary.json").read_text())["wall_s"] == summary["wall_s"]

@@ -6,11 +6,14 @@ defaults:
   - override /decoder: md2
 
 data:
-  height: 96
+  # 64x320 keeps the seven runs (M and S pairs, three ablation variants) inside 60 min on two CPU cores while
+  # keeping the 320-pixel width, i.e. the stereo disparities in pixels, of the CPU preset.
+  height: 64
   width: 320
   batch_size: 4
   num_workers: 1
-  train_samples: 400
+  # 320 samples / batch 4 = 80 steps per epoch, 400 steps in all.
+  train_samples: 320
   val_samples: 16
   test_samples: 64
 

@@ -15,3 +15,6 @@ alpha_weight: 0.1
 smoothness_weight: 1.0e-3
 log_var_smoothness_weight: 0.0
 automask: true
+# component: each component's SSIM window is its own warped image (paper); selected: the window's neighbours come
+# from the image alpha selects (this project's option, see mixdepth/photometric_context.py).
+ssim_context: component

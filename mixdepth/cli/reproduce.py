@@ -5,7 +5,10 @@ then the variance ablation, evaluates every run on the synthetic test split with
 the paper's tables with ``mixdepth-tables``, draws Figure 3 / Figure 4 style pictures of the same test images for
 both models, and writes ``results.md`` with the command, the machine, the wall time, the tables and the targets.
 
-    python -m mixdepth.cli.reproduce --output logs/reproduce/<time> [--modes M S] [--quick]
+    python -m mixdepth.cli.reproduce --output logs/reproduce/<time> [--modes M S] [--quick] [--reuse]
+
+``--reuse`` keeps the trained checkpoints of an earlier invocation with the same ``--output`` and only evaluates
+them again (with the current evaluation code) and redraws everything; the wall times are those of the training.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from hydra.utils import instantiate
 
 from mixdepth.checkpoint import load_system
 from mixdepth.config import compose_config
+from mixdepth.curves import curves_figure, run_curves
+from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate, write_results
 from mixdepth.figures import compare_checkpoints, save_eval_figures, save_png
 from mixdepth.tables import generate_tables
 from mixdepth.train import train
@@ -41,6 +46,7 @@ QUICK = [
     "data.width=96",
     "data.num_workers=0",
     "data.batch_size=2",
+    "trainer.log_every_n_steps=1",
 ]
 
 
@@ -108,7 +114,13 @@ def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images:
 
 
 def _results_page(
-    out: Path, command: str, wall: dict[str, float], checks: list[dict], tables_dir: Path, figures: list[Path]
+    out: Path,
+    command: str,
+    wall: dict[str, float],
+    checks: list[dict],
+    tables_dir: Path,
+    figures: list[Path],
+    metrics: dict[str, dict],
 ) -> Path:
     lines = [
         "# Synthetic-scale reproduction",
@@ -131,6 +143,12 @@ def _results_page(
             f"| {c['mode']} | {c['metric']} | {c['baseline']:.3f} | {c['mixture']:.3f} | {c['ratio']:.2f} "
             f"| <= {c['target']} | {'yes' if c['met'] else 'no'} |"
         )
+    lines += [
+        "",
+        "## Edge diagnostics (mixture runs: ComponentSplit, OracleFlyingPoints; see mixdepth.metrics.mixture_edges)",
+        "",
+        *_diagnostics_table(metrics),
+    ]
     lines += ["", "## Tables", ""]
     for md in sorted(tables_dir.rglob("table*.md")):
         lines += [f"### {md.stem}", "", md.read_text().strip(), ""]
@@ -143,28 +161,101 @@ def _results_page(
     return page
 
 
+# (file name, title, tags tried in order, smoothing window): the curves drawn for every run that logged a tag.
+CURVES = (
+    (
+        "photometric",
+        "photometric error of the trained depth (mixture: selected component)",
+        ("train/loss/mu", "train/loss/photometric"),
+        5,
+    ),
+    ("val_AbsRel", "validation AbsRel (%)", ("val/AbsRel",), 1),
+    ("val_EdgeEntropy", "validation EdgeEntropy", ("val/EdgeEntropy",), 1),
+    ("component_gap", "mixture: mean |mu1 - mu2| / mean(mu)", ("train/stats/component_gap",), 5),
+    ("sigma_disp", "mixture: mean disparity sigma", ("train/stats/sigma_disp",), 5),
+    ("w1", "mixture: mean selection weight w1", ("train/stats/w1",), 5),
+)
+
+
+def _curves(run_dirs: dict[str, Path], out: Path) -> list[Path]:
+    written = []
+    for file_name, title, tags, window in CURVES:
+        curves = run_curves(run_dirs, tags, window)
+        if curves:
+            written.append(save_png(out / "figures" / f"curves_{file_name}.png", curves_figure(curves, title=title)))
+    return written
+
+
+def _evaluate_checkpoint(run_dir: Path) -> dict:
+    """Evaluate ``run_dir``'s best checkpoint on its own test split exactly as training does after fitting."""
+    system, config = load_system(run_dir / "checkpoints" / "best.ckpt")
+    data = config["data"]
+    dataset = instantiate(data["datamodule"]["test"])
+    loader = torch.utils.data.DataLoader(dataset, batch_size=data["batch_size"])
+    summary, rows = evaluate(
+        system,
+        loader,
+        min_depth=data["eval_min_depth"],
+        max_depth=data["eval_max_depth"],
+        median_scaling=config["mode"]["median_scaling"],
+        dense_gt=data.get("dense_gt", False),
+        total=len(dataset),
+    )
+    write_results(run_dir, summary, rows)
+    return summary
+
+
+def _reusable_wall_times(out: Path) -> dict[str, float]:
+    summary = out / "summary.json"
+    return json.loads(summary.read_text()).get("wall_s", {}) if summary.exists() else {}
+
+
+def _diagnostics_table(metrics: dict[str, dict]) -> list[str]:
+    keys = ("AbsRel", "EdgeEntropy", "FlyingPoints", *MIXTURE_DIAGNOSTIC_KEYS)
+    lines = ["| run | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for name, values in metrics.items():
+        cells = [f"{values[k]:.3f}" if k in values else "-" for k in keys]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def reproduce(
-    output: str | Path, modes: list[str], ablation_mode: str | None, overrides: list[str], num_images: int = 3
+    output: str | Path,
+    modes: list[str],
+    ablation_mode: str | None,
+    overrides: list[str],
+    num_images: int = 3,
+    reuse: bool = False,
 ) -> dict:
-    """Run the whole reproduction under ``output``; returns metrics, checks and written paths."""
+    """Run the whole reproduction under ``output``; returns metrics, checks and written paths.
+
+    With ``reuse``, runs whose ``checkpoints/best.ckpt`` exists are evaluated again instead of trained.
+    """
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
     command = "python -m mixdepth.cli.reproduce " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    earlier_wall = _reusable_wall_times(out) if reuse else {}
     metrics, wall, run_dirs = {}, {}, {}
     for name, run_overrides in plan_runs(modes, ablation_mode):
         run_dir = out / "runs" / name
+        if reuse and (run_dir / "checkpoints" / "best.ckpt").exists() and name in earlier_wall:
+            print(f"\n=== {name}: reusing {run_dir / 'checkpoints' / 'best.ckpt'}", flush=True)
+            metrics[name], wall[name], run_dirs[name] = _evaluate_checkpoint(run_dir), earlier_wall[name], run_dir
+            continue
         cfg = compose_config("train", ["experiment=synthetic_repro", *run_overrides, *overrides], run_dir)
         print(f"\n=== {name}: {' '.join(run_overrides)}", flush=True)
         start = time.perf_counter()
         result = train(cfg)
         wall[name] = time.perf_counter() - start
         metrics[name], run_dirs[name] = result["metrics"], run_dir
+        # Written after every run so that an interrupted reproduction can be resumed with reuse.
+        (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": {**earlier_wall, **wall}}))
     tables_dir = out / "tables"
     generate_tables(out / "runs", tables_dir)
-    figures = _figures(run_dirs, modes, out, num_images)
+    figures = _figures(run_dirs, modes, out, num_images) + _curves(run_dirs, out)
     checks = target_checks(metrics, modes)
     (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": wall, "checks": checks}, indent=2))
-    page = _results_page(out, command, wall, checks, tables_dir, figures)
+    page = _results_page(out, command, wall, checks, tables_dir, figures, metrics)
     print(f"\nresults: {page}")
     return {"metrics": metrics, "checks": checks, "results": page, "figures": figures, "tables": tables_dir}
 
@@ -175,11 +266,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modes", nargs="+", default=["M", "S"], choices=["M", "S", "MS"])
     parser.add_argument("--ablation-mode", default="S", help="mode of the variance ablation ('none' to skip)")
     parser.add_argument("--quick", action="store_true", help="a few dozen steps: checks the pipeline only")
+    parser.add_argument("--reuse", action="store_true", help="evaluate existing checkpoints under --output again")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
     args = parser.parse_args(argv)
     overrides = (QUICK if args.quick else []) + args.overrides
     ablation = None if args.ablation_mode == "none" else args.ablation_mode
-    reproduce(args.output, args.modes, ablation, overrides)
+    reproduce(args.output, args.modes, ablation, overrides, reuse=args.reuse)
     return 0
 
 

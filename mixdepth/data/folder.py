@@ -32,8 +32,6 @@ from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
     check_crop,
-    check_frame_ids,
-    check_size,
     crop_intrinsics,
     make_sample,
     read_depth_npy,
@@ -101,19 +99,10 @@ class FolderDataset(OnDiskDataset):
         skip_unreadable: bool = False,
     ):
         super().__init__()
-        check_size(height, width)
         if ground_truth not in FOLDER_GROUND_TRUTH_MODES:
             raise ValueError(f"ground_truth must be one of {FOLDER_GROUND_TRUTH_MODES}, got {ground_truth!r}")
-        if not isinstance(stride, int) or stride <= 0:
-            raise ValueError(f"stride must be a positive int, got {stride!r}")
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"folder dataset root not found: {self.root} (set data.root=PATH)")
-        self.height, self.width = height, width
-        self.frame_ids = check_frame_ids(frame_ids)
-        self.augment = augment
+        self._set_common("folder dataset", root, height, width, frame_ids, augment, skip_unreadable, stride)
         self.crop = check_crop(crop)
-        self.skip_unreadable = skip_unreadable
         names = self._sequence_names(sequences)
         self.frames: dict[str, list[str]] = {}
         self.calibrations: dict[str, FolderCalibration] = {}

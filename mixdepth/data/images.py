@@ -227,6 +227,29 @@ class OnDiskDataset(Dataset):
     def __init__(self) -> None:
         self.skipped = 0
 
+    def _set_common(
+        self,
+        what: str,
+        root: str | Path,
+        height: int,
+        width: int,
+        frame_ids: Sequence[str],
+        augment: bool,
+        skip_unreadable: bool,
+        stride: int = 1,
+    ) -> None:
+        """Check and store the settings that every folder-backed dataset shares; ``what`` names the dataset in the
+        error for a missing root."""
+        check_size(height, width)
+        if not isinstance(stride, int) or isinstance(stride, bool) or stride <= 0:
+            raise ValueError(f"stride must be a positive int, got {stride!r}")
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"{what} root not found: {self.root} (set data.root=PATH)")
+        self.height, self.width = height, width
+        self.frame_ids = check_frame_ids(frame_ids)
+        self.augment, self.skip_unreadable = augment, skip_unreadable
+
     def load(self, index: int) -> dict:
         raise NotImplementedError
 

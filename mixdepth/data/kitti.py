@@ -26,8 +26,6 @@ from mixdepth.data.calibration import RectifiedCamera, kitti_rectified_camera
 from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
-    check_frame_ids,
-    check_size,
     make_sample,
     read_depth_png,
     read_image,
@@ -125,20 +123,11 @@ class KittiDataset(OnDiskDataset):
         stride: int = 1,
     ):
         super().__init__()
-        check_size(height, width)
         if ground_truth not in GROUND_TRUTH_MODES:
             raise ValueError(f"ground_truth must be one of {GROUND_TRUTH_MODES}, got {ground_truth!r}")
-        if not isinstance(stride, int) or stride <= 0:
-            raise ValueError(f"stride must be a positive int, got {stride!r}")
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"KITTI root not found: {self.root} (set data.root=PATH)")
+        self._set_common("KITTI", root, height, width, frame_ids, augment, skip_unreadable, stride)
         self.split_file = Path(split_file)
-        self.height, self.width = height, width
-        self.frame_ids = check_frame_ids(frame_ids)
-        self.augment = augment
         self.ground_truth = ground_truth
-        self.skip_unreadable = skip_unreadable
         entries = read_split_file(self.split_file)[::stride]
         self.cameras = self._read_calibrations({e.date for e in entries})
         self.gt_root = None if gt_root is None else Path(gt_root)

@@ -25,8 +25,6 @@ from mixdepth.data.calibration import read_vkitti_extrinsics, read_vkitti_intrin
 from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
-    check_frame_ids,
-    check_size,
     make_sample,
     read_depth_png,
     read_image,
@@ -82,22 +80,13 @@ class VKitti2Dataset(OnDiskDataset):
         skip_unreadable: bool = False,
     ):
         super().__init__()
-        check_size(height, width)
-        if not isinstance(stride, int) or stride <= 0:
-            raise ValueError(f"stride must be a positive int, got {stride!r}")
         for name, values in (("scenes", scenes), ("variations", variations)):
             if isinstance(values, str) or not values:
                 raise ValueError(f"{name} must be a non-empty list of folder names, got {values!r}")
         if not cameras or any(c not in (0, 1) for c in cameras):
             raise ValueError(f"cameras must be a non-empty list of 0 (left) and 1 (right), got {cameras!r}")
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"VKITTI2 root not found: {self.root} (set data.root=PATH)")
-        self.height, self.width = height, width
-        self.frame_ids = check_frame_ids(frame_ids)
+        self._set_common("VKITTI2", root, height, width, frame_ids, augment, skip_unreadable, stride)
         self.ground_truth = ground_truth
-        self.augment = augment
-        self.skip_unreadable = skip_unreadable
         self.intrinsics: dict[tuple[str, str], dict] = {}
         self.extrinsics: dict[tuple[str, str], dict] = {}
         targets: list[_Target] = []

@@ -18,6 +18,7 @@ from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, m
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
 from mixdepth.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
+from mixdepth.photometric_context import error_moments_in_context, selected_image
 from mixdepth.propagation import warp_with_sensitivity
 
 __all__ = ["MixtureMethod"]
@@ -52,6 +53,10 @@ class MixtureMethod(nn.Module):
         log_var_smoothness_weight: smoothness on the log variances (released code uses 1e-3; paper: 0).
         automask: let identity errors join the minimum (Monodepth2).
         ssim_weight: SSIM weight of the photometric error (0.85).
+        ssim_context: ``"component"`` (paper: each component's SSIM window is its own warped image) or
+            ``"selected"`` (the neighbours come from the image alpha selects; see
+            :mod:`mixdepth.photometric_context`; the error variance is then with respect to the centre disparity,
+            whatever ``error_variance`` says).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -70,8 +75,11 @@ class MixtureMethod(nn.Module):
         log_var_smoothness_weight: float = 0.0,
         automask: bool = True,
         ssim_weight: float = SSIM_WEIGHT,
+        ssim_context: str = "component",
     ) -> None:
         super().__init__()
+        if ssim_context not in ("component", "selected"):
+            raise ValueError(f"ssim_context must be 'component' or 'selected', got {ssim_context!r}")
         if error_variance not in ("window", "center"):
             raise ValueError(f"error_variance must be 'window' or 'center', got {error_variance!r}")
         if selection not in ("cdf", "posterior"):
@@ -88,6 +96,7 @@ class MixtureMethod(nn.Module):
         self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
         self.log_var_smoothness_weight = log_var_smoothness_weight
         self.automask, self.ssim_weight = automask, ssim_weight
+        self.ssim_context = ssim_context
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
@@ -112,7 +121,15 @@ class MixtureMethod(nn.Module):
         color, sensitivity, valid = warp_with_sensitivity(
             source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
         )
-        if self.variance.propagates:
+        if self.ssim_context == "selected":
+            first, second = color.chunk(2)
+            context = selected_image(first, second, params.alpha).repeat(twice)
+            if not self.variance.propagates:
+                sensitivity = torch.zeros_like(sensitivity)
+            mean, error_var = error_moments_in_context(color, sensitivity, var, context, target2, self.ssim_weight)
+            if not self.variance.propagates:
+                error_var = self.variance.error_variance(mean)
+        elif self.variance.propagates:
             mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
         else:
             mean = photometric_error(color, target2, self.ssim_weight)

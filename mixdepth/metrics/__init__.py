@@ -1,5 +1,6 @@
 """Evaluation metrics: image (MAE, RMSE, AbsRel, LogSI), point cloud (Chamfer, F-Score, IoU), edge entropy,
-edge accuracy / completeness, and FlyingPoints. Plain functions on tensors (numpy arrays are accepted too)."""
+edge accuracy / completeness, FlyingPoints and the mixture-edge diagnostics. Plain functions on tensors (numpy
+arrays are accepted too)."""
 
 from mixdepth.metrics.edges import (
     depth_edges,
@@ -9,11 +10,13 @@ from mixdepth.metrics.edges import (
     local_patch_entropy,
 )
 from mixdepth.metrics.flying_points import depth_discontinuities, flying_points, flying_points_counts
-from mixdepth.metrics.image import image_metrics, image_metrics_batch, median_scale
+from mixdepth.metrics.image import image_metrics, image_metrics_batch, median_scale, median_scale_factor
+from mixdepth.metrics.mixture_edges import component_edge_counts
 from mixdepth.metrics.pointcloud import backproject_to_points, pointcloud_metrics
 
 __all__ = [
     "backproject_to_points",
+    "component_edge_counts",
     "depth_discontinuities",
     "depth_edges",
     "edge_accuracy_completeness",
@@ -25,5 +28,6 @@ __all__ = [
     "image_metrics_batch",
     "local_patch_entropy",
     "median_scale",
+    "median_scale_factor",
     "pointcloud_metrics",
 ]

@@ -12,7 +12,7 @@ import torch
 
 ArrayLike = torch.Tensor | np.ndarray
 
-__all__ = ["image_metrics", "image_metrics_batch", "median_scale"]
+__all__ = ["image_metrics", "image_metrics_batch", "median_scale", "median_scale_factor"]
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -159,10 +159,9 @@ def image_metrics(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None
     return {key: float(value[0]) for key, value in batch.items()}
 
 
-def median_scale(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None) -> torch.Tensor:
-    """Per-image median scaling of monocular predictions: ``pred * median(gt[valid]) / median(pred[valid])``.
-
-    The median is numpy's (mean of the two middle values for an even count).
+def median_scale_factor(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None) -> torch.Tensor:
+    """Per-image monocular scale ``median(gt[valid]) / median(pred[valid])`` (numpy's median: the mean of the two
+    middle values for an even count).
 
     Args:
         pred: predicted depth ``(H, W)``, ``(B, H, W)`` or ``(B, 1, H, W)``.
@@ -170,10 +169,9 @@ def median_scale(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None)
         valid: boolean mask of the same shape; default ``gt > 0`` and finite.
 
     Returns:
-        the scaled prediction, with the shape and dtype of ``pred``.
+        ``(B, 1, 1, 1)`` float64 scales (``B = 1`` for a single image).
     """
-    pred_t = _as_tensor(pred, "pred")
-    pred_b = _as_depth_batch(pred_t, "pred")
+    pred_b = _as_depth_batch(_as_tensor(pred, "pred"), "pred")
     gt_b = _as_depth_batch(gt, "gt")
     _check_same_shape(pred_b, gt_b, "pred", "gt")
     valid_b = _default_valid(gt_b) if valid is None else _as_mask(valid, "valid", gt_b.shape)
@@ -188,5 +186,21 @@ def median_scale(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None)
         gt_median = gt_b[index][mask].double().quantile(0.5)
         pred_median = pred_b[index][mask].double().quantile(0.5)
         scales.append(gt_median / pred_median)
-    scale = torch.stack(scales).to(pred_b.dtype).reshape(-1, 1, 1, 1)
-    return (pred_b * scale).reshape(pred_t.shape)
+    return torch.stack(scales).reshape(-1, 1, 1, 1)
+
+
+def median_scale(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None) -> torch.Tensor:
+    """Per-image median scaling of monocular predictions: ``pred * median(gt[valid]) / median(pred[valid])``
+    (see :func:`median_scale_factor`).
+
+    Args:
+        pred: predicted depth ``(H, W)``, ``(B, H, W)`` or ``(B, 1, H, W)``.
+        gt: ground-truth depth of the same shape.
+        valid: boolean mask of the same shape; default ``gt > 0`` and finite.
+
+    Returns:
+        the scaled prediction, with the shape and dtype of ``pred``.
+    """
+    pred_t = _as_tensor(pred, "pred")
+    scale = median_scale_factor(pred_t, gt, valid).to(pred_t.device, pred_t.dtype)
+    return (_as_depth_batch(pred_t, "pred") * scale).reshape(pred_t.shape)
