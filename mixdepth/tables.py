@@ -290,10 +290,12 @@ def _ablation_mode(runs: list[RunRecord], requested: str) -> str:
         if requested not in MODES:
             raise ValueError(f"ablation_mode must be 'auto' or one of {MODES}, got {requested!r}")
         return requested
-    for mode in MODES:
-        if _select(runs, model="mixture", decoder="md2", mode=mode):
-            return mode
-    return "M"
+    # The mode with the most variance variants among the MD2 mixture runs (the first such mode on a tie).
+    variants = {
+        mode: {run.variance for run in _select(runs, model="mixture", decoder="md2", mode=mode)} for mode in MODES
+    }
+    best = max(MODES, key=lambda mode: len(variants[mode]))
+    return best if variants[best] else "M"
 
 
 def _table4(runs: list[RunRecord], dataset_title: str, paper_reference: bool, ablation_mode: str) -> Table:

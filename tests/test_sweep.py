@@ -46,7 +46,7 @@ def test_shortened_reproduction_writes_every_table_and_figure(tmp_path):
     assert {"compare_M.png", "compare_S.png", "figure3_grid.png", "000_profile.png"} <= names
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert {c["metric"] for c in summary["checks"]} >= {"EdgeEntropy", "FlyingPoints", "AbsRel"}
-    assert {"curves_photometric.png", "curves_val_AbsRel.png", "curves_component_gap.png"} <= names
+    assert {"curves_photometric_S.png", "curves_val_AbsRel_M.png", "curves_component_gap_S.png"} <= names
     page = result["results"].read_text()
     assert "Wall time" in page and "table1" in page and "compare_S.png" in page
     assert (

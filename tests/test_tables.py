@@ -232,3 +232,18 @@ def test_tables_from_a_hydra_multirun(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert tables_main([str(sweep), "-o", str(tmp_path / "tables")]) == 0
     _check_real_tables(tmp_path / "tables", sweep)
+
+
+def test_ablation_mode_auto_is_the_mode_with_the_variants(tmp_path):
+    # Per-pixel mixtures in M and S, the ablation variants in S only: Table 4 must be the S ablation.
+    runs = tmp_path / "runs"
+    values = (1.0, 2.0, 3.0, 4.0, 0.5, 40.0, 30.0)
+    _write_run(runs, "m", "mixture", "md2", "M", _metrics(values))
+    _write_run(runs, "s", "mixture", "md2", "S", _metrics((1.5, *values[1:])))
+    for variant in ("const1", "const2", "const_color"):
+        _write_run(runs, variant, "mixture", "md2", "S", _metrics((2.0, *values[1:])), variant)
+    generate_tables(runs, tmp_path / "tables")
+    table4 = (tmp_path / "tables" / "table4.md").read_text()
+    assert "training data S" in table4
+    rows = _markdown_rows(table4)
+    assert rows[("Ours MD2",)][0].strip("*") == "1.50" and rows[("1 Constant",)][0].strip("*<u>/") == "2.00"

@@ -67,6 +67,10 @@ def plan_runs(modes: list[str], ablation_mode: str | None) -> list[tuple[str, li
     return runs
 
 
+def _mode_of(run_overrides: list[str]) -> str:
+    return next(o.split("=", 1)[1] for o in run_overrides if o.startswith("mode="))
+
+
 def target_checks(metrics: dict[str, dict], modes: list[str]) -> list[dict]:
     """Mixture / baseline ratio of each target metric per mode, and whether the target is met."""
     checks = []
@@ -177,12 +181,16 @@ CURVES = (
 )
 
 
-def _curves(run_dirs: dict[str, Path], out: Path) -> list[Path]:
+def _curves(run_dirs: dict[str, Path], run_modes: dict[str, str], out: Path) -> list[Path]:
+    """One picture per curve and mode: M and S runs differ by orders of magnitude in some statistics."""
     written = []
-    for file_name, title, tags, window in CURVES:
-        curves = run_curves(run_dirs, tags, window)
-        if curves:
-            written.append(save_png(out / "figures" / f"curves_{file_name}.png", curves_figure(curves, title=title)))
+    for mode in dict.fromkeys(run_modes.values()):
+        runs = {name: path for name, path in run_dirs.items() if run_modes.get(name) == mode}
+        for file_name, title, tags, window in CURVES:
+            curves = run_curves(runs, tags, window)
+            if curves:
+                image = curves_figure(curves, title=f"{title}, mode {mode}")
+                written.append(save_png(out / "figures" / f"curves_{file_name}_{mode}.png", image))
     return written
 
 
@@ -252,7 +260,8 @@ def reproduce(
         (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": {**earlier_wall, **wall}}))
     tables_dir = out / "tables"
     generate_tables(out / "runs", tables_dir)
-    figures = _figures(run_dirs, modes, out, num_images) + _curves(run_dirs, out)
+    run_modes = {name: _mode_of(run_overrides) for name, run_overrides in plan_runs(modes, ablation_mode)}
+    figures = _figures(run_dirs, modes, out, num_images) + _curves(run_dirs, run_modes, out)
     checks = target_checks(metrics, modes)
     (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": wall, "checks": checks}, indent=2))
     page = _results_page(out, command, wall, checks, tables_dir, figures, metrics)
