@@ -32,7 +32,9 @@ __all__ = [
     "figure4_row_profile",
     "side_by_side_depth",
     "predict_batch",
+    "checkpoint_depths",
     "compare_checkpoints",
+    "compare_row_profiles",
     "save_eval_figures",
     "save_png",
     "main",
@@ -228,6 +230,22 @@ def predict_batch(system: Any, images: torch.Tensor, input_size: tuple[int, int]
     return system.predict_depth(x, size=size)
 
 
+def checkpoint_depths(
+    checkpoints: Sequence[str | Path], images: torch.Tensor, device: torch.device | str = "cpu"
+) -> list[torch.Tensor]:
+    """Depth ``(N, 1, H, W)`` of each checkpoint for the same ``images`` ``(N, 3, H, W)``; each model sees the images
+    at its own training size."""
+    from mixdepth.checkpoint import load_system
+
+    depths = []
+    for ckpt in checkpoints:
+        system, config = load_system(ckpt)
+        system.to(device)
+        size = (config["data"]["height"], config["data"]["width"])
+        depths.append(predict_batch(system, images.to(device), size)["depth"].cpu())
+    return depths
+
+
 def compare_checkpoints(
     ckpt_a: str | Path,
     ckpt_b: str | Path,
@@ -235,19 +253,48 @@ def compare_checkpoints(
     labels: Sequence[str] | None = None,
     device: torch.device | str = "cpu",
 ) -> np.ndarray:
-    """:func:`side_by_side_depth` of two checkpoints on the same ``images`` ``(N, 3, H, W)``; each model sees the
-    images at its own training size. Default labels: the run directories' names."""
-    from mixdepth.checkpoint import load_system
-
-    depths = []
-    for ckpt in (ckpt_a, ckpt_b):
-        system, config = load_system(ckpt)
-        system.to(device)
-        size = (config["data"]["height"], config["data"]["width"])
-        depths.append(predict_batch(system, images.to(device), size)["depth"].cpu())
+    """:func:`side_by_side_depth` of two checkpoints on the same ``images`` ``(N, 3, H, W)`` (see
+    :func:`checkpoint_depths`). Default labels: the run directories' names."""
+    depths = checkpoint_depths([ckpt_a, ckpt_b], images, device)
     if labels is None:
         labels = [Path(c).resolve().parent.parent.name or str(c) for c in (ckpt_a, ckpt_b)]
     return side_by_side_depth(images.cpu(), depths[0], depths[1], labels)
+
+
+def compare_row_profiles(
+    depths: dict[str, torch.Tensor | np.ndarray],
+    row: int,
+    depth_gt: torch.Tensor | np.ndarray | None = None,
+    width: int = 900,
+    height: int = 420,
+) -> np.ndarray:
+    """Depth of several runs along image row ``row`` in one plot (e.g. baseline against mixture), ground truth (if
+    given, 0 = invalid) in black.
+
+    Args:
+        depths: ``{label: (H, W) depth}``, all of one size.
+        row: image row.
+
+    Returns:
+        ``(height, width, 3)`` uint8 RGB.
+    """
+    maps = {label: np.squeeze(_numpy(d)).astype(np.float64) for label, d in depths.items()}
+    shapes = {m.shape for m in maps.values()}
+    if not maps or len(shapes) != 1 or len(next(iter(shapes))) != 2:
+        raise ValueError(f"depths must be (H, W) maps of one size, got {[m.shape for m in maps.values()]}")
+    h, w = next(iter(shapes))
+    if not 0 <= row < h:
+        raise ValueError(f"row must be in [0, {h}), got {row}")
+    series = []
+    if depth_gt is not None:
+        gt = np.squeeze(_numpy(depth_gt)).astype(np.float64)
+        if gt.shape != (h, w):
+            raise ValueError(f"depth_gt must be (H, W) = {(h, w)}, got {gt.shape}")
+        series.append(LineSeries(np.where(gt[row] > 0, gt[row], np.nan), GROUND_TRUTH_COLOR, "ground truth", 2))
+    for index, (label, depth) in enumerate(maps.items()):
+        series.append(LineSeries(depth[row], COMPONENT_COLORS[index % 2] if index < 2 else (30, 150, 60), label, 2))
+    x = np.arange(w, dtype=np.float64)
+    return draw_line_plot(x, series, width, height, x_label="column (px)", y_label="depth (m)", title=f"row {row}")
 
 
 def save_png(path: str | Path, rgb: np.ndarray) -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import lightning as L
 import pytest
 import torch
 from hydra.errors import ConfigCompositionException, InstantiationException, MissingConfigException
@@ -164,7 +165,7 @@ def test_callbacks_and_logger_instantiate(tmp_path):
     cfg = compose_config("train", [], output_dir=tmp_path)
     callbacks = [instantiate(node) for node in cfg.callbacks.values()]
     checkpoint = next(c for c in callbacks if type(c).__name__ == "ModelCheckpoint")
-    assert checkpoint.monitor == "val/AbsRel" and checkpoint.mode == "min" and checkpoint.save_last
+    assert checkpoint.monitor == "val/AbsRel" and checkpoint.mode == "min"
     logger = instantiate(cfg.logger.tensorboard)
     assert str(tmp_path) in logger.log_dir and logger.log_dir.rstrip("/").endswith("tensorboard")
 
@@ -191,3 +192,33 @@ def test_bad_values_name_the_key(tmp_path):
     cfg = compose_config("train", ["variance.variant=per_image"], output_dir=tmp_path)
     with pytest.raises(InstantiationException, match="per_image"):
         instantiate(cfg.variance)
+
+
+class _WorseEveryEpoch(L.LightningModule):
+    """A one-parameter model whose validation AbsRel grows every epoch."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weight = torch.nn.Parameter(torch.zeros(1))
+
+    def training_step(self, batch, batch_idx):
+        return (self.weight - batch[0]).square().mean()
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/AbsRel", float(self.current_epoch + 1))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def test_last_checkpoint_is_the_last_epoch_and_best_the_best(tmp_path):
+    cfg = compose_config("train", [], output_dir=tmp_path)
+    callbacks = [instantiate(node) for node in cfg.callbacks.values() if "ModelCheckpoint" in node._target_]
+    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.ones(4, 1)), batch_size=2)
+    trainer = L.Trainer(max_epochs=3, callbacks=callbacks, logger=False, enable_progress_bar=False, accelerator="cpu")
+    trainer.fit(_WorseEveryEpoch(), data, data)
+    files = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert files == ["best.ckpt", "last.ckpt"]
+    epoch = {name: torch.load(tmp_path / "checkpoints" / name, weights_only=False)["epoch"] for name in files}
+    assert epoch == {"best.ckpt": 0, "last.ckpt": 2}
+    assert trainer.checkpoint_callback.best_model_path.endswith("best.ckpt")

@@ -14,6 +14,7 @@ from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.figures import (
     COMPONENT_COLORS,
     compare_checkpoints,
+    compare_row_profiles,
     figure3_grid,
     figure4_row_profile,
     save_eval_figures,
@@ -89,6 +90,27 @@ def test_figure4_profile_marks_the_selected_component_in_bold():
     assert black(with_gt) > black(plot) + 500  # a 2 px black line across ~800 px
     with pytest.raises(ValueError, match="row must be"):
         figure4_row_profile(mu, alpha, h)
+
+
+def test_compare_row_profiles_draw_each_run_at_its_depth():
+    h, w, row = 6, 40, 2
+    near, far = torch.full((h, w), 10.0), torch.full((h, w), 20.0)
+    plot = compare_row_profiles({"baseline": near, "mixture": far}, row)
+    assert plot.shape == (420, 900, 3)
+
+    def mean_row_of(color):
+        ys, xs = np.nonzero(np.all(plot == np.array(color, dtype=np.uint8), axis=-1))
+        inside = xs < 800  # the legend strip sits on the right of the title line
+        return ys[inside & (ys > 60)].mean()
+
+    # deeper is higher up: the 20 m run above the 10 m run
+    assert mean_row_of(COMPONENT_COLORS[1]) < mean_row_of(COMPONENT_COLORS[0])
+    black = lambda im: int(np.all(im == 0, axis=-1).sum())  # noqa: E731
+    assert black(compare_row_profiles({"a": near, "b": far}, row, depth_gt=torch.full((h, w), 15.0))) > black(plot)
+    with pytest.raises(ValueError, match="one size"):
+        compare_row_profiles({"a": near, "b": far[:, :10]}, row)
+    with pytest.raises(ValueError, match="row must be"):
+        compare_row_profiles({"a": near}, h)
 
 
 def test_side_by_side_shares_the_colour_scale():

@@ -43,7 +43,8 @@ def test_shortened_reproduction_writes_every_table_and_figure(tmp_path):
         assert list(result["tables"].rglob(f"{table}.md")), f"{table}.md missing"
         assert list(result["tables"].rglob(f"{table}.tex")), f"{table}.tex missing"
     names = {p.name for p in result["figures"]}
-    assert {"compare_M.png", "compare_S.png", "figure3_grid.png", "000_profile.png"} <= names
+    expected = {"compare_M.png", "compare_S.png", "figure3_grid.png", "000_profile.png", "compare_S_000_profile.png"}
+    assert expected <= names
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert {c["metric"] for c in summary["checks"]} >= {"EdgeEntropy", "FlyingPoints", "AbsRel"}
     assert {"curves_photometric_S.png", "curves_val_AbsRel_M.png", "curves_component_gap_S.png"} <= names

@@ -29,7 +29,7 @@ from mixdepth.checkpoint import load_system
 from mixdepth.config import compose_config
 from mixdepth.curves import curves_figure, run_curves
 from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate, write_results
-from mixdepth.figures import compare_checkpoints, save_eval_figures, save_png
+from mixdepth.figures import checkpoint_depths, compare_row_profiles, save_eval_figures, save_png, side_by_side_depth
 from mixdepth.tables import generate_tables
 from mixdepth.train import train
 
@@ -111,9 +111,20 @@ def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images:
             loader = torch.utils.data.DataLoader(dataset, batch_size=num_images)
             written += save_eval_figures(system, loader, out / "figures" / name, num_images)
             if images is None:
-                images = next(iter(loader))["inputs"]["0"]
-        comparison = compare_checkpoints(checkpoints[0], checkpoints[1], images, labels=["baseline", "mixture"])
+                first = next(iter(loader))
+                images, gt = first["inputs"]["0"], first.get("depth_gt")
+        depths = checkpoint_depths(checkpoints, images)
+        comparison = side_by_side_depth(images, depths[0], depths[1], labels=["baseline", "mixture"])
         written.append(save_png(out / "figures" / f"compare_{mode}.png", comparison))
+        same_size = gt is not None and tuple(gt.shape[-2:]) == tuple(images.shape[-2:])
+        for i in range(images.shape[0]):
+            # The row of the mixture's own Figure 4 profiles (save_eval_figures' default row 0.5).
+            profiles = compare_row_profiles(
+                {"baseline": depths[0][i], "mixture": depths[1][i]},
+                int(0.5 * (images.shape[-2] - 1)),
+                gt[i] if same_size else None,
+            )
+            written.append(save_png(out / "figures" / f"compare_{mode}_{i:03d}_profile.png", profiles))
     return written
 
 
