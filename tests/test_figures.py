@@ -9,6 +9,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from mixdepth.cli.figures import main as figures_main
 from mixdepth.config import compose_config
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.figures import (
@@ -211,3 +212,26 @@ def test_depth_to_pointcloud_hand_worked():
     mask[0, 1] = True
     only, none = depth_to_pointcloud(depth, K, mask=mask)
     assert none is None and only.shape == (1, 3)
+
+
+def test_command_line_draws_each_figure_and_names_bad_input(tmp_path, capsys):
+    _, mixture = _system_and_checkpoint(tmp_path, "mixture")
+    (tmp_path / "baseline_run").mkdir()
+    _, baseline = _system_and_checkpoint(tmp_path / "baseline_run", "baseline")
+    images = tmp_path / "images"
+    images.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(images / f"{i}.png"), np.random.default_rng(i).integers(0, 255, (40, 60, 3), dtype=np.uint8))
+    common = ["--input", str(images), "--size", "64", "96"]
+    assert figures_main(["grid", "--ckpt", str(mixture), *common, "-o", str(tmp_path / "grid.png")]) == 0
+    assert cv2.imread(str(tmp_path / "grid.png")).shape == (4 * 64 + 3 * 4, 2 * 96 + 4, 3)
+    assert figures_main(["profile", "--ckpt", str(mixture), *common, "-o", str(tmp_path / "profile.png")]) == 0
+    assert cv2.imread(str(tmp_path / "profile.png")).shape == (420, 900, 3)
+    compare = ["compare", "--ckpt", str(mixture), str(baseline), *common, "-o", str(tmp_path / "compare.png")]
+    assert figures_main(compare) == 0
+    assert cv2.imread(str(tmp_path / "compare.png")).shape[1] == 3 * 96 + 2 * 4
+    capsys.readouterr()
+    assert figures_main(["profile", "--ckpt", str(baseline), *common, "-o", str(tmp_path / "no.png")]) == 1
+    assert "not a mixture model" in capsys.readouterr().err and not (tmp_path / "no.png").exists()
+    assert figures_main(["grid", "--ckpt", str(tmp_path / "missing.ckpt"), *common, "-o", str(tmp_path / "x.png")]) == 1
+    assert "missing.ckpt" in capsys.readouterr().err
