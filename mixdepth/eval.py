@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import load_system
 from mixdepth.config import CONFIG_DIR
-from mixdepth.evaluation import evaluate, write_results
+from mixdepth.evaluation import evaluate_with_data_config, write_results
 
 __all__ = ["run_eval", "main"]
 
@@ -44,16 +44,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     median_scaling = cfg.median_scaling
     if median_scaling is None:
         median_scaling = bool(train_cfg["mode"]["median_scaling"])
-    summary, rows = evaluate(
-        system,
-        loader,
-        min_depth=cfg.data.eval_min_depth,
-        max_depth=cfg.data.eval_max_depth,
-        median_scaling=median_scaling,
-        dense_gt=cfg.data.get("dense_gt", False),
-        device=_device(cfg.device),
-        total=len(dataset),
-    )
+    summary, rows = evaluate_with_data_config(system, loader, cfg.data, median_scaling, device=_device(cfg.device))
     output_dir = Path(cfg.paths.output_dir)
     if cfg.get("save_figures", 0) > 0:
         from mixdepth.figures import save_eval_figures

@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,15 @@ from mixdepth.metrics import (
 )
 from mixdepth.metrics.mixture_edges import component_edge_counts
 
-__all__ = ["METRIC_KEYS", "MIXTURE_DIAGNOSTIC_KEYS", "scale_intrinsics", "protocol_depth", "evaluate", "write_results"]
+__all__ = [
+    "METRIC_KEYS",
+    "MIXTURE_DIAGNOSTIC_KEYS",
+    "scale_intrinsics",
+    "protocol_depth",
+    "evaluate",
+    "evaluate_with_data_config",
+    "write_results",
+]
 
 METRIC_KEYS = (
     "MAE",
@@ -98,6 +106,7 @@ def protocol_depth(
     return scored(pred), valid, scored(components.clamp(min_depth, max_depth))
 
 
+@torch.no_grad()
 def evaluate(
     system: Any,
     batches: Iterable[dict[str, Any]],
@@ -177,6 +186,23 @@ def evaluate(
         summary["OracleFlyingPoints"] = 100.0 * component_counts["oracle_flying"] / pooled
     summary["num_images"] = len(rows)
     return summary, rows
+
+
+def evaluate_with_data_config(
+    system: Any, loader: torch.utils.data.DataLoader, data: Mapping[str, Any], median_scaling: bool, **kwargs: Any
+) -> tuple[dict[str, float], list[dict[str, float]]]:
+    """:func:`evaluate` over ``loader`` with the depth range and dense-GT flag of the data config ``data``
+    (``eval_min_depth``, ``eval_max_depth``, ``dense_gt``); ``kwargs`` go to :func:`evaluate`."""
+    return evaluate(
+        system,
+        loader,
+        min_depth=data["eval_min_depth"],
+        max_depth=data["eval_max_depth"],
+        median_scaling=median_scaling,
+        dense_gt=data.get("dense_gt", False),
+        total=len(loader.dataset),
+        **kwargs,
+    )
 
 
 def write_results(

@@ -31,6 +31,7 @@ __all__ = [
     "figure4_row_profile",
     "side_by_side_depth",
     "predict_batch",
+    "depth_at_training_size",
     "checkpoint_depths",
     "compare_checkpoints",
     "compare_row_profiles",
@@ -228,20 +229,22 @@ def predict_batch(system: Any, images: torch.Tensor, input_size: tuple[int, int]
     return system.predict_depth(x, size=size)
 
 
+def depth_at_training_size(
+    system: Any, config: dict, images: torch.Tensor, device: torch.device | str = "cpu"
+) -> torch.Tensor:
+    """Depth ``(N, 1, H, W)`` (on the CPU) of a loaded model for ``images`` ``(N, 3, H, W)``, which it sees at the
+    input size of its training ``config``."""
+    size = (config["data"]["height"], config["data"]["width"])
+    return predict_batch(system.to(device), images.to(device), size)["depth"].cpu()
+
+
 def checkpoint_depths(
     checkpoints: Sequence[str | Path], images: torch.Tensor, device: torch.device | str = "cpu"
 ) -> list[torch.Tensor]:
-    """Depth ``(N, 1, H, W)`` of each checkpoint for the same ``images`` ``(N, 3, H, W)``; each model sees the images
-    at its own training size."""
+    """:func:`depth_at_training_size` of each checkpoint for the same ``images`` ``(N, 3, H, W)``."""
     from mixdepth.checkpoint import load_system
 
-    depths = []
-    for ckpt in checkpoints:
-        system, config = load_system(ckpt)
-        system.to(device)
-        size = (config["data"]["height"], config["data"]["width"])
-        depths.append(predict_batch(system, images.to(device), size)["depth"].cpu())
-    return depths
+    return [depth_at_training_size(*load_system(ckpt), images, device) for ckpt in checkpoints]
 
 
 def compare_checkpoints(

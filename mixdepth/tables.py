@@ -242,10 +242,8 @@ def _edge_table(
     return blocks, columns
 
 
-def _edge_metric_table(
-    runs: list[RunRecord], dataset_title: str, paper_reference: bool, number: int, metric: str
-) -> Table:
-    label, decimals, paper, caption = EDGE_TABLES[number]
+def _edge_metric_table(runs: list[RunRecord], dataset_title: str, paper_reference: bool, number: int) -> Table:
+    metric, label, decimals, paper, caption = EDGE_TABLES[number]
     blocks, columns = _edge_table(runs, metric, decimals, paper, paper_reference)
     return Table(
         number=number,
@@ -258,9 +256,10 @@ def _edge_metric_table(
     )
 
 
-# Tables 2 and 3: (LaTeX label, decimals, paper figures, caption) of the edge metric tables, by table number.
+# Tables 2 and 3: (metric, LaTeX label, decimals, paper figures, caption) of the edge metric tables, by number.
 EDGE_TABLES = {
     2: (
+        "EdgeEntropy",
         "tab:edge_entropy",
         3,
         PAPER_TABLE2,
@@ -268,6 +267,7 @@ EDGE_TABLES = {
         "Lower values indicate sharper edges.",
     ),
     3: (
+        "EdgeComp",
         "tab:edge_completeness",
         2,
         PAPER_TABLE3,
@@ -278,11 +278,11 @@ EDGE_TABLES = {
 
 
 def _table2(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
-    return _edge_metric_table(runs, dataset_title, paper_reference, 2, "EdgeEntropy")
+    return _edge_metric_table(runs, dataset_title, paper_reference, 2)
 
 
 def _table3(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
-    return _edge_metric_table(runs, dataset_title, paper_reference, 3, "EdgeComp")
+    return _edge_metric_table(runs, dataset_title, paper_reference, 3)
 
 
 def _ablation_mode(runs: list[RunRecord], requested: str) -> str:

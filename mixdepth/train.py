@@ -12,7 +12,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from mixdepth.config import CONFIG_DIR, check_config
-from mixdepth.evaluation import evaluate, write_results
+from mixdepth.evaluation import evaluate_with_data_config, write_results
 
 __all__ = ["train", "main"]
 
@@ -54,15 +54,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             system.load_state_dict(state)
         datamodule.setup("test")
         loader = datamodule.test_dataloader()
-        summary, rows = evaluate(
-            system,
-            loader,
-            min_depth=cfg.data.eval_min_depth,
-            max_depth=cfg.data.eval_max_depth,
-            median_scaling=cfg.mode.median_scaling,
-            dense_gt=cfg.data.get("dense_gt", False),
-            total=len(loader.dataset),
-        )
+        summary, rows = evaluate_with_data_config(system, loader, cfg.data, cfg.mode.median_scaling)
         paths = write_results(output_dir, summary, rows)
         result["metrics"] = summary
         result["metrics_path"] = str(paths["metrics"])

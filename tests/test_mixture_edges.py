@@ -70,6 +70,7 @@ class TwoDepthMixture(nn.Module):
         self.near, self.far = near, far
 
     def predict_depth(self, image: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
+        self.grad_enabled = torch.is_grad_enabled()
         batch = image.shape[0]
         mu = torch.stack([torch.full((batch, *size), 4.0 / self.near), torch.full((batch, *size), 4.0 / self.far)], 1)
         # selects the near component everywhere
@@ -87,6 +88,7 @@ def test_evaluate_pools_the_component_diagnostics_for_mixture_models():
     }
     system = TwoDepthMixture(10.0, 20.0)
     summary, _ = evaluate(system, [batch], median_scaling=True, dense_gt=True, pointcloud=False, progress=False)
+    assert not system.grad_enabled, "evaluation must not build autograd graphs"
     # median scaling must carry the components back to 10 m and 20 m: both straddle every edge, the oracle is exact
     assert summary["ComponentSplit"] == pytest.approx(100.0)
     assert summary["OracleFlyingPoints"] == pytest.approx(0.0)

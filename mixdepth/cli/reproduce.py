@@ -28,8 +28,14 @@ from hydra.utils import instantiate
 from mixdepth.checkpoint import load_system
 from mixdepth.config import compose_config
 from mixdepth.curves import curves_figure, run_curves
-from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate, write_results
-from mixdepth.figures import checkpoint_depths, compare_row_profiles, save_eval_figures, save_png, side_by_side_depth
+from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate_with_data_config, write_results
+from mixdepth.figures import (
+    compare_row_profiles,
+    depth_at_training_size,
+    save_eval_figures,
+    save_png,
+    side_by_side_depth,
+)
 from mixdepth.tables import generate_tables
 from mixdepth.train import train
 
@@ -102,10 +108,9 @@ def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images:
         names = (f"baseline_{mode}", f"mixture_{mode}")
         if not all(n in run_dirs for n in names):
             continue
-        checkpoints = [run_dirs[n] / "checkpoints" / "best.ckpt" for n in names]
-        images = None
-        for name, ckpt in zip(names, checkpoints, strict=True):
-            system, config = load_system(ckpt)
+        images, depths = None, []
+        for name in names:
+            system, config = load_system(run_dirs[name] / "checkpoints" / "best.ckpt")
             # The same test images for both models: the (resolved) test split of the run's own config.
             dataset = instantiate(config["data"]["datamodule"]["test"])
             loader = torch.utils.data.DataLoader(dataset, batch_size=num_images)
@@ -113,7 +118,7 @@ def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images:
             if images is None:
                 first = next(iter(loader))
                 images, gt = first["inputs"]["0"], first.get("depth_gt")
-        depths = checkpoint_depths(checkpoints, images)
+            depths.append(depth_at_training_size(system, config, images))
         comparison = side_by_side_depth(images, depths[0], depths[1], labels=["baseline", "mixture"])
         written.append(save_png(out / "figures" / f"compare_{mode}.png", comparison))
         same_size = gt is not None and tuple(gt.shape[-2:]) == tuple(images.shape[-2:])
@@ -209,17 +214,8 @@ def _evaluate_checkpoint(run_dir: Path) -> dict:
     """Evaluate ``run_dir``'s best checkpoint on its own test split exactly as training does after fitting."""
     system, config = load_system(run_dir / "checkpoints" / "best.ckpt")
     data = config["data"]
-    dataset = instantiate(data["datamodule"]["test"])
-    loader = torch.utils.data.DataLoader(dataset, batch_size=data["batch_size"])
-    summary, rows = evaluate(
-        system,
-        loader,
-        min_depth=data["eval_min_depth"],
-        max_depth=data["eval_max_depth"],
-        median_scaling=config["mode"]["median_scaling"],
-        dense_gt=data.get("dense_gt", False),
-        total=len(dataset),
-    )
+    loader = torch.utils.data.DataLoader(instantiate(data["datamodule"]["test"]), batch_size=data["batch_size"])
+    summary, rows = evaluate_with_data_config(system, loader, data, config["mode"]["median_scaling"])
     write_results(run_dir, summary, rows)
     return summary
 
@@ -255,7 +251,8 @@ def reproduce(
     command = "python -m mixdepth.cli.reproduce " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     earlier_wall = _reusable_wall_times(out) if reuse else {}
     metrics, wall, run_dirs = {}, {}, {}
-    for name, run_overrides in plan_runs(modes, ablation_mode):
+    plan = plan_runs(modes, ablation_mode)
+    for name, run_overrides in plan:
         run_dir = out / "runs" / name
         if reuse and (run_dir / "checkpoints" / "best.ckpt").exists() and name in earlier_wall:
             print(f"\n=== {name}: reusing {run_dir / 'checkpoints' / 'best.ckpt'}", flush=True)
@@ -271,7 +268,7 @@ def reproduce(
         (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": {**earlier_wall, **wall}}))
     tables_dir = out / "tables"
     generate_tables(out / "runs", tables_dir)
-    run_modes = {name: _mode_of(run_overrides) for name, run_overrides in plan_runs(modes, ablation_mode)}
+    run_modes = {name: _mode_of(run_overrides) for name, run_overrides in plan}
     figures = _figures(run_dirs, modes, out, num_images) + _curves(run_dirs, run_modes, out)
     checks = target_checks(metrics, modes)
     (out / "summary.json").write_text(json.dumps({"metrics": metrics, "wall_s": wall, "checks": checks}, indent=2))

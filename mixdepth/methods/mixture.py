@@ -124,15 +124,13 @@ class MixtureMethod(nn.Module):
         if self.ssim_context == "selected":
             first, second = color.chunk(2)
             context = selected_image(first, second, params.alpha).repeat(twice)
-            if not self.variance.propagates:
-                sensitivity = torch.zeros_like(sensitivity)
             mean, error_var = error_moments_in_context(color, sensitivity, var, context, target2, self.ssim_weight)
-            if not self.variance.propagates:
-                error_var = self.variance.error_variance(mean)
         elif self.variance.propagates:
             mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
         else:
             mean = photometric_error(color, target2, self.ssim_weight)
+        if not self.variance.propagates:
+            # No propagation (const_color): the error variance is the variant's learned constant.
             error_var = self.variance.error_variance(mean)
         return _batch_to_components(mean), _batch_to_components(error_var), _batch_to_components(valid)
 
