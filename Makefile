@@ -18,13 +18,13 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)  ## Create .venv and install mixdepth with its dev tools
 
 train: $(STAMP)  ## Train + evaluate the mixture model on the built-in synthetic data (CPU, minutes)
-	$(PY) -m mixdepth.train experiment=synthetic_cpu $(ARGS)
+	$(PY) -m mixdepth.cli.train experiment=synthetic_cpu $(ARGS)
 
 eval: $(STAMP)  ## Evaluate a checkpoint: make eval ARGS="ckpt_path=logs/train/runs/.../checkpoints/best.ckpt"
-	$(PY) -m mixdepth.eval $(ARGS)
+	$(PY) -m mixdepth.cli.eval $(ARGS)
 
 sweep: $(STAMP)  ## Multirun over decoder x mode x model on synthetic data (CPU preset)
-	$(PY) -m mixdepth.train -m experiment=synthetic_cpu decoder=md2,hrdepth mode=M,S,MS model=mixture,baseline $(ARGS)
+	$(PY) -m mixdepth.cli.train -m experiment=synthetic_cpu decoder=md2,hrdepth mode=M,S,MS model=mixture,baseline $(ARGS)
 
 test: $(STAMP)  ## Fast test suite (what CI runs)
 	$(PY) -m pytest -q $(ARGS)

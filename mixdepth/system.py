@@ -10,11 +10,11 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from torch import nn
 
+from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.evaluation import protocol_depth
-from mixdepth.geometry import pose_vec_to_matrix
-from mixdepth.metrics import edge_entropy, image_metrics_batch
+from mixdepth.evaluation.metrics import edge_entropy, image_metrics_batch
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
-from mixdepth.visualize import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
+from mixdepth.viz.colormaps import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
 
 __all__ = ["DepthSystem", "VALID_SOURCE_IDS"]
 

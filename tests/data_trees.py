@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import torch
 
-from mixdepth.photometric import photometric_error
-from mixdepth.propagation import warp
+from mixdepth.core.photometric import photometric_error
+from mixdepth.core.propagation import warp
 
 KITTI_DATE = "2011_09_26"
 KITTI_DRIVE = "2011_09_26_drive_0001_sync"

@@ -9,7 +9,7 @@ from hydra.errors import ConfigCompositionException, InstantiationException, Mis
 from hydra.utils import instantiate
 
 from mixdepth.config import CONFIG_DIR, check_config, compose_config
-from mixdepth.distribution import VarianceModel
+from mixdepth.core.distribution import VarianceModel
 from mixdepth.methods import BaselineMethod, MixtureMethod
 from mixdepth.system import DepthSystem
 

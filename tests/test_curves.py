@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from torch.utils.tensorboard import SummaryWriter
 
-from mixdepth.curves import RUN_COLORS, curves_figure, main, read_scalars, run_curves, smooth
+from mixdepth.cli.curves import main
+from mixdepth.report.curves import RUN_COLORS, curves_figure, read_scalars, run_curves, smooth
+from mixdepth.report.plots import plot_to_rgb
 
 
 def log_run(run_dir, tag, points):
@@ -45,26 +47,25 @@ def test_run_curves_take_the_first_tag_each_run_logged(tmp_path):
 def test_each_curve_is_drawn_in_its_colour_only_over_its_own_steps():
     long_run = (np.array([0.0, 100.0]), np.array([0.0, 1.0]))
     short_run = (np.array([0.0, 10.0]), np.array([1.0, 1.0]))
-    image = curves_figure({"long": long_run, "short": short_run}, width=400, height=300)
+    figure = curves_figure({"long": long_run, "short": short_run}, width=400, height=300)
+    image = plot_to_rgb(figure)
     assert image.shape == (300, 400, 3) and image.dtype == np.uint8
-
-    def columns_with(color):
-        hits = np.all(image == np.array(color, dtype=np.uint8), axis=-1)
-        return np.nonzero(hits.any(axis=0))[0]
-
-    long_cols, short_cols = columns_with(RUN_COLORS[0]), columns_with(RUN_COLORS[1])
-    assert long_cols.size and short_cols.size
-    # the short run stops at step 10 of 100: its line covers about a tenth of the plot width (plus its legend)
-    plot_cols = short_cols[short_cols < 300]
-    assert plot_cols.max() - plot_cols.min() < 0.2 * (long_cols.max() - long_cols.min())
+    lines = {line.get_label(): line for line in figure.axes[0].get_lines()}
+    assert tuple(lines["long"].get_color()) == tuple(c / 255 for c in RUN_COLORS[0])
+    assert tuple(lines["short"].get_color()) == tuple(c / 255 for c in RUN_COLORS[1])
+    # The short run stops at step 10 of 100: no values (NaN, a gap) past its own last step.
+    x, y = np.asarray(lines["short"].get_xdata()), np.asarray(lines["short"].get_ydata(), dtype=float)
+    assert np.isfinite(y[x <= 10]).all() and np.isnan(y[x > 10]).all()
+    assert np.isfinite(np.asarray(lines["long"].get_ydata(), dtype=float)).all()
     with pytest.raises(ValueError, match="at least one"):
         curves_figure({})
     with pytest.raises(ValueError, match="'bad'"):
         curves_figure({"bad": (np.array([0.0, 1.0]), np.array([1.0]))})
 
 
-def test_command_line_writes_the_png(tmp_path, capsys):
+def test_command_line_writes_the_png_and_pdf(tmp_path, capsys):
     log_run(tmp_path / "run", "val/AbsRel", [(0, 0.5), (10, 0.3)])
     assert main([str(tmp_path / "out.png"), str(tmp_path / "run"), "--tag", "val/AbsRel"]) == 0
     assert (tmp_path / "out.png").stat().st_size > 0
+    assert (tmp_path / "out.pdf").read_bytes().startswith(b"%PDF")
     assert main([str(tmp_path / "none.png"), str(tmp_path / "run"), "--tag", "val/RMSE"]) == 1

@@ -123,7 +123,7 @@ def test_corrupt_image_fails_or_is_skipped(tmp_path):
 
 
 def test_trains_and_evaluates_on_a_folder(tree, tmp_path):
-    from mixdepth.train import train
+    from mixdepth.cli.train import train
 
     overrides = ["data=folder", f"data.root={tree.root}", "mode=S", "debug=limit", "encoder=convnext_atto",
                  "data.height=64", "data.width=96", "data.batch_size=2", "trainer.max_epochs=1",

@@ -165,7 +165,7 @@ def test_jpeg_frames_are_found(tmp_path):
 
 @pytest.fixture(scope="module")
 def kitti_run(tree, tmp_path_factory):
-    from mixdepth.train import train
+    from mixdepth.cli.train import train
 
     build_benchmark_list(
         tree.root / "splits/eigen/test_files.txt",
@@ -189,7 +189,7 @@ def test_trains_and_evaluates_on_kitti(kitti_run):
 
 
 def test_benchmark_config_evaluates_a_checkpoint(kitti_run, tree, tmp_path):
-    from mixdepth.eval import run_eval
+    from mixdepth.cli.eval import run_eval
 
     out, _ = kitti_run
     overrides = [f"ckpt_path={out / 'checkpoints' / 'last.ckpt'}", "data=kitti_benchmark", f"data.root={tree.root}",

@@ -126,7 +126,7 @@ def test_a_few_training_steps_and_evaluation(root, tmp_path):
 
 @pytest.mark.slow
 def test_trains_and_evaluates_on_nyu(root, tmp_path):
-    from mixdepth.train import train
+    from mixdepth.cli.train import train
 
     overrides = ["data=nyu", f"data.root={root}", "mode=M", "debug=limit", "encoder=convnext_atto",
                  "data.height=96", "data.width=128", "data.batch_size=2", "data.val_stride=1"]  # fmt: skip

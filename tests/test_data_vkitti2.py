@@ -12,12 +12,12 @@ from data_trees import VKITTI_BASELINE, write_vkitti2_tree
 from hydra.utils import instantiate
 
 from mixdepth.config import compose_config
+from mixdepth.core.photometric import photometric_error
+from mixdepth.core.propagation import warp
 from mixdepth.data.calibration import CalibrationError
 from mixdepth.data.images import DatasetError
 from mixdepth.data.vkitti2 import VKitti2Dataset
 from mixdepth.evaluation import evaluate, write_results
-from mixdepth.photometric import photometric_error
-from mixdepth.propagation import warp
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_a_few_training_steps_and_dense_evaluation(tree, tmp_path):
 
 @pytest.mark.slow
 def test_trains_and_evaluates_on_vkitti2(tree, tmp_path):
-    from mixdepth.train import train
+    from mixdepth.cli.train import train
 
     root, _ = tree
     overrides = ["data=vkitti2", f"data.root={root}", "mode=M", "debug=limit", "encoder=convnext_atto",

@@ -1,4 +1,4 @@
-"""Figures (Figure 3 grid, Figure 4 row profile, side-by-side runs), the OpenCV plot, and PLY export."""
+"""Figures (Figure 3 grid, Figure 4 row profile, side-by-side runs), the matplotlib line plot, and PLY export."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from mixdepth.cli.figures import main as figures_main
 from mixdepth.config import compose_config
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.figures import (
+from mixdepth.report.figures import (
     COMPONENT_COLORS,
     compare_checkpoints,
     compare_row_profiles,
@@ -21,8 +21,8 @@ from mixdepth.figures import (
     save_eval_figures,
     side_by_side_depth,
 )
-from mixdepth.pointcloud_io import depth_to_pointcloud, read_ply, write_ply
-from mixdepth.visualize import LineSeries, draw_line_plot
+from mixdepth.report.plots import LineSeries, line_plot, plot_to_rgb, save_plot
+from mixdepth.report.pointcloud_io import depth_to_pointcloud, read_ply, write_ply
 
 TINY = ["encoder=convnext_atto", "data.height=64", "data.width=96", "mode=S"]
 
@@ -63,32 +63,53 @@ def test_figure3_grid_layout_and_panels():
         figure3_grid(images, depth[:2])
 
 
-def _bold_blobs(image: np.ndarray, color) -> list[tuple[float, float]]:
-    """Centroids of the filled discs of ``color``: thin lines, open circles and text vanish under a 5x5 erosion."""
-    mask = np.all(image == np.array(color, dtype=np.uint8), axis=-1).astype(np.uint8)
-    solid = cv2.erode(mask, np.ones((5, 5), np.uint8))
-    count, _, _, centroids = cv2.connectedComponentsWithStats(solid)
-    return [tuple(c) for c in centroids[1:count]]
+def _rgb(color) -> tuple[float, float, float]:
+    return tuple(c / 255.0 for c in color)
 
 
-def test_figure4_profile_marks_the_selected_component_in_bold():
+def _marker_points(figure, color, filled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """x and y of the circle markers of ``color`` drawn filled (bold) or open in the figure's only axes."""
+    xs, ys = [], []
+    for line in figure.axes[0].get_lines():
+        if line.get_marker() != "o" or tuple(line.get_color()) != _rgb(color):
+            continue
+        if (line.get_markerfacecolor() != "none") == filled:
+            xs.append(np.asarray(line.get_xdata(), dtype=float))
+            ys.append(np.asarray(line.get_ydata(), dtype=float))
+    return (np.concatenate(xs), np.concatenate(ys)) if xs else (np.array([]), np.array([]))
+
+
+def _line_of(figure, color):
+    found = [line for line in figure.axes[0].get_lines() if line.get_linestyle() != "None"]
+    return [line for line in found if tuple(line.get_color()) == _rgb(color)]
+
+
+def test_figure4_profile_marks_the_selected_component_in_bold(tmp_path):
     h, w, row = 8, 16, 3
     mu = torch.empty(2, h, w)
     mu[0], mu[1] = 0.1, 0.05  # component 1 at 10 m, component 2 at 20 m
     alpha = torch.zeros(h, w)
     alpha[:, 10:] = 0.9  # component 1 selected in columns 0-9, component 2 in 10-15
     plot = figure4_row_profile(mu, alpha, row, step=1)
-    assert plot.shape == (420, 900, 3)
-    first, second = _bold_blobs(plot, COMPONENT_COLORS[0]), _bold_blobs(plot, COMPONENT_COLORS[1])
-    assert len(first) == 10 and len(second) == 6
-    assert max(x for x, _ in first) < min(x for x, _ in second)  # bold markers follow the selection
-    # Depth grows upwards: 20 m markers above the 10 m ones.
-    assert np.mean([y for _, y in second]) < np.mean([y for _, y in first])
-    # Alpha only in one half of the row: nothing else changes the picture of the other half.
+    assert plot_to_rgb(plot).shape == (420, 900, 3)
+    first_x, first_y = _marker_points(plot, COMPONENT_COLORS[0], filled=True)
+    second_x, second_y = _marker_points(plot, COMPONENT_COLORS[1], filled=True)
+    np.testing.assert_array_equal(first_x, np.arange(10))  # bold markers follow the selection
+    np.testing.assert_array_equal(second_x, np.arange(10, 16))
+    np.testing.assert_allclose(first_y, 10.0, rtol=1e-6)  # each component at its depth
+    np.testing.assert_allclose(second_y, 20.0, rtol=1e-6)
+    # The unselected component gets open markers where the other one is bold.
+    np.testing.assert_array_equal(_marker_points(plot, COMPONENT_COLORS[0], filled=False)[0], np.arange(10, 16))
+    assert plot.axes[0].get_ylabel() == "depth (m)" and "bold" in plot.axes[0].get_title(loc="left")
     gt = torch.full((h, w), 15.0)
     with_gt = figure4_row_profile(mu, alpha, row, depth_gt=gt, step=1)
-    black = lambda im: int(np.all(im == 0, axis=-1).sum())  # noqa: E731
-    assert black(with_gt) > black(plot) + 500  # a 2 px black line across ~800 px
+    assert not _line_of(plot, (0, 0, 0))
+    (gt_line,) = _line_of(with_gt, (0, 0, 0))
+    np.testing.assert_allclose(gt_line.get_ydata(), 15.0)
+    assert [t.get_text() for t in with_gt.axes[0].get_legend().get_texts()][0] == "ground truth"
+    png, pdf = save_plot(with_gt, tmp_path / "profile.png")
+    assert cv2.imread(str(png)).shape == (420, 900, 3)
+    assert pdf.suffix == ".pdf" and pdf.read_bytes().startswith(b"%PDF")
     with pytest.raises(ValueError, match="row must be"):
         figure4_row_profile(mu, alpha, h)
 
@@ -97,17 +118,14 @@ def test_compare_row_profiles_draw_each_run_at_its_depth():
     h, w, row = 6, 40, 2
     near, far = torch.full((h, w), 10.0), torch.full((h, w), 20.0)
     plot = compare_row_profiles({"baseline": near, "mixture": far}, row)
-    assert plot.shape == (420, 900, 3)
-
-    def mean_row_of(color):
-        ys, xs = np.nonzero(np.all(plot == np.array(color, dtype=np.uint8), axis=-1))
-        inside = xs < 800  # the legend strip sits on the right of the title line
-        return ys[inside & (ys > 60)].mean()
-
-    # deeper is higher up: the 20 m run above the 10 m run
-    assert mean_row_of(COMPONENT_COLORS[1]) < mean_row_of(COMPONENT_COLORS[0])
-    black = lambda im: int(np.all(im == 0, axis=-1).sum())  # noqa: E731
-    assert black(compare_row_profiles({"a": near, "b": far}, row, depth_gt=torch.full((h, w), 15.0))) > black(plot)
+    assert plot_to_rgb(plot).shape == (420, 900, 3)
+    (baseline,) = _line_of(plot, COMPONENT_COLORS[0])
+    (mixture,) = _line_of(plot, COMPONENT_COLORS[1])
+    np.testing.assert_allclose(baseline.get_ydata(), 10.0)
+    np.testing.assert_allclose(mixture.get_ydata(), 20.0)
+    assert [t.get_text() for t in plot.axes[0].get_legend().get_texts()] == ["baseline", "mixture"]
+    with_gt = compare_row_profiles({"a": near, "b": far}, row, depth_gt=torch.full((h, w), 15.0))
+    assert len(_line_of(with_gt, (0, 0, 0))) == 1 and not _line_of(plot, (0, 0, 0))
     with pytest.raises(ValueError, match="one size"):
         compare_row_profiles({"a": near, "b": far[:, :10]}, row)
     with pytest.raises(ValueError, match="row must be"):
@@ -141,8 +159,9 @@ def test_save_eval_figures_writes_grid_profiles_and_point_clouds(tmp_path):
     loader = torch.utils.data.DataLoader(dataset, batch_size=2)
     written = save_eval_figures(system, loader, tmp_path / "figs", num_images=3, ply=True)
     names = sorted(p.name for p in written)
-    assert names == ["000_pointcloud.ply", "000_profile.png", "001_pointcloud.ply", "001_profile.png",
-                     "002_pointcloud.ply", "002_profile.png", "figure3_grid.png"]  # fmt: skip
+    assert names == ["000_pointcloud.ply", "000_profile.pdf", "000_profile.png", "001_pointcloud.ply",
+                     "001_profile.pdf", "001_profile.png", "002_pointcloud.ply", "002_profile.pdf", "002_profile.png",
+                     "figure3_grid.png"]  # fmt: skip
     grid = cv2.imread(str(tmp_path / "figs" / "figure3_grid.png"))
     assert grid.shape == (4 * 64 + 3 * 4, 3 * 96 + 2 * 4, 3)
     points, colors = read_ply(tmp_path / "figs" / "000_pointcloud.ply")
@@ -155,15 +174,19 @@ def test_save_eval_figures_writes_grid_profiles_and_point_clouds(tmp_path):
 
 def test_line_plot_checks_inputs():
     x = np.arange(5.0)
-    image = draw_line_plot(x, [LineSeries(np.array([1, 2, np.nan, 4, 5.0]), (255, 0, 0), "", thickness=3)], 300, 200)
-    red = (image == [255, 0, 0]).all(-1)
-    assert image.shape == (200, 300, 3) and red.sum() > 100
-    # NaN leaves a gap: x = 1..3 maps to columns ~122..228 of the 210 px wide plot starting at column 70.
-    assert not red[:, 130:220].any() and red[:, 75:115].any() and red[:, 235:275].any()
+    figure = line_plot(x, [LineSeries(np.array([1, 2, np.nan, 4, 5.0]), (255, 0, 0), "", thickness=3)], 300, 200)
+    image = plot_to_rgb(figure)
+    assert image.shape == (200, 300, 3) and image.dtype == np.uint8
+    red = (image[..., 0] > 200) & (image[..., 1] < 60) & (image[..., 2] < 60)
+    assert red.sum() > 100
+    # NaN leaves a gap: no red in the columns between x = 1 and x = 3 away from the ends of the two segments.
+    left, right = figure.axes[0].transData.transform([[1.0, 0.0], [3.0, 0.0]])[:, 0]
+    assert not red[:, int(left) + 8 : int(right) - 8].any()
+    assert red[:, : int(left)].any() and red[:, int(right) :].any()
     with pytest.raises(ValueError, match="series 0"):
-        draw_line_plot(x, [LineSeries(np.zeros(4), (0, 0, 0))])
+        line_plot(x, [LineSeries(np.zeros(4), (0, 0, 0))])
     with pytest.raises(ValueError, match="at least 200 x 150"):
-        draw_line_plot(x, [], 100, 100)
+        line_plot(x, [], 100, 100)
 
 
 # ------------------------------------------------------------------------------------------------------ PLY
@@ -227,6 +250,7 @@ def test_command_line_draws_each_figure_and_names_bad_input(tmp_path, capsys):
     assert cv2.imread(str(tmp_path / "grid.png")).shape == (4 * 64 + 3 * 4, 2 * 96 + 4, 3)
     assert figures_main(["profile", "--ckpt", str(mixture), *common, "-o", str(tmp_path / "profile.png")]) == 0
     assert cv2.imread(str(tmp_path / "profile.png")).shape == (420, 900, 3)
+    assert (tmp_path / "profile.pdf").read_bytes().startswith(b"%PDF")
     compare = ["compare", "--ckpt", str(mixture), str(baseline), *common, "-o", str(tmp_path / "compare.png")]
     assert figures_main(compare) == 0
     assert cv2.imread(str(tmp_path / "compare.png")).shape[1] == 3 * 96 + 2 * 4

@@ -1,4 +1,4 @@
-"""Tests for mixdepth.geometry: hand-worked poses, round trips and the analytic position derivative."""
+"""Tests for mixdepth.core.geometry: hand-worked poses, round trips and the analytic position derivative."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from mixdepth.geometry import (
+from mixdepth.core.geometry import (
     backproject,
     invert_transform,
     pixel_derivative_wrt_disparity,

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,10 +15,10 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from mixdepth.checkpoint import CheckpointError
+from mixdepth.cli.infer import _report, image_intrinsics, load_image, run_infer
+from mixdepth.cli.train import train
 from mixdepth.config import compose_config
-from mixdepth.infer import _report, image_intrinsics, load_image, run_infer
-from mixdepth.pointcloud_io import read_ply
-from mixdepth.train import train
+from mixdepth.report.pointcloud_io import read_ply
 
 TINY = ["debug=limit", "encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "mode=S"]
 TINY += ["trainer.max_epochs=1", "trainer.limit_train_batches=1", "data.val_samples=2", "test_after_fit=false"]
@@ -121,9 +123,14 @@ def test_missing_checkpoint_and_input(tmp_path, image_dir, mixture_ckpt):
         run_infer(_cfg(tmp_path / "nope.ckpt", image_dir, tmp_path / "out"))
     with pytest.raises(FileNotFoundError, match="input not found"):
         run_infer(_cfg(mixture_ckpt, tmp_path / "no_such_dir", tmp_path / "out"))
-    command = [sys.executable, "-m", "mixdepth.infer", f"ckpt_path={tmp_path / 'nope.ckpt'}",
+    command = [sys.executable, "-m", "mixdepth.cli.infer", f"ckpt_path={tmp_path / 'nope.ckpt'}",
                f"input={image_dir}", f"output={tmp_path / 'out'}", f"hydra.run.dir={tmp_path / 'hydra'}"]  # fmt: skip
-    done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    # This checkout's mixdepth, not whichever one is installed (the command runs outside the repository).
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parent.parent), os.environ.get("PYTHONPATH", "")]),
+    }
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert done.returncode == 2
     assert "checkpoint not found" in done.stderr and "nope.ckpt" in done.stderr
 

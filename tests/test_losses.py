@@ -1,4 +1,4 @@
-"""Tests for mixdepth.losses, the component selection of mixdepth.distribution and the stability of the methods."""
+"""Tests for mixdepth.losses, the component selection of mixdepth.core.distribution and the stability of the methods."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 import torch
 from scipy.stats import norm
 
-from mixdepth.distribution import VarianceModel, decode_mixture, predict_mixture, select_component
-from mixdepth.geometry import pose_vec_to_matrix
+from mixdepth.core.distribution import VarianceModel, decode_mixture, predict_mixture, select_component
+from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.losses import (
     component_gate,
     edge_aware_smoothness,

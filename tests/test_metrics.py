@@ -1,4 +1,4 @@
-"""Tests of mixdepth.metrics against hand-worked cases and brute-force computations."""
+"""Tests of mixdepth.evaluation.metrics against hand-worked cases and brute-force computations."""
 
 import math
 import statistics
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from mixdepth.metrics import (
+from mixdepth.evaluation.metrics import (
     backproject_to_points,
     depth_discontinuities,
     depth_edges,

@@ -5,7 +5,7 @@ import torch
 from torch import nn
 
 from mixdepth.evaluation import evaluate, protocol_depth
-from mixdepth.metrics import component_edge_counts
+from mixdepth.evaluation.metrics import component_edge_counts
 
 
 def step(height: int, width: int, column: int, near: float, far: float) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Tests for mixdepth.photometric: SSIM, the photometric error and its first-order moments.
+"""Tests for mixdepth.core.photometric: SSIM, the photometric error and its first-order moments.
 
 The error variance of ``error_moments`` is checked against the full Jacobian of the error with respect to every
 pixel's disparity, computed by autograd through the plain ``photometric_error`` of a linearised colour.
@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch.autograd.functional import jacobian
 
-from mixdepth.photometric import SSIM_C1, SSIM_C2, error_moments, photometric_error, ssim
+from mixdepth.core.photometric import SSIM_C1, SSIM_C2, error_moments, photometric_error, ssim
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

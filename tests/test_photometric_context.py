@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from mixdepth.photometric import photometric_error
-from mixdepth.photometric_context import error_moments_in_context, selected_image
+from mixdepth.core.photometric import photometric_error
+from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

@@ -1,4 +1,4 @@
-"""Tests for mixdepth.propagation: bilinear derivative, warping, and the first-order colour/error distribution.
+"""Tests for mixdepth.core.propagation: bilinear derivative, warping, and the first-order colour/error distribution.
 
 The Monte Carlo tests sample disparities and push every sample through the plain (variance-free) warp and
 photometric error, so they check :func:`warp_with_variance` and :func:`error_moments` against brute force rather
@@ -14,9 +14,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mixdepth.geometry import pose_vec_to_matrix, project_disparity, reprojection_terms
-from mixdepth.photometric import error_moments, photometric_error
-from mixdepth.propagation import (
+from mixdepth.core.geometry import pose_vec_to_matrix, project_disparity, reprojection_terms
+from mixdepth.core.photometric import error_moments, photometric_error
+from mixdepth.core.propagation import (
     bilinear_sample,
     bilinear_sample_with_gradient,
     warp,

@@ -17,7 +17,7 @@ def test_multirun_over_decoder_mode_model_runs_every_job(tmp_path):
     command = [
         sys.executable,
         "-m",
-        "mixdepth.train",
+        "mixdepth.cli.train",
         "-m",
         "debug=fdr",
         "encoder=convnext_atto",

@@ -12,10 +12,9 @@ import pytest
 import yaml
 
 from mixdepth.cli.tables import main as tables_main
+from mixdepth.cli.train import train
 from mixdepth.config import compose_config
-from mixdepth.tables import find_runs, generate_tables
-from mixdepth.tables_layout import Block, Cell, Column, Row, rank_block
-from mixdepth.train import train
+from mixdepth.report.tables import Block, Cell, Column, Row, find_runs, generate_tables, rank_block
 
 GOLDEN = Path(__file__).parent / "golden"
 KEYS = ("MAE", "RMSE", "AbsRel", "LogSI", "Chamfer", "F-Score", "IoU")
@@ -225,9 +224,14 @@ def test_tables_from_two_real_training_runs(tmp_path):
 @pytest.mark.slow
 def test_tables_from_a_hydra_multirun(tmp_path):
     sweep = tmp_path / "multirun"
-    command = [sys.executable, "-m", "mixdepth.train", "-m", *TINY, "model=mixture,baseline",
+    command = [sys.executable, "-m", "mixdepth.cli.train", "-m", *TINY, "model=mixture,baseline",
                f"hydra.sweep.dir={sweep}"]  # fmt: skip
-    env = {**os.environ, "MIXDEPTH_ROOT": str(tmp_path)}
+    checkout = str(Path(__file__).resolve().parent.parent)  # this mixdepth, not whichever one is installed
+    env = {
+        **os.environ,
+        "MIXDEPTH_ROOT": str(tmp_path),
+        "PYTHONPATH": os.pathsep.join([checkout, os.environ.get("PYTHONPATH", "")]),
+    }
     done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     assert tables_main([str(sweep), "-o", str(tmp_path / "tables")]) == 0

@@ -10,9 +10,9 @@ from hydra.utils import instantiate
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from mixdepth.checkpoint import CheckpointError, load_system
+from mixdepth.cli.eval import run_eval
+from mixdepth.cli.train import train
 from mixdepth.config import compose_config
-from mixdepth.eval import run_eval
-from mixdepth.train import train
 
 TINY = ["debug=limit", "encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2"]
 
@@ -154,9 +154,9 @@ def test_nan_loss_stops_with_step_and_term(tmp_path):
 
 def test_synthetic_ground_truth_warp_reproduces_target(tmp_path):
     """Renderer and geometry agree: warping a source with true depth and pose rebuilds the target."""
+    from mixdepth.core.photometric import photometric_error
+    from mixdepth.core.propagation import warp
     from mixdepth.data.synthetic import SyntheticDataset
-    from mixdepth.photometric import photometric_error
-    from mixdepth.propagation import warp
 
     dataset = SyntheticDataset("val", 2, 96, 320, frame_ids=["1", "s"])
     for index in range(2):

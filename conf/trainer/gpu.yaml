@@ -3,7 +3,7 @@ default_root_dir: ${paths.output_dir}
 accelerator: gpu
 devices: 1
 max_epochs: 30
-# 16-mixed for speed; the warping grid stays float32 inside mixdepth.propagation.
+# 16-mixed for speed; the warping grid stays float32 inside mixdepth.core.propagation.
 precision: 32-true
 log_every_n_steps: 50
 check_val_every_n_epoch: 1

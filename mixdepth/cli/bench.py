@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from mixdepth.geometry import pose_vec_to_matrix
+from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.methods import BaselineMethod, MixtureMethod
 from mixdepth.networks import DepthNet, TimmEncoder, build_decoder
 

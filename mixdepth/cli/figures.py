@@ -1,5 +1,5 @@
-"""``python -m mixdepth.figures grid|profile|compare ...`` (also ``python -m mixdepth.cli.figures``): the paper's
-figures for checkpoints on your own images."""
+"""``python -m mixdepth.cli.figures grid|profile|compare ...``: the paper's figures for checkpoints on your own
+images (the grid and the side by side as PNG, the row profile as PNG and vector PDF)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,14 @@ import cv2
 import numpy as np
 import torch
 
-from mixdepth.figures import compare_checkpoints, figure3_grid, figure4_row_profile, predict_batch, save_png
+from mixdepth.report.figures import compare_checkpoints, figure3_grid, figure4_row_profile, predict_batch, save_png
+from mixdepth.report.plots import save_plot
 
 __all__ = ["main"]
 
 
 def _load_images(paths: list[str], size: tuple[int, int] | None) -> torch.Tensor:
-    from mixdepth.infer import list_inputs, load_image
+    from mixdepth.cli.infer import list_inputs, load_image
 
     files = [f for p in paths for f in list_inputs(p)]
     arrays = [load_image(f) for f in files]
@@ -28,11 +29,11 @@ def _load_images(paths: list[str], size: tuple[int, int] | None) -> torch.Tensor
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m mixdepth.figures {grid,profile,compare} ...``; returns the exit status."""
+    """``python -m mixdepth.cli.figures {grid,profile,compare} ...``; returns the exit status."""
     from mixdepth.checkpoint import CheckpointError, load_system
 
     parser = argparse.ArgumentParser(
-        prog="python -m mixdepth.figures",
+        prog="python -m mixdepth.cli.figures",
         description="The paper's figures (Figure 3 grid, Figure 4 row profile, side by side) for checkpoints on "
         "your own images.",
     )
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     for p in (grid, profile, compare):
         p.add_argument("--input", nargs="+", required=True, help="image files or folders")
         p.add_argument("--size", nargs=2, type=int, default=None, metavar=("H", "W"), help="resize images to H W")
-        p.add_argument("-o", "--output", required=True, help="output PNG")
+        p.add_argument("-o", "--output", required=True, help="output PNG (profile: also its .pdf)")
     args = parser.parse_args(argv)
     try:
         images = _load_images(args.input, tuple(args.size) if args.size else None)
@@ -67,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, FileNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    print(save_png(args.output, figure))
+    written = save_plot(figure, args.output) if args.figure == "profile" else [save_png(args.output, figure)]
+    print("\n".join(str(path) for path in written))
     return 0
 
 

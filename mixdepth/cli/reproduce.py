@@ -26,18 +26,19 @@ import torch
 from hydra.utils import instantiate
 
 from mixdepth.checkpoint import load_system
+from mixdepth.cli.train import train
 from mixdepth.config import compose_config
-from mixdepth.curves import curves_figure, run_curves
 from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate_with_data_config, write_results
-from mixdepth.figures import (
+from mixdepth.report.curves import curves_figure, run_curves
+from mixdepth.report.figures import (
     compare_row_profiles,
     depth_at_training_size,
     save_eval_figures,
     save_png,
     side_by_side_depth,
 )
-from mixdepth.tables import generate_tables
-from mixdepth.train import train
+from mixdepth.report.plots import save_plot
+from mixdepth.report.tables import generate_tables
 
 # Targets of the reproduction issue, per mode: mixture / baseline ratios.
 TARGETS = {"EdgeEntropy": 0.65, "FlyingPoints": 0.5, "AbsRel": 1.05}
@@ -129,7 +130,7 @@ def _figures(run_dirs: dict[str, Path], modes: list[str], out: Path, num_images:
                 int(0.5 * (images.shape[-2] - 1)),
                 gt[i] if same_size else None,
             )
-            written.append(save_png(out / "figures" / f"compare_{mode}_{i:03d}_profile.png", profiles))
+            written += save_plot(profiles, out / "figures" / f"compare_{mode}_{i:03d}_profile.png")
     return written
 
 
@@ -165,7 +166,8 @@ def _results_page(
         )
     lines += [
         "",
-        "## Edge diagnostics (mixture runs: ComponentSplit, OracleFlyingPoints; see mixdepth.metrics.mixture_edges)",
+        "## Edge diagnostics (mixture runs: ComponentSplit, OracleFlyingPoints; "
+        "see mixdepth.evaluation.metrics.mixture_edges)",
         "",
         *_diagnostics_table(metrics),
     ]
@@ -205,8 +207,8 @@ def _curves(run_dirs: dict[str, Path], run_modes: dict[str, str], out: Path) -> 
         for file_name, title, tags, window in CURVES:
             curves = run_curves(runs, tags, window)
             if curves:
-                image = curves_figure(curves, title=f"{title}, mode {mode}")
-                written.append(save_png(out / "figures" / f"curves_{file_name}_{mode}.png", image))
+                figure = curves_figure(curves, title=f"{title}, mode {mode}")
+                written += save_plot(figure, out / "figures" / f"curves_{file_name}_{mode}.png")
     return written
 
 

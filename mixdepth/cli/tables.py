@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mixdepth.tables import MODES, generate_tables
+from mixdepth.report.tables import MODES, generate_tables
 
 __all__ = ["build_parser", "main"]
 

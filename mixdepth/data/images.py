@@ -1,7 +1,7 @@
 """Reading images and depth maps with errors that name the file, resizing with consistent intrinsics, and the base
 class of the on-disk datasets (sample assembly, augmentation, skipping unreadable samples).
 
-Resizing follows the project's intrinsics rule (:func:`mixdepth.evaluation.scale_intrinsics`): OpenCV's resize maps
+Resizing follows the project's intrinsics rule (:func:`mixdepth.core.geometry.scale_intrinsics`): OpenCV's resize maps
 destination pixel ``x`` to source ``(x + 0.5) W0/W1 - 0.5``, which is exactly ``cx' = (cx + 0.5) W1/W0 - 0.5``.
 A crop to rows ``[top, bottom)`` and columns ``[left, right)`` shifts the principal point by ``(-left, -top)``.
 """
@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.data.augment import augment_training_sample
-from mixdepth.evaluation import scale_intrinsics
 
 __all__ = [
     "ALL_FRAME_IDS",

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 from mixdepth.data.calibration import RectifiedCamera, kitti_rectified_camera
@@ -32,62 +31,11 @@ from mixdepth.data.images import (
     resolve_image,
     stereo_transform,
 )
-from mixdepth.data.kitti_benchmark import GT_DEPTH_SCALE, kitti_gt_candidates, kitti_gt_path
+from mixdepth.data.kitti_files import GT_DEPTH_SCALE, SplitEntry, kitti_gt_candidates, kitti_gt_path, read_split_file
 
 __all__ = ["GROUND_TRUTH_MODES", "KittiDataset", "SplitEntry", "read_split_file"]
 
 GROUND_TRUTH_MODES = ("none", "required", "filter")
-_CAMERA_OF_SIDE = {"l": 2, "r": 3}
-
-
-@dataclass(frozen=True)
-class SplitEntry:
-    """One split line: ``folder`` is ``<date>/<drive>``, ``camera`` 2 (left) or 3 (right)."""
-
-    folder: str
-    frame: int
-    camera: int
-    line: str
-
-    @property
-    def date(self) -> str:
-        return self.folder.split("/")[0]
-
-    @property
-    def drive(self) -> str:
-        return self.folder.split("/")[1]
-
-
-def read_split_file(path: str | Path) -> list[SplitEntry]:
-    """Parse a split file of ``<date>/<drive> <frame> <l|r>`` lines (blank lines ignored).
-
-    Raises:
-        FileNotFoundError: no such file. DatasetError: a malformed line (file:line in the message) or no lines.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"split file not found: {path} (KITTI split lists are not bundled: see docs/datasets.md, data.split_dir)"
-        )
-    entries = []
-    for number, raw in enumerate(path.read_text().splitlines(), start=1):
-        fields = raw.split()
-        if not fields:
-            continue
-        where = f"{path}:{number}"
-        if len(fields) != 3:
-            raise DatasetError(f"{where}: expected '<date>/<drive> <frame> <l|r>', got {raw.strip()!r}")
-        folder, frame, side = fields
-        if folder.count("/") != 1 or not all(folder.split("/")):
-            raise DatasetError(f"{where}: the first field must be '<date>/<drive>', got {folder!r}")
-        if not frame.isdigit():
-            raise DatasetError(f"{where}: the frame must be a non-negative integer, got {frame!r}")
-        if side not in _CAMERA_OF_SIDE:
-            raise DatasetError(f"{where}: the side must be 'l' or 'r', got {side!r}")
-        entries.append(SplitEntry(folder=folder, frame=int(frame), camera=_CAMERA_OF_SIDE[side], line=raw.strip()))
-    if not entries:
-        raise DatasetError(f"split file {path} is empty (no samples)")
-    return entries
 
 
 class KittiDataset(OnDiskDataset):

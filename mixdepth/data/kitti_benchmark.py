@@ -18,22 +18,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["GT_SUBDIRS", "KEB_SIZE", "build_benchmark_list", "kitti_gt_candidates", "kitti_gt_path", "main"]
+from mixdepth.data.kitti_files import GT_SUBDIRS, kitti_gt_candidates, kitti_gt_path, read_split_file
 
-GT_SUBDIRS = ("", "train", "val")
-GT_DEPTH_SCALE = 256.0
 KEB_SIZE = 652
 
-
-def kitti_gt_candidates(gt_root: str | Path, drive: str, camera: int, frame: int) -> list[Path]:
-    """Where the improved ground truth of ``drive`` (``<date>_drive_<NNNN>_sync``) may lie, in search order."""
-    relative = Path(drive) / "proj_depth" / "groundtruth" / f"image_{camera:02d}" / f"{frame:010d}.png"
-    return [Path(gt_root) / sub / relative if sub else Path(gt_root) / relative for sub in GT_SUBDIRS]
-
-
-def kitti_gt_path(gt_root: str | Path, drive: str, camera: int, frame: int) -> Path | None:
-    """The existing ground-truth PNG of one frame, or None."""
-    return next((p for p in kitti_gt_candidates(gt_root, drive, camera, frame) if p.is_file()), None)
+__all__ = ["GT_SUBDIRS", "KEB_SIZE", "build_benchmark_list", "kitti_gt_candidates", "kitti_gt_path", "main"]
 
 
 def build_benchmark_list(eigen_test_file: str | Path, gt_root: str | Path, output: str | Path) -> tuple[int, int]:
@@ -42,8 +31,6 @@ def build_benchmark_list(eigen_test_file: str | Path, gt_root: str | Path, outpu
     Returns:
         (kept, total) line counts; a warning is printed when ``kept`` is not the standard 652.
     """
-    from mixdepth.data.kitti import read_split_file
-
     gt_root = Path(gt_root)
     if not gt_root.is_dir():
         raise FileNotFoundError(f"ground-truth root not found: {gt_root} (the extracted data_depth_annotated)")

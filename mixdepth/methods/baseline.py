@@ -5,12 +5,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.distribution import disparity_from_logits, disparity_logit_offset, upsample
+from mixdepth.core.distribution import disparity_from_logits, disparity_logit_offset, upsample
+from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
+from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
-from mixdepth.photometric import SSIM_WEIGHT, photometric_error
-from mixdepth.propagation import warp
 
 __all__ = ["BaselineMethod"]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
 from mixdepth.losses.reprojection import identity_errors
-from mixdepth.photometric import SSIM_WEIGHT, photometric_error
 
 __all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.distribution import (
+from mixdepth.core.distribution import (
     MIXTURE_CHANNELS,
     MixtureParams,
     VarianceModel,
@@ -13,13 +13,13 @@ from mixdepth.distribution import (
     disparity_logit_offset,
     predict_mixture,
 )
+from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
+from mixdepth.core.photometric_context import error_moments_in_context, selected_image
+from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
-from mixdepth.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
-from mixdepth.photometric_context import error_moments_in_context, selected_image
-from mixdepth.propagation import warp_with_sensitivity
 
 __all__ = ["MixtureMethod"]
 

@@ -23,7 +23,7 @@ class PoseNet(nn.Module):
 
     Convention: the network has no built-in notion of direction; it learns whatever motion the loss asks for. We
     follow Monodepth2 so that it always sees the pair in temporal order: with
-    ``mixdepth.geometry.pose_vec_to_matrix``,
+    ``mixdepth.core.geometry.pose_vec_to_matrix``,
 
     - source after the target (frame id ``"1"``): ``T_src_from_tgt = pose_vec_to_matrix(*net(target, source))``;
     - source before the target (frame id ``"-1"``):

@@ -22,8 +22,8 @@ from omegaconf import DictConfig
 
 from mixdepth.checkpoint import CheckpointError, load_system
 from mixdepth.config import CONFIG_DIR
-from mixdepth.pointcloud_io import depth_to_pointcloud, write_ply
-from mixdepth.visualize import colorize_alpha, colorize_depth, colorize_map
+from mixdepth.report.pointcloud_io import depth_to_pointcloud, write_ply
+from mixdepth.viz.colormaps import colorize_alpha, colorize_depth, colorize_map
 
 __all__ = [
     "IMAGE_EXTENSIONS",

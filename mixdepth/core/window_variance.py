@@ -1,4 +1,4 @@
-"""Autograd function for the 3x3-window variance sum of :func:`mixdepth.photometric.error_moments`.
+"""Autograd function for the 3x3-window variance sum of :func:`mixdepth.core.photometric.error_moments`.
 
 The variance of the error at pixel ``i`` is a sum over the nine window offsets ``o`` (``j = i + o``, reflect-padded):
 

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from kornia.filters import canny
 from scipy import ndimage
 
-from mixdepth.metrics.image import (
+from mixdepth.evaluation.metrics.image import (
     ArrayLike,
     _as_depth_batch,
     _as_depth_image,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import torch
 
-from mixdepth.photometric import (
+from mixdepth.core.photometric import (
     SSIM_WEIGHT,
     _check_moment_inputs,
     _check_pair,

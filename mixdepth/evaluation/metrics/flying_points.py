@@ -22,7 +22,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from mixdepth.metrics.image import (
+from mixdepth.evaluation.metrics.image import (
     ArrayLike,
     _as_depth_image,
     _as_mask,

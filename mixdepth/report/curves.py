@@ -1,20 +1,19 @@
-"""Training curves of several runs in one image, read back from their TensorBoard event files.
+"""Training curves of several runs in one matplotlib figure, read back from their TensorBoard event files.
 
-python -m mixdepth.curves out.png RUN_DIR [RUN_DIR ...] --tag val/AbsRel
+Command line: ``python -m mixdepth.cli.curves out.png RUN_DIR [RUN_DIR ...] --tag val/AbsRel`` (PNG and PDF).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from mixdepth.visualize import LineSeries, draw_line_plot
+from mixdepth.report.plots import LineSeries, line_plot
 
-__all__ = ["RUN_COLORS", "read_scalars", "smooth", "curves_figure", "main"]
+__all__ = ["RUN_COLORS", "read_scalars", "smooth", "curves_figure", "run_curves"]
 
 RUN_COLORS = ((30, 90, 230), (220, 40, 40), (30, 150, 60), (150, 60, 190), (230, 140, 20), (0, 0, 0), (120, 120, 120))
 
@@ -60,14 +59,14 @@ def curves_figure(
     x_label: str = "step",
     width: int = 900,
     height: int = 420,
-) -> np.ndarray:
+) -> Figure:
     """One line per run on a shared step axis; each run is interpolated between its own logged steps only.
 
     Args:
         curves: ``{label: (steps, values)}``, at least one.
 
     Returns:
-        ``(height, width, 3)`` uint8 RGB.
+        the matplotlib figure (:func:`mixdepth.report.plots.save_plot` writes PNG and PDF).
     """
     if not curves:
         raise ValueError("curves_figure needs at least one curve")
@@ -81,7 +80,7 @@ def curves_figure(
         y = np.interp(x, steps, np.asarray(values, dtype=np.float64))
         y[(x < steps.min()) | (x > steps.max())] = np.nan
         series.append(LineSeries(y, RUN_COLORS[index % len(RUN_COLORS)], label, 2))
-    return draw_line_plot(x, series, width=width, height=height, x_label=x_label, y_label=y_label, title=title)
+    return line_plot(x, series, width=width, height=height, x_label=x_label, y_label=y_label, title=title)
 
 
 def run_curves(
@@ -97,25 +96,3 @@ def run_curves(
             steps, values = scalars[tag]
             curves[name] = (steps, smooth(values, window))
     return curves
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mixdepth.curves OUT.png RUN_DIR... --tag TAG``; returns the exit status."""
-    from mixdepth.figures import save_png
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("output")
-    parser.add_argument("runs", nargs="+", help="run directories (their tensorboard/ event files are read)")
-    parser.add_argument("--tag", action="append", required=True, help="scalar tag; several: first one present")
-    parser.add_argument("--smooth", type=int, default=1, help="moving-average window in logged points")
-    args = parser.parse_args(argv)
-    curves = run_curves({Path(r).name: r for r in args.runs}, args.tag, args.smooth)
-    if not curves:
-        print(f"none of the runs logged {args.tag}", file=sys.stderr)
-        return 1
-    print(save_png(args.output, curves_figure(curves, title=" / ".join(args.tag), y_label=args.tag[0])))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

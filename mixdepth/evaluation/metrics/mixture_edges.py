@@ -1,5 +1,5 @@
 """Why a mixture does or does not remove flying points: what its two components do at ground-truth depth
-discontinuities (the pixels of :func:`~mixdepth.metrics.flying_points.depth_discontinuities`).
+discontinuities (the pixels of :func:`~mixdepth.evaluation.metrics.flying_points.depth_discontinuities`).
 
 Two counts separate the possible failures of the method:
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import torch
 
-from mixdepth.metrics.flying_points import depth_discontinuities
-from mixdepth.metrics.image import ArrayLike, _as_depth_image, _as_mask, _check_positive_at, _default_valid
+from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
+from mixdepth.evaluation.metrics.image import ArrayLike, _as_depth_image, _as_mask, _check_positive_at, _default_valid
 
 __all__ = ["component_edge_counts"]
 
@@ -36,7 +36,7 @@ def component_edge_counts(
         component_depth: ``(2, H, W)`` depth of each mixture component, metres, scaled as the prediction is.
         gt: ground-truth depth ``(H, W)``, metres.
         valid: boolean mask ``(H, W)``; default ``gt > 0`` and finite.
-        rel_margin, min_rel_gap: as in :func:`~mixdepth.metrics.flying_points.flying_points_counts`.
+        rel_margin, min_rel_gap: as in :func:`~mixdepth.evaluation.metrics.flying_points.flying_points_counts`.
 
     Returns:
         ``{"discontinuities", "split", "oracle_flying"}`` pixel counts.

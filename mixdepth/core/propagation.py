@@ -3,7 +3,7 @@
 For one mixture component ``D ~ N(mu, sigma^2)`` the warped colour is ``s(D) = C(f_reproj(D))``. The delta method
 gives ``mean = s(mu)`` and ``var = s'(mu)^2 sigma^2`` with ``s'(mu) = grad C . f'_reproj(mu)`` (paper eq. 4).
 
-``f'_reproj`` is analytic (:func:`mixdepth.geometry.pixel_derivative_wrt_disparity`). ``grad C`` is the *exact*
+``f'_reproj`` is analytic (:func:`mixdepth.core.geometry.pixel_derivative_wrt_disparity`). ``grad C`` is the *exact*
 derivative of bilinear interpolation (paper eq. 3): inside a cell with corners ``C00, C01, C10, C11`` and
 fractional position ``(fx, fy)``,
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 from kornia.geometry.transform import remap
 
-from mixdepth.geometry import (
+from mixdepth.core.geometry import (
     MIN_HOMOGENEOUS_DEPTH,
     check_intrinsics,
     check_transform,

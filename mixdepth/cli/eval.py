@@ -47,7 +47,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     summary, rows = evaluate_with_data_config(system, loader, cfg.data, median_scaling, device=_device(cfg.device))
     output_dir = Path(cfg.paths.output_dir)
     if cfg.get("save_figures", 0) > 0:
-        from mixdepth.figures import save_eval_figures
+        from mixdepth.report.figures import save_eval_figures
 
         save_eval_figures(
             system,

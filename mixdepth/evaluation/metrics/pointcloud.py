@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from mixdepth.metrics.image import (
+from mixdepth.evaluation.metrics.image import (
     ArrayLike,
     _as_depth_image,
     _as_mask,

@@ -5,8 +5,8 @@ SSIM on a 3x3 box window, reflect padding, ``C1 = 0.01^2``, ``C2 = 0.03^2`` and 
 ``[0, 1]``. Window sums use Kornia's ``box_blur``; Kornia's own ``ssim`` uses a Gaussian window, not this one.
 
 :func:`error_moments` propagates the colour sensitivity ``s = dC/dd`` (from
-:func:`mixdepth.propagation.warp_with_sensitivity`) into the mean and variance of ``E``; the derivation is written out
-in ``docs/method.md``.
+:func:`mixdepth.core.propagation.warp_with_sensitivity`) into the mean and variance of ``E``; the derivation is
+written out in ``docs/method.md``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Literal
 import torch
 from kornia.filters import box_blur
 
-from mixdepth.window_variance import window_variance
+from mixdepth.core.window_variance import window_variance
 
 __all__ = [
     "SSIM_C1",

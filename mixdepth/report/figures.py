@@ -1,11 +1,11 @@
-"""The paper's qualitative figures as images: the Figure 3 grid, the Figure 4 row profile, side-by-side depth of
-two runs, row profiles of several runs, plus :func:`save_eval_figures` for the evaluation task. The command line
-(``python -m mixdepth.figures grid|profile|compare ...``) lives in :mod:`mixdepth.cli.figures`.
+"""The paper's qualitative figures: the Figure 3 grid and side-by-side depth of two runs as images, the Figure 4
+row profile and row profiles of several runs as matplotlib figures (:mod:`mixdepth.report.plots`: PNG and vector
+PDF), plus :func:`save_eval_figures` for the evaluation task. The command line
+(``python -m mixdepth.cli.figures grid|profile|compare ...``) lives in :mod:`mixdepth.cli.figures`.
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -13,15 +13,16 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
+from matplotlib.figure import Figure
 
-from mixdepth.pointcloud_io import depth_to_pointcloud, write_ply
-from mixdepth.visualize import (
-    LineSeries,
+from mixdepth.core.geometry import scale_intrinsics
+from mixdepth.report.plots import LineSeries, line_plot, save_plot
+from mixdepth.report.pointcloud_io import depth_to_pointcloud, write_ply
+from mixdepth.viz.colormaps import (
     colorize_alpha,
     colorize_depth,
     colorize_relative_difference,
     disparity_range,
-    draw_line_plot,
     to_uint8_image,
 )
 
@@ -115,7 +116,7 @@ def figure4_row_profile(
     step: int | None = None,
     width: int = 900,
     height: int = 420,
-) -> np.ndarray:
+) -> Figure:
     """The paper's Figure 4: depth of both mixture components along image row ``row``; the component selected by
     the mixture weight (component 1 where ``alpha < 0.5``) is drawn with bold filled markers, the other with thin
     open ones; ground truth (if given, 0 = invalid) as a black line.
@@ -127,10 +128,10 @@ def figure4_row_profile(
         depth_gt: ``(H, W)`` ground-truth depth or ``None``.
         columns: ``(start, stop)`` column range to show (default the whole row).
         step: plot every ``step``-th column (default: markers at least 12 px apart).
-        width, height: image size.
+        width, height: size in pixels of the PNG.
 
     Returns:
-        ``(height, width, 3)`` uint8 RGB.
+        the matplotlib figure (:func:`mixdepth.report.plots.save_plot` writes PNG and PDF).
     """
     mu_np, alpha_np = np.squeeze(_numpy(mu)), np.squeeze(_numpy(alpha))
     if mu_np.ndim != 3 or mu_np.shape[0] != 2:
@@ -159,9 +160,9 @@ def figure4_row_profile(
         series.append(LineSeries(np.where(gt_row > 0, gt_row, np.nan), GROUND_TRUTH_COLOR, "ground truth", 2))
     for k in range(2):
         selected = selected_second if k == 1 else ~selected_second
-        markers = [(~selected, 3, False), (selected, 5, True)]
+        markers = [(~selected, 5, False), (selected, 8, True)]
         series.append(LineSeries(depth_components[k], COMPONENT_COLORS[k], f"component {k + 1}", 1, markers))
-    return draw_line_plot(
+    return line_plot(
         cols.astype(np.float64),
         series,
         width=width,
@@ -268,7 +269,7 @@ def compare_row_profiles(
     depth_gt: torch.Tensor | np.ndarray | None = None,
     width: int = 900,
     height: int = 420,
-) -> np.ndarray:
+) -> Figure:
     """Depth of several runs along image row ``row`` in one plot (e.g. baseline against mixture), ground truth (if
     given, 0 = invalid) in black.
 
@@ -277,7 +278,7 @@ def compare_row_profiles(
         row: image row.
 
     Returns:
-        ``(height, width, 3)`` uint8 RGB.
+        the matplotlib figure.
     """
     maps = {label: np.squeeze(_numpy(d)).astype(np.float64) for label, d in depths.items()}
     shapes = {m.shape for m in maps.values()}
@@ -295,7 +296,7 @@ def compare_row_profiles(
     for index, (label, depth) in enumerate(maps.items()):
         series.append(LineSeries(depth[row], COMPONENT_COLORS[index % 2] if index < 2 else (30, 150, 60), label, 2))
     x = np.arange(w, dtype=np.float64)
-    return draw_line_plot(x, series, width, height, x_label="column (px)", y_label="depth (m)", title=f"row {row}")
+    return line_plot(x, series, width, height, x_label="column (px)", y_label="depth (m)", title=f"row {row}")
 
 
 def save_png(path: str | Path, rgb: np.ndarray) -> Path:
@@ -321,8 +322,9 @@ def save_eval_figures(
     """Figures for the first ``num_images`` images of evaluation ``batches`` (dataset samples with ``inputs["0"]``,
     ``K`` and optionally ``depth_gt``), predicted at the ground-truth size when there is one.
 
-    Writes under ``output_dir``: ``figure3_grid.png`` (all images), per image ``NNN_profile.png`` (Figure 4 at row
-    ``row * H``, mixture models only) and with ``ply`` a coloured ``NNN_pointcloud.ply`` of the prediction.
+    Writes under ``output_dir``: ``figure3_grid.png`` (all images), per image ``NNN_profile.png`` and its vector
+    ``NNN_profile.pdf`` (Figure 4 at row ``row * H``, mixture models only) and with ``ply`` a coloured
+    ``NNN_pointcloud.ply`` of the prediction.
 
     Returns:
         the written paths.
@@ -331,8 +333,6 @@ def save_eval_figures(
         raise ValueError(f"num_images must be positive, got {num_images}")
     if not 0.0 <= row <= 1.0:
         raise ValueError(f"row is a fraction of the image height in [0, 1], got {row}")
-    from mixdepth.evaluation import scale_intrinsics
-
     system.eval().to(device)
     output_dir = Path(output_dir)
     collected: dict[str, list[torch.Tensor]] = {"image": [], "depth": [], "alpha": [], "mu": []}
@@ -355,7 +355,7 @@ def save_eval_figures(
                 collected["mu"].append(pred["mu"][i].cpu())
                 gt_i = gt[i, 0] if gt is not None else None
                 profile = figure4_row_profile(pred["mu"][i], pred["alpha"][i], int(row * (size[0] - 1)), gt_i)
-                written.append(save_png(output_dir / f"{index:03d}_profile.png", profile))
+                written.extend(save_plot(profile, output_dir / f"{index:03d}_profile.png"))
             if ply:
                 points, colors = depth_to_pointcloud(pred["depth"][i], K[i], shown[i])
                 written.append(write_ply(output_dir / f"{index:03d}_pointcloud.ply", points, colors, ply_binary))
@@ -367,9 +367,3 @@ def save_eval_figures(
     grid = figure3_grid(stack["image"], stack["depth"], stack["alpha"], stack["mu"])
     written.insert(0, save_png(output_dir / "figure3_grid.png", grid))
     return written
-
-
-if __name__ == "__main__":
-    from mixdepth.cli.figures import main
-
-    sys.exit(main())

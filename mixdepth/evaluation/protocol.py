@@ -5,7 +5,7 @@ Per image: the network predicts at its input size; mixture parameters are upsamp
 per image, stereo-trained ones are taken as metric. Image and point-cloud metrics use the valid ground-truth pixels;
 edge accuracy/completeness and FlyingPoints need dense ground truth and are computed only when ``dense_gt``; so
 are, for mixture models, the diagnostics ComponentSplit and OracleFlyingPoints
-(:mod:`mixdepth.metrics.mixture_edges`), with both components scaled like the selected depth.
+(:mod:`mixdepth.evaluation.metrics.mixture_edges`), with both components scaled like the selected depth.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from typing import Any
 
 import torch
 
-from mixdepth.metrics import (
+from mixdepth.core.geometry import scale_intrinsics
+from mixdepth.evaluation.metrics import (
     edge_accuracy_completeness,
     edge_entropy_map,
     flying_points_counts,
@@ -27,7 +28,7 @@ from mixdepth.metrics import (
     median_scale_factor,
     pointcloud_metrics,
 )
-from mixdepth.metrics.mixture_edges import component_edge_counts
+from mixdepth.evaluation.metrics.mixture_edges import component_edge_counts
 
 __all__ = [
     "METRIC_KEYS",
@@ -54,21 +55,6 @@ METRIC_KEYS = (
 )
 # Mixture models with dense ground truth only (percentages of the GT discontinuity pixels, pooled over the set).
 MIXTURE_DIAGNOSTIC_KEYS = ("ComponentSplit", "OracleFlyingPoints")
-
-
-def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple[int, int]) -> torch.Tensor:
-    """Rescale ``(..., 3, 3)`` intrinsics from image size ``(H0, W0)`` to ``(H1, W1)``.
-
-    Pixel centres at integers: ``fx' = fx W1/W0``, ``cx' = (cx + 0.5) W1/W0 - 0.5`` (same for y).
-    """
-    (h0, w0), (h1, w1) = from_size, to_size
-    sx, sy = w1 / w0, h1 / h0
-    out = K.clone()
-    out[..., 0, 0] = K[..., 0, 0] * sx
-    out[..., 1, 1] = K[..., 1, 1] * sy
-    out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return out
 
 
 def protocol_depth(

@@ -1,4 +1,4 @@
-"""Training task: ``mixdepth-train`` / ``python -m mixdepth.train`` (Hydra app over ``conf/train.yaml``)."""
+"""Training task: ``mixdepth-train`` / ``python -m mixdepth.cli.train`` (Hydra app over ``conf/train.yaml``)."""
 
 from __future__ import annotations
 

@@ -33,6 +33,7 @@ __all__ = [
     "reprojection_terms",
     "project_disparity",
     "pixel_derivative_wrt_disparity",
+    "scale_intrinsics",
 ]
 
 # Homogeneous depth below this counts as "behind the camera"; also keeps q_z away from 0 in divisions.
@@ -212,3 +213,18 @@ def pixel_derivative_wrt_disparity(q: torch.Tensor, t_prime: torch.Tensor) -> to
     """
     q_z = q[:, 2:3].clamp(min=MIN_HOMOGENEOUS_DEPTH)
     return (t_prime[:, :2] * q_z - t_prime[:, 2:3] * q[:, :2]) / q_z.square()
+
+
+def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple[int, int]) -> torch.Tensor:
+    """Rescale ``(..., 3, 3)`` intrinsics from image size ``(H0, W0)`` to ``(H1, W1)``.
+
+    Pixel centres at integers: ``fx' = fx W1/W0``, ``cx' = (cx + 0.5) W1/W0 - 0.5`` (same for y).
+    """
+    (h0, w0), (h1, w1) = from_size, to_size
+    sx, sy = w1 / w0, h1 / h0
+    out = K.clone()
+    out[..., 0, 0] = K[..., 0, 0] * sx
+    out[..., 1, 1] = K[..., 1, 1] * sy
+    out[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+    out[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+    return out

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mixdepth.metrics import backproject_to_points
+from mixdepth.evaluation.metrics import backproject_to_points
 
 __all__ = ["depth_to_pointcloud", "write_ply", "read_ply"]
 

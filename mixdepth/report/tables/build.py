@@ -1,12 +1,5 @@
-"""Regenerate the paper's Tables 1-4 from a directory of runs (``mixdepth-tables``).
-
-A *run* is a directory holding ``metrics.json`` next to either ``config.yaml`` (a training run, evaluated on its
-test split) or ``eval_config.json`` (a ``mixdepth-eval`` run: the model from its ``train`` part, the evaluation
-data from its ``eval`` part). Each run is classified by model (``mixture`` / ``baseline``), decoder (``md2`` /
-``hrdepth``), training mode (M / S / MS), variance variant and the dataset it was evaluated on; runs of one dataset
-and encoder make one set of tables. Several runs in one cell (seeds) are averaged and the count is shown; a cell
-without runs stays empty.
-"""
+"""Computation of the paper's Tables 1-4 from classified runs (:mod:`.runs`) by their spec (:mod:`.spec`), and the
+files ``mixdepth-tables`` writes: Markdown and LaTeX per table (:mod:`.render`) and an index of the runs used."""
 
 from __future__ import annotations
 
@@ -14,155 +7,27 @@ import json
 import sys
 from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
-
-from mixdepth.tables_layout import (
+from mixdepth.report.tables.model import Block, Cell, Column, Row, Table
+from mixdepth.report.tables.render import render_latex, render_markdown
+from mixdepth.report.tables.runs import RunRecord, find_runs
+from mixdepth.report.tables.spec import (
+    ABLATION,
+    DATASET_TITLES,
+    EDGE_TABLE_MODES,
+    EDGE_TABLES,
+    IMAGE_COLUMNS,
+    METHODS,
+    METRIC_GROUPS,
+    MODES,
     PAPER_TABLE1,
-    PAPER_TABLE2,
-    PAPER_TABLE3,
     PAPER_TABLE4,
-    Block,
-    Cell,
-    Column,
-    Row,
-    Table,
-    render_latex,
-    render_markdown,
+    POINT_COLUMNS,
 )
 
-__all__ = [
-    "RunRecord",
-    "PAPER_TABLE1",
-    "PAPER_TABLE2",
-    "PAPER_TABLE3",
-    "PAPER_TABLE4",
-    "classify_config",
-    "dataset_name",
-    "find_runs",
-    "build_tables",
-    "write_tables",
-    "generate_tables",
-]
-
-MODES = ("M", "S", "MS")  # Table 1 block order
-EDGE_TABLE_MODES = ("M", "MS", "S")  # column order of Tables 2 and 3
-METHODS = (("baseline", "md2", "MD2"), ("mixture", "md2", "Ours MD2"), ("baseline", "hrdepth", "HR-Depth"))
-METHODS += (("mixture", "hrdepth", "Ours HR-Depth"),)
-ABLATION = (("per_pixel", "Ours MD2"), ("const1", "1 Constant"), ("const2", "2 Constants"))
-ABLATION += (("const_color", "Const. colour var."),)
-
-IMAGE_COLUMNS = [Column(k, k) for k in ("MAE", "RMSE", "AbsRel", "LogSI")]
-POINT_COLUMNS = [Column("Chamfer", "Chamfer"), Column("F-Score", "F-Score", True), Column("IoU", "IoU", True)]
-METRIC_GROUPS = [("Image-based", 4), ("Pointcloud-based", 3)]
-
-_DATASET_TITLES = {
-    "kitti": "KITTI",
-    "kitti_benchmark": "the KITTI Eigen Benchmark test set",
-    "vkitti2": "VKITTIv2",
-    "synthetic": "the synthetic test set",
-    "nyu": "NYU-Depth v2",
-}
-
-
-@dataclass(frozen=True)
-class RunRecord:
-    """One evaluated run and what it is: ``model`` ``"mixture"``/``"baseline"``, ``decoder`` ``"md2"``/
-    ``"hrdepth"``, ``mode`` ``"M"``/``"S"``/``"MS"``, ``variance`` (mixture only), evaluation ``dataset``."""
-
-    path: Path
-    model: str
-    decoder: str
-    mode: str
-    variance: str | None
-    encoder: str
-    dataset: str
-    metrics: dict[str, float]
-    config: dict[str, Any]
-
-
-def _suffix_of_target(node: Any, what: str) -> str:
-    target = node.get("_target_") if isinstance(node, dict) else None
-    if not isinstance(target, str):
-        raise ValueError(f"config has no {what}._target_")
-    return target.rsplit(".", 1)[-1]
-
-
-def dataset_name(data: dict[str, Any]) -> str:
-    """Short name of the data config ``data``: its ``name`` key, else the class of its test (or val/train) dataset
-    without the ``Dataset`` suffix, lower-cased (``SyntheticDataset`` -> ``synthetic``, ``VKITTI2Dataset`` ->
-    ``vkitti2``)."""
-    if not isinstance(data, dict):
-        raise TypeError(f"data must be a dict, got {type(data).__name__}")
-    if isinstance(data.get("name"), str) and data["name"]:
-        return data["name"].lower()
-    datamodule = data.get("datamodule") or {}
-    for split in ("test", "val", "train"):
-        node = datamodule.get(split)
-        if isinstance(node, dict) and isinstance(node.get("_target_"), str):
-            name = node["_target_"].rsplit(".", 1)[-1]
-            name = name[: -len("Dataset")] if name.endswith("Dataset") and len(name) > 7 else name
-            return name.lower()
-    return "unknown"
-
-
-def classify_config(train_config: dict[str, Any]) -> dict[str, str | None]:
-    """``model``, ``decoder``, ``mode``, ``variance`` and ``encoder`` of a resolved training config."""
-    model_cls = _suffix_of_target(train_config.get("model"), "model")
-    models = {"MixtureMethod": "mixture", "BaselineMethod": "baseline"}
-    if model_cls not in models:
-        raise ValueError(f"model._target_ {model_cls!r} is neither MixtureMethod nor BaselineMethod")
-    decoder_cls = _suffix_of_target(train_config.get("decoder"), "decoder")
-    decoders = {"MD2Decoder": "md2", "HRDepthDecoder": "hrdepth"}
-    if decoder_cls not in decoders:
-        raise ValueError(f"decoder._target_ {decoder_cls!r} is neither MD2Decoder nor HRDepthDecoder")
-    mode = (train_config.get("mode") or {}).get("name")
-    if mode not in MODES:
-        raise ValueError(f"mode.name must be one of {MODES}, got {mode!r}")
-    variance = None
-    if models[model_cls] == "mixture":
-        node = train_config["model"].get("variance") or train_config.get("variance") or {}
-        variance = node.get("variant", "per_pixel")
-    encoder = (train_config.get("encoder") or {}).get("name", "unknown")
-    return {"model": models[model_cls], "decoder": decoders[decoder_cls], "mode": mode, "variance": variance,
-            "encoder": encoder}  # fmt: skip
-
-
-def _read_run(directory: Path) -> RunRecord:
-    metrics = json.loads((directory / "metrics.json").read_text())
-    if (directory / "config.yaml").is_file():
-        train_config = OmegaConf.to_container(OmegaConf.load(directory / "config.yaml"), resolve=True)
-        eval_data = train_config.get("data") or {}
-    else:
-        both = json.loads((directory / "eval_config.json").read_text())
-        train_config, eval_data = both["train"], both["eval"].get("data") or {}
-    kinds = classify_config(train_config)
-    values = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float)) and k != "num_images"}
-    return RunRecord(path=directory, dataset=dataset_name(eval_data), metrics=values, config=train_config, **kinds)
-
-
-def find_runs(root: str | Path, warn: bool = True) -> list[RunRecord]:
-    """Every run under ``root`` (itself a run, a folder of runs or a multirun folder), searched recursively.
-
-    Directories whose config cannot be classified are skipped with a warning on stderr naming them.
-    """
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"runs directory not found: {root}")
-    runs = []
-    for metrics_path in sorted(root.rglob("metrics.json")):
-        directory = metrics_path.parent
-        if not ((directory / "config.yaml").is_file() or (directory / "eval_config.json").is_file()):
-            continue
-        try:
-            runs.append(_read_run(directory))
-        except (ValueError, KeyError, TypeError, json.JSONDecodeError) as error:
-            if warn:
-                print(f"warning: skipping {directory}: {error}", file=sys.stderr)
-    return runs
+__all__ = ["build_tables", "write_tables", "generate_tables"]
 
 
 def _cell(runs: Iterable[RunRecord], key: str) -> Cell | None:
@@ -256,27 +121,6 @@ def _edge_metric_table(runs: list[RunRecord], dataset_title: str, paper_referenc
     )
 
 
-# Tables 2 and 3: (metric, LaTeX label, decimals, paper figures, caption) of the edge metric tables, by number.
-EDGE_TABLES = {
-    2: (
-        "EdgeEntropy",
-        "tab:edge_entropy",
-        3,
-        PAPER_TABLE2,
-        "Edge sharpness measure (edge entropy) on {dataset} for all methods and training data. "
-        "Lower values indicate sharper edges.",
-    ),
-    3: (
-        "EdgeComp",
-        "tab:edge_completeness",
-        2,
-        PAPER_TABLE3,
-        "Edge completeness on {dataset}: average distance in pixels from ground-truth edges to predicted edges, "
-        "lower is better.",
-    ),
-}
-
-
 def _table2(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
     return _edge_metric_table(runs, dataset_title, paper_reference, 2)
 
@@ -334,7 +178,7 @@ def build_tables(
         paper_reference: add the paper's figures as unranked "(paper)" rows.
         ablation_mode: training mode of Table 4 (``"auto"``: M if an MD2 mixture run with M exists, else S, MS).
     """
-    title = _DATASET_TITLES.get(dataset, dataset)
+    title = DATASET_TITLES.get(dataset, dataset)
     return {
         "table1": _table1(runs, title, paper_reference),
         "table2": _table2(runs, title, paper_reference),
