@@ -22,6 +22,9 @@ seed: 42
 test_after_fit: true
 # Resume from a Lightning checkpoint.
 ckpt_path: null
+# Warm start: a new run initialised from a trained mixdepth checkpoint (e.g. a mixture from a baseline: both mean
+# heads copied from the baseline's disparity head; mixdepth.checkpoint.warm_start).
+init_from: null
 
 optimizer:
   _target_: torch.optim.Adam
@@ -47,3 +50,4 @@ system:
   eval_min_depth: ${data.eval_min_depth}
   eval_max_depth: ${data.eval_max_depth}
   num_logged_images: 2
+  dense_gt: ${data.dense_gt}

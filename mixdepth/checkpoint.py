@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from hydra.utils import instantiate
 
-__all__ = ["CheckpointError", "read_checkpoint", "load_system"]
+__all__ = ["CheckpointError", "read_checkpoint", "load_system", "warm_start"]
 
 
 class CheckpointError(RuntimeError):
@@ -64,3 +64,68 @@ def load_system(path: str | Path, expected_method: str | None = None):
     system.load_state_dict(state)
     system.run_config = config
     return system.eval(), config
+
+
+# Parameters of the decoders' per-scale output heads (MD2 and HR-Depth both name them so).
+_HEAD_MARKER = ".output_convs."
+
+
+def warm_start(system: Any, path: str | Path) -> dict[str, int]:
+    """Start ``system`` from a trained checkpoint's weights (``init_from=<checkpoint>``).
+
+    Every parameter whose name and shape match is copied: encoder, decoder, pose network. A mixture started from a
+    baseline gets the baseline's one-channel disparity head copied into *both* mean channels, so the two
+    components start as the trained baseline; its variance and alpha channels keep their initialisation. Both
+    checkpoints must use the same output parametrisation (depth range), or the copied head would mean other depths.
+
+    Returns:
+        counts of ``copied`` tensors, ``widened`` heads and ``kept`` (left at initialisation).
+
+    Raises:
+        CheckpointError: unreadable checkpoint, another encoder/decoder, or another output range.
+    """
+    checkpoint = read_checkpoint(path)
+    source_method = checkpoint["mixdepth"]["config"].get("model", {})
+    own_range = getattr(system.method, "output_range", None)
+    if own_range is not None and source_method:
+        from mixdepth.distribution import output_range
+
+        defaults = {
+            "depth_range": None,
+            "range_margin": 2.0,
+            "min_depth": None,
+            "max_depth": None,
+            "init_depth": "auto",
+        }
+        theirs = output_range(*(source_method.get(key, default) for key, default in defaults.items()))
+        if theirs != own_range:
+            raise CheckpointError(
+                f"{path} was trained with output range {theirs}, this model uses {own_range}: set the same "
+                "data.depth_range (or model.min_depth / max_depth / init_depth) as that run"
+            )
+    state = checkpoint["state_dict"]
+    own = system.state_dict()
+    counts = {"copied": 0, "widened": 0, "kept": 0}
+    conflicts = []
+    new_state = {}
+    for key, value in own.items():
+        theirs = state.get(key)
+        if theirs is None:
+            counts["kept"] += 1
+            continue
+        if theirs.shape == value.shape:
+            new_state[key] = theirs
+            counts["copied"] += 1
+        elif _HEAD_MARKER in key and theirs.shape[0] == 1 and theirs.shape[1:] == value.shape[1:] and len(value) >= 2:
+            widened = value.clone()
+            widened[0:2] = theirs.expand(2, *theirs.shape[1:])
+            new_state[key] = widened
+            counts["widened"] += 1
+        else:
+            conflicts.append(f"{key}: {tuple(theirs.shape)} vs {tuple(value.shape)}")
+    if conflicts:
+        raise CheckpointError(f"{path} does not fit this model (another encoder or decoder?): {conflicts[:5]}")
+    if not counts["copied"]:
+        raise CheckpointError(f"{path} shares no parameter with this model")
+    system.load_state_dict(new_state, strict=False)
+    return counts

@@ -8,7 +8,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, open_dict
 
-__all__ = ["CONFIG_DIR", "compose_config", "check_config"]
+__all__ = ["CONFIG_DIR", "DEFAULT_DEPTH_RANGE", "compose_config", "check_config", "resolve_depth_range"]
 
 CONFIG_DIR = Path(os.environ.get("MIXDEPTH_CONFIG_DIR", Path(__file__).resolve().parent.parent / "conf"))
 
@@ -30,6 +30,46 @@ def compose_config(
     return cfg
 
 
+# The documented default for data that declares no range (own videos without depth_range in calib.yaml): outdoor
+# driving scenes, as KITTI.
+DEFAULT_DEPTH_RANGE = (1.0, 80.0)
+
+
+def resolve_depth_range(cfg: DictConfig) -> tuple[float, float]:
+    """Fill ``data.depth_range`` when the data config leaves it ``null`` and return it.
+
+    Order: ``data.depth_range`` given on the command line or in the data config, then the ``depth_range`` of
+    ``<data.root>/calib.yaml`` (folder data), then :data:`DEFAULT_DEPTH_RANGE` with a note saying so. The models'
+    output parametrisation interpolates ``${data.depth_range}``, so both follow the value set here.
+    """
+    data = cfg.data
+    value = data.get("depth_range")
+    if value is None:
+        calib = Path(str(data.get("root", ""))) / "calib.yaml" if data.get("root") else None
+        if calib is not None and calib.is_file():
+            from mixdepth.data.calibration import read_folder_calibration
+
+            value = read_folder_calibration(calib).depth_range
+            if value is not None:
+                print(f"depth range {list(value)} m from {calib}")
+        if value is None:
+            value = DEFAULT_DEPTH_RANGE
+            print(
+                f"data.depth_range is not set (nor depth_range in calib.yaml): using {list(value)} m; set "
+                "data.depth_range=[min,max] or depth_range in calib.yaml for near or indoor scenes (docs/datasets.md)"
+            )
+        with open_dict(cfg):
+            data.depth_range = [float(v) for v in value]
+    items = list(data.depth_range) if not isinstance(data.depth_range, (str, int, float)) else []
+    try:
+        low, high = (float(v) for v in items)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"data.depth_range must be [min, max] in metres, got {data.depth_range!r}") from error
+    if not 0 < low < high:
+        raise ValueError(f"data.depth_range needs 0 < min < max (metres), got {data.depth_range!r}")
+    return low, high
+
+
 def check_config(cfg: DictConfig) -> None:
     """Reject values that would otherwise fail deep inside training, naming the key."""
     data = cfg.data
@@ -42,5 +82,7 @@ def check_config(cfg: DictConfig) -> None:
             raise ValueError(f"data.{key} must be a positive integer, got {data.get(key)!r}")
     if not isinstance(data.get("num_workers"), int) or data.num_workers < 0:
         raise ValueError(f"data.num_workers must be a non-negative integer, got {data.get('num_workers')!r}")
+    if "depth_range" in data:
+        resolve_depth_range(cfg)
     if "mode" in cfg and not cfg.mode.source_ids:
         raise ValueError("mode.source_ids must name at least one source frame")

@@ -25,6 +25,8 @@ __all__ = [
     "MixtureParams",
     "disparity_from_logits",
     "disparity_logit_offset",
+    "OutputRange",
+    "output_range",
     "soft_clamp",
     "VarianceModel",
     "decode_mixture",
@@ -84,6 +86,78 @@ def disparity_logit_offset(init_depth: float | None, min_depth: float, max_depth
     min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
     fraction = (1.0 / init_depth - min_disp) / (max_disp - min_disp)
     return math.log(fraction / (1.0 - fraction))
+
+
+@dataclass(frozen=True)
+class OutputRange:
+    """Resolved output parametrisation: the disparity sigmoid spans ``[1/max_depth, 1/min_depth]`` and a raw output of
+    0 means ``init_depth`` (``None``: the sigmoid's mid-range)."""
+
+    min_depth: float
+    max_depth: float
+    init_depth: float | None
+
+    @property
+    def logit_offset(self) -> float:
+        """See :func:`disparity_logit_offset`."""
+        return disparity_logit_offset(self.init_depth, self.min_depth, self.max_depth)
+
+
+# Without a data depth range the output keeps the fixed defaults of the first releases (and of Monodepth2's metric
+# range): a [0.1, 100] m sigmoid starting at 10 m.
+LEGACY_RANGE = OutputRange(0.1, 100.0, 10.0)
+
+
+def output_range(
+    depth_range: tuple[float, float] | list[float] | None = None,
+    margin: float = 2.0,
+    min_depth: float | None = None,
+    max_depth: float | None = None,
+    init_depth: float | str | None = "auto",
+) -> OutputRange:
+    """The output parametrisation that follows the data's expected depth range.
+
+    With a data range ``[d_min, d_max]`` (metres) the sigmoid covers ``[d_min / margin, d_max * margin]``, so that
+    every plausible depth sits inside its useful part and the far floor lies well behind the farthest surface (where
+    the gradient of ``log disparity`` with respect to the logit vanishes), and training starts at the geometric mean
+    ``sqrt(d_min d_max)``, the middle of the range on a log scale. Explicit ``min_depth``, ``max_depth`` or a
+    numeric ``init_depth`` win over the derived values.
+
+    Args:
+        depth_range: ``[d_min, d_max]`` with ``0 < d_min < d_max``, or ``None`` for the legacy ``[0.1, 100]`` m from
+            10 m.
+        margin: factor ``> 1`` between the data range and the sigmoid's range.
+        min_depth, max_depth: explicit sigmoid range (``None``: derived).
+        init_depth: ``"auto"`` (derived), ``None`` (sigmoid mid-range) or a depth in metres.
+
+    Raises:
+        ValueError: naming the offending argument.
+    """
+    if depth_range is None:
+        derived = LEGACY_RANGE
+    else:
+        values = list(depth_range)
+        if len(values) != 2 or not 0 < float(values[0]) < float(values[1]):
+            raise ValueError(f"depth_range must be [min, max] with 0 < min < max (metres), got {depth_range!r}")
+        if not margin >= 1.0:
+            raise ValueError(f"range_margin must be >= 1, got {margin!r}")
+        low, high = float(values[0]), float(values[1])
+        derived = OutputRange(low / margin, high * margin, math.sqrt(low * high))
+    low = derived.min_depth if min_depth is None else float(min_depth)
+    high = derived.max_depth if max_depth is None else float(max_depth)
+    if not 0 < low < high:
+        raise ValueError(f"need 0 < min_depth < max_depth, got min_depth={low}, max_depth={high}")
+    if init_depth == "auto":
+        start = derived.init_depth
+        if start is not None and not low < start < high:
+            start = math.sqrt(low * high)
+    elif init_depth is None or isinstance(init_depth, (int, float)):
+        start = None if init_depth is None else float(init_depth)
+    else:
+        raise ValueError(f"init_depth must be 'auto', null or a depth in metres, got {init_depth!r}")
+    resolved = OutputRange(low, high, start)
+    resolved.logit_offset  # noqa: B018 - validates init_depth against the range now, naming it
+    return resolved
 
 
 def soft_clamp(x: torch.Tensor, low: float, high: float) -> torch.Tensor:

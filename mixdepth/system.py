@@ -13,6 +13,7 @@ from torch import nn
 from mixdepth.evaluation import protocol_depth
 from mixdepth.geometry import pose_vec_to_matrix
 from mixdepth.metrics import edge_entropy, image_metrics_batch
+from mixdepth.metrics.mixture_edges import component_edge_counts
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
 from mixdepth.visualize import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
 
@@ -36,6 +37,8 @@ class DepthSystem(L.LightningModule):
         median_scaling: scale predictions per image to the ground-truth median in validation (monocular models).
         eval_min_depth, eval_max_depth: ground-truth range used in validation.
         num_logged_images: validation images sent to TensorBoard each validation epoch.
+        dense_gt: the validation ground truth is dense, so a mixture's ComponentSplit (components straddling each
+            ground-truth edge) is logged with its other stability diagnostics.
     """
 
     def __init__(
@@ -51,6 +54,7 @@ class DepthSystem(L.LightningModule):
         eval_min_depth: float = 1e-3,
         eval_max_depth: float = 80.0,
         num_logged_images: int = 2,
+        dense_gt: bool = False,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -74,6 +78,7 @@ class DepthSystem(L.LightningModule):
         self.median_scaling = median_scaling
         self.eval_min_depth, self.eval_max_depth = eval_min_depth, eval_max_depth
         self.num_logged_images = num_logged_images
+        self.dense_gt = dense_gt
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -116,7 +121,15 @@ class DepthSystem(L.LightningModule):
             )
         outputs = self.depth_net(batch["inputs"]["0"])
         sources = {s: batch["frames"][s] for s in self.source_ids}
-        return self.method(outputs, batch["frames"]["0"], sources, self.source_transforms(batch), batch["K"])
+        transforms = self.source_transforms(batch)
+        losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
+        temporal = [T for s, T in transforms.items() if s != "s"]
+        if temporal:
+            # Monocular scale: the depth the loss asks for is proportional to this translation (metres per frame
+            # in the data's units); a pose net stuck near zero motion pushes the depth out of its output range.
+            with torch.no_grad():
+                losses["stats/pose_translation"] = torch.stack([T[:, :3, 3].norm(dim=-1) for T in temporal]).mean()
+        return losses
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         losses = self.compute_losses(batch)
@@ -125,7 +138,12 @@ class DepthSystem(L.LightningModule):
             values = {key: float(torch.as_tensor(losses[key]).detach()) for key in bad}
             raise FloatingPointError(f"non-finite loss at step {self.global_step} (batch {batch_idx}): {values}")
         batch_size = batch["frames"]["0"].shape[0]
-        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=batch_size)
+        shown = {"stats/out_of_view"}  # the progress bar shows a run that cannot find its matches
+        self.log_dict(
+            {f"train/{k}": v for k, v in losses.items() if k != "loss" and k not in shown}, batch_size=batch_size
+        )
+        for key in shown & set(losses):
+            self.log(f"train/{key}", losses[key], prog_bar=True, batch_size=batch_size)
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
         return losses["loss"]
 
@@ -138,7 +156,40 @@ class DepthSystem(L.LightningModule):
         metrics = image_metrics_batch(depth, gt, valid)
         metrics = {"AbsRel": metrics["AbsRel"], "RMSE": metrics["RMSE"]}
         metrics["EdgeEntropy"] = torch.tensor(edge_entropy(depth))
+        if "mu" in pred:
+            metrics.update(self.component_diagnostics(pred, gt))
         return metrics, pred
+
+    def component_diagnostics(self, pred: dict[str, torch.Tensor], gt: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Stability diagnostics of a mixture, per image ``(B,)``: AbsRel of each component alone and of the
+        per-pixel oracle (the component nearer the ground truth), the share of pixels where alpha selects the
+        oracle's component, and (dense ground truth) ComponentSplit.
+
+        A diverging mixture shows here first: one component drifting (its AbsRel alone grows), or alpha falling
+        behind the components (agreement drops while the oracle stays good).
+        """
+        rows: dict[str, list[torch.Tensor]] = {}
+        for i in range(gt.shape[0]):
+            _, valid, components = protocol_depth(
+                pred["depth"][i, 0], gt[i, 0], self.eval_min_depth, self.eval_max_depth, self.median_scaling,
+                components=1.0 / pred["mu"][i],
+            )  # fmt: skip
+            truth = gt[i, 0][valid]
+            errors = (components[:, valid] - truth).abs() / truth
+            first_nearer = errors[0] <= errors[1]
+            chosen_first = pred["alpha"][i, 0][valid] < 0.5
+            values = {
+                "AbsRel_component1": errors[0].mean(),
+                "AbsRel_component2": errors[1].mean(),
+                "AbsRel_oracle": torch.minimum(errors[0], errors[1]).mean(),
+                "OracleAgreement": (first_nearer == chosen_first).float().mean(),
+            }
+            if self.dense_gt:
+                counts = component_edge_counts(components, gt[i, 0], valid)
+                values["ComponentSplit"] = torch.tensor(counts["split"] / max(counts["discontinuities"], 1))
+            for key, value in values.items():
+                rows.setdefault(key, []).append(value.float())
+        return {key: torch.stack(values) for key, values in rows.items()}
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         if "depth_gt" not in batch:

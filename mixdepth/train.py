@@ -11,6 +11,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from mixdepth.checkpoint import warm_start
 from mixdepth.config import CONFIG_DIR, check_config
 from mixdepth.evaluation import evaluate_with_data_config, write_results
 
@@ -36,6 +37,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     datamodule = instantiate(cfg.data.datamodule)
     system = instantiate(cfg.system)
     system.run_config = OmegaConf.to_container(cfg, resolve=True)
+    if cfg.get("init_from"):
+        if cfg.get("ckpt_path"):
+            raise ValueError("init_from starts a new run from trained weights and ckpt_path resumes one: set only one")
+        counts = warm_start(system, cfg.init_from)
+        print(f"warm start from {cfg.init_from}: {counts}")
     callbacks = _instantiate_dict(cfg.get("callbacks"))
     loggers = _instantiate_dict(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)

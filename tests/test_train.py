@@ -52,6 +52,13 @@ def test_tensorboard_has_losses_and_images(tiny_run):
         "val/AbsRel",
         "val/RMSE",
         "val/EdgeEntropy",
+        # stability diagnostics of the mixture and the reachability of the matches
+        "val/AbsRel_component1",
+        "val/AbsRel_component2",
+        "val/AbsRel_oracle",
+        "val/OracleAgreement",
+        "val/ComponentSplit",
+        "train/stats/out_of_view",
     ):
         assert tag in scalars, f"{tag} missing from {sorted(scalars)}"
     assert any(tag.startswith("lr") for tag in scalars)

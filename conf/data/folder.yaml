@@ -8,6 +8,9 @@ batch_size: 8
 num_workers: 4
 eval_min_depth: 1.0e-3
 eval_max_depth: 80.0
+# Expected scene depths [min, max] in metres, which both models' output parametrisation follows (docs/datasets.md).
+# null: depth_range in ROOT/calib.yaml, else [1, 80] (outdoor driving). Near or indoor scenes must set it.
+depth_range: null
 dense_gt: false
 root: ${paths.data_dir}/folder
 # null = every sub-folder with a left/ folder.

@@ -8,6 +8,8 @@ batch_size: 8
 num_workers: 4
 eval_min_depth: 1.0e-3
 eval_max_depth: 10.0
+# Expected scene depths [min, max] in metres: both models' output parametrisation follows it (docs/datasets.md).
+depth_range: [0.5, 10.0]
 dense_gt: true
 root: ${paths.data_dir}/nyu
 labeled_file: ${data.root}/nyu_depth_v2_labeled.mat

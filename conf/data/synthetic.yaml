@@ -5,6 +5,8 @@ batch_size: 8
 num_workers: 2
 eval_min_depth: 1.0e-3
 eval_max_depth: 80.0
+# Expected scene depths [min, max] in metres: both models' output parametrisation follows it (docs/datasets.md).
+depth_range: [3.0, 75.0]
 # Exact dense ground truth: edge accuracy/completeness and FlyingPoints are computed.
 dense_gt: true
 train_samples: 2000

@@ -8,6 +8,8 @@ batch_size: 8
 num_workers: 4
 eval_min_depth: 1.0e-3
 eval_max_depth: 80.0
+# Expected scene depths [min, max] in metres: both models' output parametrisation follows it (docs/datasets.md).
+depth_range: [1.0, 80.0]
 dense_gt: true
 root: ${paths.data_dir}/vkitti2
 train_scenes: [Scene01, Scene02, Scene06, Scene18]

@@ -1,8 +1,14 @@
 # Single-disparity Monodepth2 loss: the paper's "MD2" / "HR-Depth" rows.
 _target_: mixdepth.methods.BaselineMethod
-min_depth: 0.1
-max_depth: 100.0
-# Depth a raw network output of 0 maps to (keeps reprojections in view at the start; null = sigmoid mid-range).
-init_depth: 10.0
+# Output parametrisation: the disparity sigmoid spans [min / range_margin, max * range_margin] of the data's expected
+# depths and starts at their geometric mean (mixdepth.distribution.output_range). min_depth / max_depth / init_depth
+# override it (init_depth: auto = derived, null = the sigmoid's mid-range, or a depth in metres).
+depth_range: ${data.depth_range}
+range_margin: 2.0
+min_depth: null
+max_depth: null
+init_depth: auto
 smoothness_weight: 1.0e-3
 automask: true
+# Let the unwarped stereo partner join the automask candidates (Monodepth2).
+automask_stereo: false

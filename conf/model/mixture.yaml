@@ -1,10 +1,14 @@
 # The paper's method: two-component disparity mixture with propagated variance.
 _target_: mixdepth.methods.MixtureMethod
 variance: ${variance}
-min_depth: 0.1
-max_depth: 100.0
-# Depth a raw network output of 0 maps to (keeps reprojections in view at the start; null = sigmoid mid-range).
-init_depth: 10.0
+# Output parametrisation: the disparity sigmoid spans [min / range_margin, max * range_margin] of the data's expected
+# depths and starts at their geometric mean (mixdepth.distribution.output_range). min_depth / max_depth / init_depth
+# override it (init_depth: auto = derived, null = the sigmoid's mid-range, or a depth in metres).
+depth_range: ${data.depth_range}
+range_margin: 2.0
+min_depth: null
+max_depth: null
+init_depth: auto
 # window: first-order variance over the SSIM window (default); center: the released code's simplification.
 error_variance: window
 # cdf: paper eq. 12; posterior: released code (alpha * Phi).
@@ -18,3 +22,10 @@ automask: true
 # component: each component's SSIM window is its own warped image (paper); selected: the window's neighbours come
 # from the image alpha selects (this project's option, see mixdepth/photometric_context.py).
 ssim_context: component
+# paper: L_sigma = (sigma_E - mu_E)^2 as printed (also moves depth and pose); variance_only: released code (mu_E and
+# the colour sensitivities detached, L_sigma trains only the variances).
+sigma_loss: paper
+# include: automasked pixels enter L_alpha (w = 0.5 there); exclude: static pixels filtered out of L_alpha.
+alpha_automasked: include
+# Let the unwarped stereo partner join the automask candidates (Monodepth2, released code).
+automask_stereo: false

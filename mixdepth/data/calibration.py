@@ -157,16 +157,19 @@ def read_vkitti_extrinsics(path: str | Path) -> dict[tuple[int, int], np.ndarray
 
 @dataclass(frozen=True)
 class FolderCalibration:
-    """Pinhole intrinsics of the stored images and the stereo baseline (metres, right camera to the right)."""
+    """Pinhole intrinsics of the stored images, the stereo baseline (metres, right camera to the right) and the
+    scene's expected depth range ``(min, max)`` in metres, if the file declares one."""
 
     K: np.ndarray
     baseline: float | None
     path: Path
+    depth_range: tuple[float, float] | None = None
 
 
 def read_folder_calibration(path: str | Path) -> FolderCalibration:
     """Parse a folder dataset's ``calib.yaml``: ``fx, fy, cx, cy`` (pixels of the stored images), optional
-    ``baseline`` (metres). Errors name the file and the line of the offending key."""
+    ``baseline`` (metres) and optional ``depth_range: [min, max]`` (metres, the scene's expected depths, which the
+    output parametrisation follows). Errors name the file and the line of the offending key."""
     import yaml
 
     path = Path(path)
@@ -180,8 +183,12 @@ def read_folder_calibration(path: str | Path) -> FolderCalibration:
     if not isinstance(node, yaml.MappingNode):
         raise CalibrationError(f"{path}: expected a mapping with keys fx, fy, cx, cy[, baseline]")
     values: dict[str, float] = {}
+    depth_range = None
     for key_node, value_node in node.value:
         line = key_node.start_mark.line + 1
+        if key_node.value == "depth_range":
+            depth_range = _depth_range(value_node, f"{path}:{line}")
+            continue
         try:
             values[key_node.value] = float(value_node.value)
         except (TypeError, ValueError) as error:
@@ -197,4 +204,17 @@ def read_folder_calibration(path: str | Path) -> FolderCalibration:
     if baseline is not None and baseline <= 0:
         raise CalibrationError(f"{path}: baseline must be positive metres (right camera to the right), got {baseline}")
     K = np.array([[values["fx"], 0.0, values["cx"]], [0.0, values["fy"], values["cy"]], [0.0, 0.0, 1.0]])
-    return FolderCalibration(K=K, baseline=baseline, path=path)
+    return FolderCalibration(K=K, baseline=baseline, path=path, depth_range=depth_range)
+
+
+def _depth_range(node, where: str) -> tuple[float, float]:
+    import yaml
+
+    items = node.value if isinstance(node, yaml.SequenceNode) else None
+    try:
+        low, high = (float(item.value) for item in items)  # type: ignore[union-attr]
+    except (TypeError, ValueError) as error:
+        raise CalibrationError(f"{where}: depth_range must be [min, max] in metres, got {node.value!r}") from error
+    if not 0 < low < high:
+        raise CalibrationError(f"{where}: depth_range needs 0 < min < max (metres), got [{low}, {high}]")
+    return low, high

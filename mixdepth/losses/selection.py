@@ -93,6 +93,7 @@ def mixture_loss_maps(
     alpha: torch.Tensor,
     weights: torch.Tensor,
     gate: torch.Tensor,
+    detach_sigma_target: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Per-pixel ``L_mu``, ``L_sigma`` and ``L_alpha`` (paper eqs. 12-14).
 
@@ -105,6 +106,8 @@ def mixture_loss_maps(
         alpha: ``(B, 1, H, W)``.
         weights: ``(B, 2, H, W)`` detached selection weights.
         gate: ``(B, 2, H, W)`` one-hot gate.
+        detach_sigma_target: stop the gradient of ``mu_Ek`` inside ``L_sigma`` (released code), so that ``L_sigma``
+            aligns the error spread with the error without pulling the error towards the spread.
 
     Returns:
         dict of ``(B, 1, H, W)`` maps ``mu``, ``sigma``, ``alpha``.
@@ -112,8 +115,9 @@ def mixture_loss_maps(
     _check_pair_maps(error_mean, error_var)
     error_std = (error_var + _VARIANCE_FLOOR).sqrt()
     probabilities = torch.cat([1 - alpha, alpha], dim=1).clamp(min=_LOG_FLOOR)
+    sigma_target = error_mean.detach() if detach_sigma_target else error_mean
     return {
         "mu": (gate * error_mean).sum(1, keepdim=True),
-        "sigma": (gate * (error_std - error_mean).square()).sum(1, keepdim=True),
+        "sigma": (gate * (error_std - sigma_target).square()).sum(1, keepdim=True),
         "alpha": -(weights.detach() * probabilities.log()).sum(1, keepdim=True),
     }

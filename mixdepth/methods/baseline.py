@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.distribution import disparity_from_logits, disparity_logit_offset, upsample
+from mixdepth.distribution import disparity_from_logits, output_range, upsample
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
-from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
+from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean, out_of_view_fraction
 from mixdepth.photometric import SSIM_WEIGHT, photometric_error
 from mixdepth.propagation import warp
 
@@ -19,30 +19,38 @@ class BaselineMethod(nn.Module):
     """One disparity per pixel; SSIM + L1, minimum reprojection, automasking and edge-aware smoothness.
 
     Args:
-        min_depth, max_depth: range of the disparity sigmoid.
-        init_depth: depth that a raw output of 0 means (``None``: the sigmoid's mid-range).
+        depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
+            it (see :func:`mixdepth.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+        range_margin: factor between the data range and the disparity sigmoid's range.
+        min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
+        init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
+            (the sigmoid's mid-range).
         smoothness_weight: ``lambda_s`` (1e-3).
         automask: let identity errors join the minimum.
         ssim_weight: SSIM weight of the photometric error (0.85).
+        automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2).
     """
 
     out_channels = 1
 
     def __init__(
         self,
-        min_depth: float = 0.1,
-        max_depth: float = 100.0,
-        init_depth: float | None = 10.0,
+        depth_range: tuple[float, float] | list[float] | None = None,
+        range_margin: float = 2.0,
+        min_depth: float | None = None,
+        max_depth: float | None = None,
+        init_depth: float | str | None = "auto",
         smoothness_weight: float = 1e-3,
         automask: bool = True,
         ssim_weight: float = SSIM_WEIGHT,
+        automask_stereo: bool = False,
     ) -> None:
         super().__init__()
-        if not 0 < min_depth < max_depth:
-            raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
-        self.min_depth, self.max_depth = min_depth, max_depth
-        self.logit_offset = disparity_logit_offset(init_depth, min_depth, max_depth)
+        self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
+        self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
+        self.logit_offset = self.output_range.logit_offset
         self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight
+        self.automask_stereo = automask_stereo
 
     def decode(self, raw: torch.Tensor) -> torch.Tensor:
         """``(B, 1, h, w)`` raw output -> ``(B, 1, h, w)`` disparity."""
@@ -66,11 +74,11 @@ class BaselineMethod(nn.Module):
         """Training loss; same arguments as :meth:`mixdepth.methods.MixtureMethod.forward` with 1-channel outputs.
 
         Returns:
-            ``loss``, ``loss/photometric``, ``loss/smooth`` and ``stats/automasked``.
+            ``loss``, ``loss/photometric``, ``loss/smooth``, ``stats/automasked`` and ``stats/out_of_view``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         size = tuple(target.shape[-2:])
-        identity = automask_errors(target, sources, self.ssim_weight) if self.automask else None
+        identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo) if self.automask else None
         totals: dict[str, torch.Tensor] = {}
         for scale, raw in enumerate(outputs):
             disp_native = self.decode(raw)
@@ -88,6 +96,7 @@ class BaselineMethod(nn.Module):
                 "loss/photometric": photometric.detach(),
                 "loss/smooth": smooth.detach(),
                 "stats/automasked": automasked.float().mean().detach(),
+                "stats/out_of_view": out_of_view_fraction(valids),
             }
             for key, value in parts.items():
                 totals[key] = totals.get(key, 0.0) + value / len(outputs)

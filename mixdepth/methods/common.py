@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from mixdepth.losses.reprojection import identity_errors
 from mixdepth.photometric import SSIM_WEIGHT, photometric_error
 
-__all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean"]
+__all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean", "out_of_view_fraction"]
 
 
 def check_loss_inputs(
@@ -40,18 +40,23 @@ def check_loss_inputs(
 
 
 def automask_errors(
-    target: torch.Tensor, sources: dict[str, torch.Tensor], ssim_weight: float = SSIM_WEIGHT
+    target: torch.Tensor,
+    sources: dict[str, torch.Tensor],
+    ssim_weight: float = SSIM_WEIGHT,
+    include_stereo: bool = False,
 ) -> list[torch.Tensor] | None:
-    """Identity errors of the temporal sources against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking).
+    """Identity errors of the sources against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking).
 
-    The stereo partner ``"s"`` never joins: automasking detects pixels that do not move between *frames* (static
-    camera, objects moving with it). For a stereo pair the unwarped partner wins wherever the current disparity is
-    worse than zero disparity, e.g. at every far pixel early in training, which would never receive a gradient.
+    By default the stereo partner ``"s"`` does not join: automasking detects pixels that do not move between
+    *frames* (static camera, objects moving with it). For a stereo pair the unwarped partner wins wherever the
+    current disparity is worse than zero disparity, e.g. at every far pixel early in training, which would never
+    receive a gradient. ``include_stereo=True`` lets it join as Monodepth2 and the paper's released code do: far,
+    textureless and ambiguous pixels then leave the loss.
 
     Returns:
-        one map per temporal source, or ``None`` when there is none (mode S).
+        one map per candidate source, or ``None`` when there is none (mode S without ``include_stereo``).
     """
-    temporal = [image for name, image in sources.items() if name != "s"]
+    temporal = [image for name, image in sources.items() if include_stereo or name != "s"]
     if not temporal:
         return None
     with torch.no_grad():
@@ -69,3 +74,19 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` ``(B, 1, H, W)`` over ``mask`` ``(B, 1, H, W)`` (zero when the mask is empty)."""
     mask = mask.to(values.dtype)
     return (values * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def out_of_view_fraction(valids: list[torch.Tensor]) -> torch.Tensor:
+    """Share of warps (pixels x sources x components) that leave the source image or go behind its camera.
+
+    A run whose parametrisation cannot reach the scene's disparities shows it here in the first minutes: at the
+    start most warps of a too-near initial depth fall outside the stereo partner.
+
+    Args:
+        valids: per source, ``(B, K, H, W)`` bool validity of the warp.
+
+    Returns:
+        detached scalar in ``[0, 1]``.
+    """
+    with torch.no_grad():
+        return 1.0 - torch.stack([valid.float() for valid in valids]).mean()

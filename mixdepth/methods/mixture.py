@@ -10,13 +10,13 @@ from mixdepth.distribution import (
     MixtureParams,
     VarianceModel,
     decode_mixture,
-    disparity_logit_offset,
+    output_range,
     predict_mixture,
 )
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
-from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean
+from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean, out_of_view_fraction
 from mixdepth.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
 from mixdepth.photometric_context import error_moments_in_context, selected_image
 from mixdepth.propagation import warp_with_sensitivity
@@ -43,8 +43,12 @@ class MixtureMethod(nn.Module):
 
     Args:
         variance: disparity variance model (ablation variant); default per-pixel.
-        min_depth, max_depth: range of the disparity sigmoid.
-        init_depth: depth that a raw output of 0 means (``None``: the sigmoid's mid-range).
+        depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
+            it (see :func:`mixdepth.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+        range_margin: factor between the data range and the disparity sigmoid's range.
+        min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
+        init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
+            (the sigmoid's mid-range).
         error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
         selection: ``"cdf"`` (paper eq. 12) or ``"posterior"`` (released code, ``alpha * Phi``).
         gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).
@@ -57,6 +61,13 @@ class MixtureMethod(nn.Module):
             ``"selected"`` (the neighbours come from the image alpha selects; see
             :mod:`mixdepth.photometric_context`; the error variance is then with respect to the centre disparity,
             whatever ``error_variance`` says).
+        sigma_loss: ``"paper"`` (``L_sigma = (sigma_E - mu_E)^2`` as printed, eq. 12: its gradient also moves the
+            depth and pose through ``mu_E`` and the colour sensitivities) or ``"variance_only"`` (released code:
+            ``mu_E`` and the sensitivities are detached, so ``L_sigma`` trains only the variances).
+        alpha_automasked: ``"include"`` (automasked pixels enter ``L_alpha``, where ``w = 0.5`` pulls alpha to 0.5)
+            or ``"exclude"`` (the paper's "static pixels are filtered out"; the released code drops them too).
+        automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2 and the released
+            code do; off keeps mode S free of automasking).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -64,9 +75,11 @@ class MixtureMethod(nn.Module):
     def __init__(
         self,
         variance: VarianceModel | None = None,
-        min_depth: float = 0.1,
-        max_depth: float = 100.0,
-        init_depth: float | None = 10.0,
+        depth_range: tuple[float, float] | list[float] | None = None,
+        range_margin: float = 2.0,
+        min_depth: float | None = None,
+        max_depth: float | None = None,
+        init_depth: float | str | None = "auto",
         error_variance: ErrorVarianceMethod = "window",
         selection: SelectionRule = "cdf",
         gate: GateRule = "w",
@@ -76,8 +89,15 @@ class MixtureMethod(nn.Module):
         automask: bool = True,
         ssim_weight: float = SSIM_WEIGHT,
         ssim_context: str = "component",
+        sigma_loss: str = "paper",
+        alpha_automasked: str = "include",
+        automask_stereo: bool = False,
     ) -> None:
         super().__init__()
+        if sigma_loss not in ("paper", "variance_only"):
+            raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
+        if alpha_automasked not in ("include", "exclude"):
+            raise ValueError(f"alpha_automasked must be 'include' or 'exclude', got {alpha_automasked!r}")
         if ssim_context not in ("component", "selected"):
             raise ValueError(f"ssim_context must be 'component' or 'selected', got {ssim_context!r}")
         if error_variance not in ("window", "center"):
@@ -86,17 +106,17 @@ class MixtureMethod(nn.Module):
             raise ValueError(f"selection must be 'cdf' or 'posterior', got {selection!r}")
         if gate not in ("w", "alpha"):
             raise ValueError(f"gate must be 'w' or 'alpha', got {gate!r}")
-        if not 0 < min_depth < max_depth:
-            raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
         self.variance = variance if variance is not None else VarianceModel()
-        self.min_depth, self.max_depth = min_depth, max_depth
-        self.logit_offset = disparity_logit_offset(init_depth, min_depth, max_depth)
+        self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
+        self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
+        self.logit_offset = self.output_range.logit_offset
         self.error_variance = error_variance
         self.selection, self.gate = selection, gate
         self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
         self.log_var_smoothness_weight = log_var_smoothness_weight
         self.automask, self.ssim_weight = automask, ssim_weight
         self.ssim_context = ssim_context
+        self.sigma_loss, self.alpha_automasked, self.automask_stereo = sigma_loss, alpha_automasked, automask_stereo
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
@@ -121,12 +141,22 @@ class MixtureMethod(nn.Module):
         color, sensitivity, valid = warp_with_sensitivity(
             source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
         )
+        # variance_only: the error variance sees the warp through detached copies, so L_sigma moves only var.
+        only_var = self.sigma_loss == "variance_only"
         if self.ssim_context == "selected":
             first, second = color.chunk(2)
             context = selected_image(first, second, params.alpha).repeat(twice)
             mean, error_var = error_moments_in_context(color, sensitivity, var, context, target2, self.ssim_weight)
+            if only_var:
+                detached = (color.detach(), sensitivity.detach(), var, context.detach())
+                _, error_var = error_moments_in_context(*detached, target2, self.ssim_weight)
         elif self.variance.propagates:
-            mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
+            if only_var:
+                mean = photometric_error(color, target2, self.ssim_weight)
+                detached = (color.detach(), sensitivity.detach(), var)
+                _, error_var = error_moments(*detached, target2, self.error_variance, self.ssim_weight)
+            else:
+                mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
         else:
             mean = photometric_error(color, target2, self.ssim_weight)
         if not self.variance.propagates:
@@ -157,7 +187,7 @@ class MixtureMethod(nn.Module):
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         size = tuple(target.shape[-2:])
-        identity = automask_errors(target, sources, self.ssim_weight) if self.automask else None
+        identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo) if self.automask else None
         totals: dict[str, torch.Tensor] = {}
 
         def accumulate(key: str, value: torch.Tensor) -> None:
@@ -181,9 +211,11 @@ class MixtureMethod(nn.Module):
             gate = component_gate(weights, full.alpha, self.gate)
             # A component whose every candidate warp is invalid must not be trained; use the other one there.
             gate = torch.where(usable.all(dim=1, keepdim=True), gate, usable.to(gate.dtype))
-            maps = mixture_loss_maps(mean, var, full.alpha, weights, gate)
+            maps = mixture_loss_maps(mean, var, full.alpha, weights, gate, self.sigma_loss == "variance_only")
             pixels = usable.any(dim=1, keepdim=True)
             terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
+            if self.alpha_automasked == "exclude":
+                terms["alpha"] = masked_mean(maps["alpha"], pixels & ~automasked.any(dim=1, keepdim=True))
             scale_factor = 2.0**scale
             scale_loss = (
                 terms["mu"]
@@ -198,6 +230,7 @@ class MixtureMethod(nn.Module):
             accumulate("loss/smooth", (smooth / scale_factor).detach())
             with torch.no_grad():
                 accumulate("stats/automasked", automasked.float().mean())
+                accumulate("stats/out_of_view", out_of_view_fraction(valids))
                 accumulate("stats/w1", weights[:, 0].mean())
                 accumulate("stats/alpha", full.alpha.mean())
                 accumulate("stats/sigma_disp", full.var.sqrt().mean())

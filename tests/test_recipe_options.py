@@ -1,0 +1,134 @@
+"""The training-recipe options of the mixture (issue: stable mixture): each changes exactly what it says."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mixdepth.geometry import pose_vec_to_matrix
+from mixdepth.losses import component_gate, mixture_loss_maps, selection_weights
+from mixdepth.methods import BaselineMethod, MixtureMethod
+from mixdepth.methods.common import automask_errors, out_of_view_fraction
+
+pytestmark = pytest.mark.usefixtures("single_thread")
+
+
+def _textured_pair(height: int = 12, width: int = 16, seed: int = 0, dtype=torch.float64):
+    generator = torch.Generator().manual_seed(seed)
+    target = torch.rand(1, 3, height, width, generator=generator, dtype=dtype)
+    source = torch.rand(1, 3, height, width, generator=generator, dtype=dtype)
+    K = torch.tensor([[[0.9 * width, 0.0, width / 2], [0.0, 0.9 * width, height / 2], [0.0, 0.0, 1.0]]], dtype=dtype)
+    return target, source, K
+
+
+def _stereo(baseline: float = 0.1, dtype=torch.float64) -> torch.Tensor:
+    return pose_vec_to_matrix(torch.zeros(1, 3, dtype=dtype), torch.tensor([[-baseline, 0.0, 0.0]], dtype=dtype))
+
+
+def _sigma_gradients(sigma_loss: str) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """Gradient of L_sigma alone with respect to the raw mean and raw log-variance channels, and the method's terms."""
+    height, width = 10, 12
+    target, source, K = _textured_pair(height, width, seed=1)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    raw[:, 2:4] += 6.0  # variances large enough that L_sigma is far from zero
+    raw.requires_grad_()
+    method = MixtureMethod(automask=False, sigma_loss=sigma_loss).double()
+    out = method([raw], target, {"s": source}, {"s": _stereo()}, K)
+    # L_sigma through the method's own pieces (the terms under loss/ are detached).
+    params = method.decode(raw)
+    mean, var, _ = method._component_errors(params, target, source, _stereo(), K)
+    weights = selection_weights(mean, var, params.alpha, method.selection)
+    gate = component_gate(weights, params.alpha, method.gate)
+    maps = mixture_loss_maps(mean, var, params.alpha, weights, gate, sigma_loss == "variance_only")
+    (grad,) = torch.autograd.grad(maps["sigma"].sum(), raw)
+    return grad[:, 0:2], grad[:, 2:4], out
+
+
+def test_variance_only_sigma_loss_does_not_move_the_depth():
+    mean_grad, var_grad, _ = _sigma_gradients("variance_only")
+    assert torch.count_nonzero(mean_grad) == 0
+    assert var_grad.abs().sum() > 0
+    paper_mean_grad, paper_var_grad, _ = _sigma_gradients("paper")
+    assert paper_mean_grad.abs().sum() > 0
+    # Where only the variances are trained, their gradient is the same in both forms.
+    torch.testing.assert_close(var_grad, paper_var_grad, rtol=1e-9, atol=1e-12)
+
+
+def test_variance_only_keeps_the_loss_values():
+    # The option changes gradients only: every reported term is the same.
+    _, _, paper = _sigma_gradients("paper")
+    _, _, detached = _sigma_gradients("variance_only")
+    for key in ("loss", "loss/mu", "loss/sigma", "loss/alpha"):
+        torch.testing.assert_close(detached[key], paper[key], rtol=1e-10, atol=1e-12)
+
+
+def test_mixture_loss_maps_detached_sigma_target():
+    mean = torch.tensor([[[[0.2]], [[0.3]]]], dtype=torch.float64, requires_grad=True)
+    var = torch.full_like(mean, 0.01, requires_grad=True)
+    alpha = torch.full((1, 1, 1, 1), 0.4, dtype=torch.float64)
+    weights = torch.tensor([[[[0.7]], [[0.3]]]], dtype=torch.float64)
+    gate = torch.tensor([[[[1.0]], [[0.0]]]], dtype=torch.float64)
+    for detach, expected_mean_grad in ((False, -2 * (0.1 - 0.2)), (True, 0.0)):
+        maps = mixture_loss_maps(mean, var, alpha, weights, gate, detach_sigma_target=detach)
+        grad_mean, grad_var = torch.autograd.grad(maps["sigma"].sum(), (mean, var), allow_unused=True)
+        grad_mean = torch.zeros_like(mean) if grad_mean is None else grad_mean
+        assert grad_mean[0, 0].item() == pytest.approx(expected_mean_grad)
+        # d/dvar (sqrt(var) - 0.2)^2 = (sqrt(var) - 0.2) / sqrt(var) at var = 0.01
+        assert grad_var[0, 0].item() == pytest.approx((0.1 - 0.2) / 0.1, rel=1e-6)
+        assert grad_mean[0, 1].item() == 0.0
+
+
+def _static_scene():
+    # Every source equals the target: the identity error (0 + noise) beats every warp, so every pixel is automasked.
+    height, width = 10, 12
+    target, _, K = _textured_pair(height, width, seed=4)
+    transforms = {"-1": _stereo(0.3), "1": _stereo(-0.3)}
+    return target, {"-1": target.clone(), "1": target.clone()}, transforms, K
+
+
+@pytest.mark.parametrize("choice", ["include", "exclude"])
+def test_alpha_on_automasked_pixels(choice):
+    target, sources, transforms, K = _static_scene()
+    raw = torch.zeros(1, 5, *target.shape[-2:], dtype=torch.float64)
+    raw[:, 4] = 2.0  # alpha ~ 0.88, away from 0.5
+    raw.requires_grad_()
+    method = MixtureMethod(alpha_automasked=choice, smoothness_weight=0.0).double()
+    out = method([raw], target, sources, transforms, K)
+    assert out["stats/automasked"].item() == 1.0
+    (grad,) = torch.autograd.grad(out["loss"], raw)
+    alpha_grad = grad[:, 4]
+    if choice == "include":
+        # w = 0.5 at every static pixel: the cross-entropy pulls alpha down towards 0.5 everywhere.
+        assert (alpha_grad > 0).all()
+    else:
+        assert torch.count_nonzero(alpha_grad) == 0
+    with pytest.raises(ValueError, match="alpha_automasked"):
+        MixtureMethod(alpha_automasked="sometimes")
+
+
+def test_automask_stereo_joins_the_identity_candidates():
+    target, source, K = _textured_pair(seed=5)
+    assert automask_errors(target, {"s": source}) is None
+    identity = automask_errors(target, {"s": source}, include_stereo=True)
+    assert identity is not None and len(identity) == 1
+    # Stereo partner equal to the target (a static, untextured-at-this-baseline scene): automasked only with the option.
+    for method_class in (MixtureMethod, BaselineMethod):
+        channels = method_class.out_channels
+        raw = torch.zeros(1, channels, *target.shape[-2:], dtype=torch.float64)
+        for include, expected in ((False, 0.0), (True, 1.0)):
+            method = method_class(automask_stereo=include).double()
+            out = method([raw], target, {"s": target.clone()}, {"s": _stereo()}, K)
+            assert out["stats/automasked"].item() == expected
+
+
+def test_out_of_view_fraction():
+    target, source, K = _textured_pair()
+    raw = torch.zeros(1, 1, *target.shape[-2:], dtype=torch.float64)
+    near = BaselineMethod(depth_range=[0.5, 2.0]).double()  # raw 0 = 1 m
+    out = near([raw], target, {"s": source}, {"s": _stereo(0.1)}, K)
+    # shift = fx * b / z = 14.4 * 0.1 / 1 = 1.44 px: the first 2 of 16 columns fall outside.
+    assert out["stats/out_of_view"].item() == pytest.approx(2 / 16)
+    far_away = {"s": _stereo(100.0)}
+    assert near([raw], target, {"s": source}, far_away, K)["stats/out_of_view"].item() == 1.0
+    valids = [torch.tensor([[[[True, False]]]]), torch.tensor([[[[False, False]]]])]
+    assert out_of_view_fraction(valids).item() == pytest.approx(0.75)
