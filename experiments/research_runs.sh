@@ -10,8 +10,10 @@ name="$1"; shift
 out="logs/research/${name}"
 if [ -e "${out}/metrics.json" ]; then echo "${out} already has metrics.json; not overwriting" >&2; exit 1; fi
 mkdir -p "${out}"
-printf '%s\n' "$*" > "${out}/overrides.txt"
+printf '%s\n' "experiment=${EXPERIMENT:-synthetic_repro} $*" > "${out}/overrides.txt"
 start=$(date +%s)
-"${PY:-.venv/bin/python}" -m mixdepth.train experiment=synthetic_repro "$@" hydra.run.dir="${out}" > "${out}/train.log" 2>&1
+# EXPERIMENT=none runs without the preset (e.g. for folder data, which the synthetic preset's keys do not fit).
+preset=(); [ "${EXPERIMENT:-synthetic_repro}" != none ] && preset=("experiment=${EXPERIMENT:-synthetic_repro}")
+"${PY:-.venv/bin/python}" -m mixdepth.train "${preset[@]}" "$@" hydra.run.dir="${out}" > "${out}/train.log" 2>&1
 echo $(( $(date +%s) - start )) > "${out}/wall_seconds.txt"
 tail -25 "${out}/train.log"

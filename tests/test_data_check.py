@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -75,3 +76,49 @@ def test_command_line_exit_code(kitti):
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 1, done.stdout + done.stderr
     assert "0000000003.png" in done.stdout and "PROBLEMS FOUND" in done.stdout
+
+
+# ------------------------------------------------------------------------------------------- the depth-range report
+@pytest.fixture(scope="module")
+def near_scene(tmp_path_factory):
+    """The synthetic street scenes at a fifth of their size: 0.6-15 m, ground-truth median about 2.5 m."""
+    from mixdepth.data.synthetic_folder import write_synthetic_folder
+
+    return write_synthetic_folder(tmp_path_factory.mktemp("near") / "tree", samples=4, width=320, world_scale=0.2)
+
+
+def _check(root, *extra):
+    return ["check", "data=folder", f"data.root={root}", "mode=S", "data.height=64", "data.width=320", *extra]
+
+
+def test_range_report_agrees_with_a_declared_near_range(near_scene, capsys):
+    assert main(_check(near_scene)) == 0
+    out = capsys.readouterr().out
+    assert "expected scene depths [0.6, 15] m" in out and "starts at 3 m" in out
+    assert "ground-truth median" in out and "coarse stereo match median" in out
+    assert "OUTSIDE" not in out and "WARNING" not in out
+
+
+def test_range_report_warns_when_the_data_disagrees(near_scene, capsys):
+    # The street-scene range for a near scene: both estimates fall outside, and the keys to set are named.
+    assert main(_check(near_scene, "data.depth_range=[3.0,75.0]")) == 0  # a warning, not a failed check
+    out = capsys.readouterr().out
+    assert out.count("OUTSIDE the expected range") == 2
+    assert "data.depth_range=[min,max]" in out and "calib.yaml" in out
+
+
+def test_stereo_sweep_recovers_the_depth_of_a_known_pair():
+    from mixdepth.cli.depth_range_check import stereo_sweep_depth
+    from mixdepth.data.synthetic import SyntheticDataset
+
+    sample = SyntheticDataset("val", 1, 64, 320, frame_ids=["s"])[0]
+    gt_median = float(sample["depth_gt"].median())
+    estimate = stereo_sweep_depth(sample, 0.5, 500.0)
+    assert abs(math.log(estimate / gt_median)) < math.log(1.5), (estimate, gt_median)
+
+
+def test_synth_folder_refuses_to_overwrite(near_scene):
+    from mixdepth.data.synthetic_folder import write_synthetic_folder
+
+    with pytest.raises(FileExistsError, match="calib.yaml"):
+        write_synthetic_folder(near_scene, samples=1)

@@ -1,13 +1,16 @@
 """``mixdepth-data``: check a dataset tree before training, and build the KITTI Eigen Benchmark list.
 
     mixdepth-data check data=kitti data.root=/data/kitti mode=MS [--split train --split test] [--no-decode]
+    mixdepth-data synth-folder --output DIR [--world-scale 0.2]   (mixdepth.data.synthetic_folder)
     mixdepth-data keb-list --eigen-test splits/eigen/test_files.txt --gt-root GT --output SPLITS/eigen_benchmark/...
 
 ``check`` composes the training config from the same Hydra overrides as ``mixdepth-train`` (so the mode decides
 which frames each training sample needs), builds every split that the data config defines, lists the files all its
 samples read, and checks that each exists and is readable (images: container and checksums via PIL). It prints,
 per split, what the split needs, then counts and the first offending paths; the exit code is 1 when a selected
-split cannot be built or any file is missing or unreadable, 0 otherwise. Nothing is trained.
+split cannot be built or any file is missing or unreadable, 0 otherwise. It then reports the depth range the models
+will use and, where ground truth or a stereo pair exists, whether the data agrees (a warning, not an error; see
+:mod:`mixdepth.cli.depth_range_check`). Nothing is trained.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from mixdepth.cli.depth_range_check import depth_range_report
 from mixdepth.config import compose_config
 from mixdepth.data.images import check_readable
 
@@ -114,6 +118,10 @@ def main(argv: list[str] | None = None) -> int:
         from mixdepth.data.kitti_benchmark import main as keb_main
 
         return keb_main(argv[1:])
+    if argv and argv[0] == "synth-folder":
+        from mixdepth.data.synthetic_folder import main as synth_main
+
+        return synth_main(argv[1:])
     if argv and argv[0] == "check":
         argv = argv[1:]
     parser = argparse.ArgumentParser(
@@ -130,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     for report in reports:
         print(format_report(report, args.max_listed))
     ok = all(r.ok for r in reports)
+    if ok:
+        lines, _ = depth_range_report(cfg)
+        print("\n".join(lines))
     print("OK: every file the selected splits need is present and readable" if ok else "PROBLEMS FOUND")
     return 0 if ok else 1
 
