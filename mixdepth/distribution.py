@@ -1,4 +1,4 @@
-"""The per-pixel disparity mixture (paper Section 3.1, eq. 1) and inference (paper eq. 15).
+"""The per-pixel disparity mixture (paper Section 3.1, eq. 1) and inference (paper eq. 14).
 
 The depth network predicts five raw channels per pixel and scale, in this order::
 
@@ -269,7 +269,7 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
 
 
 def select_component(mu: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """Paper eq. 15: ``d* = mu1 if alpha < 0.5 else mu2``.
+    """Paper eq. 14: ``d* = mu1 if alpha < 0.5 else mu2``.
 
     Args:
         mu: ``(B, 2, H, W)`` component means.

@@ -1,4 +1,4 @@
-"""Photometric error and its first-order distribution (paper Section 3.3, eq. 8).
+"""Photometric error and its first-order distribution (paper Section 3.3, eq. 7).
 
 The error is the Monodepth convention ``E = 0.85 (1 - SSIM) / 2 + 0.15 |C - T|`` averaged over colour channels, with
 SSIM on a 3x3 box window, reflect padding, ``C1 = 0.01^2``, ``C2 = 0.03^2`` and the SSIM term clamped to
@@ -110,7 +110,7 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, ssim_weight: float = SSIM_WEIGHT) -> torch.Tensor:
-    """Per-pixel ``E = w (1 - SSIM) / 2 + (1 - w) |pred - target|`` averaged over channels (paper eq. 8).
+    """Per-pixel ``E = w (1 - SSIM) / 2 + (1 - w) |pred - target|`` averaged over channels (paper eq. 7).
 
     Args:
         pred: ``(B, C, H, W)`` synthesised image.

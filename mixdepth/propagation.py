@@ -1,4 +1,4 @@
-"""Propagation of the disparity variance through reprojection and bilinear colour sampling (paper eqs. 3-7).
+"""Propagation of the disparity variance through reprojection and bilinear colour sampling (paper eqs. 2-6).
 
 For one mixture component ``D ~ N(mu, sigma^2)`` the warped colour is ``s(D) = C(f_reproj(D))``. The delta method
 gives ``mean = s(mu)`` and ``var = s'(mu)^2 sigma^2`` with ``s'(mu) = grad C . f'_reproj(mu)`` (paper eq. 4).
@@ -165,7 +165,7 @@ def warp_with_variance(
     K: torch.Tensor,
     T_src_from_tgt: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """First-order colour distribution of the target view synthesised from ``source`` (paper eqs. 6-7).
+    """First-order colour distribution of the target view synthesised from ``source`` (paper eqs. 5-6).
 
     Args:
         source: ``(B, C, H, W)`` source image.

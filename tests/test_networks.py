@@ -296,3 +296,19 @@ def test_hrdepth_outputs_come_from_deepest_path_nodes(encoders):
             grad = node.project.weight.grad
             reached = grad is not None and grad.abs().sum() > 0
             assert reached == (t >= s), (s, t)
+
+
+def test_pose_output_scales_multiply_rotation_and_translation_separately():
+    from mixdepth.networks import PoseNet
+
+    images = torch.rand(2, 3, 64, 64, generator=torch.Generator().manual_seed(0)), torch.rand(2, 3, 64, 64)
+    torch.manual_seed(0)
+    default = PoseNet().eval()
+    torch.manual_seed(0)
+    scaled = PoseNet(rotation_scale=0.01, translation_scale=0.75).eval()
+    with torch.no_grad():
+        (r0, t0), (r1, t1) = default(*images), scaled(*images)
+    torch.testing.assert_close(r1, r0)
+    torch.testing.assert_close(t1, 75.0 * t0)
+    with pytest.raises(ValueError, match="translation_scale"):
+        PoseNet(translation_scale=0.0)

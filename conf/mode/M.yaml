@@ -7,3 +7,6 @@ pose_net:
   encoder_name: resnet18
   pretrained: false
   weights_path: null
+  # Raw output -> radians / metres (Monodepth2: 0.01 both). The translation sets the monocular depth scale.
+  rotation_scale: 0.01
+  translation_scale: 0.01

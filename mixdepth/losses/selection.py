@@ -1,4 +1,4 @@
-"""Component selection weights and the mixture losses (paper eqs. 9-14)."""
+"""Component selection weights and the mixture losses (paper eqs. 8-13)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def selection_weights(
     alpha: torch.Tensor | None = None,
     rule: SelectionRule = "cdf",
 ) -> torch.Tensor:
-    """Probability that each component has the lower photometric error (paper eqs. 10-12), gradient stopped.
+    """Probability that each component has the lower photometric error (paper eqs. 8-10), gradient stopped.
 
     ``w_1 = Phi((mu_E2 - mu_E1) / sqrt(var_E1 + var_E2))`` and ``w_2 = 1 - w_1``. With ``rule="posterior"`` (the
     paper's released code) the weights are ``w_k ∝ alpha_k Phi_k`` with ``alpha`` detached.
@@ -61,7 +61,7 @@ def selection_weights(
 
 
 def component_gate(weights: torch.Tensor, alpha: torch.Tensor | None = None, rule: GateRule = "w") -> torch.Tensor:
-    """One-hot choice of the component that ``L_mu`` and ``L_sigma`` train (the rounding in eqs. 12-13).
+    """One-hot choice of the component that ``L_mu`` and ``L_sigma`` train (the rounding in eqs. 11-12).
 
     Rounding both weights independently would select neither component at exactly 0.5; the gate instead picks
     component 1 when ``w_1 >= 0.5`` (``rule="w"``) or when ``alpha < 0.5`` (``rule="alpha"``, the released code,
@@ -95,7 +95,7 @@ def mixture_loss_maps(
     gate: torch.Tensor,
     detach_sigma_target: bool = False,
 ) -> dict[str, torch.Tensor]:
-    """Per-pixel ``L_mu``, ``L_sigma`` and ``L_alpha`` (paper eqs. 12-14).
+    """Per-pixel ``L_mu``, ``L_sigma`` and ``L_alpha`` (paper eqs. 11-13).
 
     ``L_mu = sum_k g_k mu_Ek``, ``L_sigma = sum_k g_k (sigma_Ek - mu_Ek)^2`` and ``L_alpha = -sum_k w_k log
     alpha_k`` (cross-entropy; the paper prints it without the minus sign) with ``alpha_1 = 1 - alpha``,

@@ -1,4 +1,4 @@
-"""The mixture method: decoding, the training loss of the paper (Section 3.3) and inference (eq. 15)."""
+"""The mixture method: decoding, the training loss of the paper (Section 3.3) and inference (eq. 14)."""
 
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ class MixtureMethod(nn.Module):
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
             (the sigmoid's mid-range).
         error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
-        selection: ``"cdf"`` (paper eq. 12) or ``"posterior"`` (released code, ``alpha * Phi``).
+        selection: ``"cdf"`` (paper eq. 10) or ``"posterior"`` (released code, ``alpha * Phi``).
         gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).
         alpha_weight: ``lambda_alpha`` (0.1).
         smoothness_weight: ``lambda_s`` (1e-3), applied to both means.

@@ -31,11 +31,17 @@ class PoseNet(nn.Module):
 
     The inversion is the caller's business; ``forward`` only returns the two vectors.
 
+    The rotation (radians) is the raw output times ``rotation_scale``, the translation times ``translation_scale``
+    (both 0.01 by default, Monodepth2's). Monocular depth is only defined up to the scale of this translation: a
+    translation scale far below the scene's motion per frame makes the loss ask for depths below the depth output's
+    range until the pose network has grown its output by as much, which takes many steps at a small learning rate.
+
     Args:
         encoder_name: timm ResNet-like architecture, default ``"resnet18"``.
         pretrained: load ImageNet weights; timm adapts the 3-channel first convolution to 6 channels.
         weights_path: local weights file of the full 3-channel timm model (see
             :func:`~mixdepth.networks.encoder.create_feature_model`); ``None`` with ``pretrained`` uses the hub.
+        rotation_scale, translation_scale: factors of the raw output (positive).
 
     Shape:
         - Input: ``image_a``, ``image_b``: (B, 3, H, W) in [0, 1], H and W multiples of 32.
@@ -47,8 +53,14 @@ class PoseNet(nn.Module):
         encoder_name: str = "resnet18",
         pretrained: bool = False,
         weights_path: str | os.PathLike[str] | None = None,
+        rotation_scale: float = POSE_OUTPUT_SCALE,
+        translation_scale: float = POSE_OUTPUT_SCALE,
     ) -> None:
         super().__init__()
+        for name, value in (("rotation_scale", rotation_scale), ("translation_scale", translation_scale)):
+            if not isinstance(value, (int, float)) or not value > 0:
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        self.rotation_scale, self.translation_scale = float(rotation_scale), float(translation_scale)
         self.encoder = create_feature_model(encoder_name, pretrained=pretrained, weights_path=weights_path, in_chans=6)
         deepest_channels = self.encoder.feature_info.channels()[-1]
         width = 256
@@ -75,5 +87,5 @@ class PoseNet(nn.Module):
             )
         pair = torch.cat([imagenet_normalize(image_a), imagenet_normalize(image_b)], dim=1)
         deepest = self.encoder(pair)[-1]
-        pose = POSE_OUTPUT_SCALE * self.head(deepest).mean(dim=(2, 3))
-        return pose[:, :3], pose[:, 3:]
+        pose = self.head(deepest).mean(dim=(2, 3))
+        return self.rotation_scale * pose[:, :3], self.translation_scale * pose[:, 3:]
