@@ -14,6 +14,6 @@ printf '%s\n' "experiment=${EXPERIMENT:-synthetic_repro} $*" > "${out}/overrides
 start=$(date +%s)
 # EXPERIMENT=none runs without the preset (e.g. for folder data, which the synthetic preset's keys do not fit).
 preset=(); [ "${EXPERIMENT:-synthetic_repro}" != none ] && preset=("experiment=${EXPERIMENT:-synthetic_repro}")
-"${PY:-.venv/bin/python}" -m mixdepth.train "${preset[@]}" "$@" hydra.run.dir="${out}" > "${out}/train.log" 2>&1
+"${PY:-.venv/bin/python}" -m mixdepth.cli.train "${preset[@]}" "$@" hydra.run.dir="${out}" > "${out}/train.log" 2>&1
 echo $(( $(date +%s) - start )) > "${out}/wall_seconds.txt"
 tail -25 "${out}/train.log"
