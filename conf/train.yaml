@@ -51,3 +51,5 @@ system:
   eval_max_depth: ${data.eval_max_depth}
   num_logged_images: 2
   dense_gt: ${data.dense_gt}
+  # Diagnostic: ground-truth poses (synthetic data) instead of the pose network.
+  oracle_pose: false

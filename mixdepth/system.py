@@ -15,6 +15,7 @@ from mixdepth.evaluation import protocol_depth
 from mixdepth.evaluation.metrics import edge_entropy, image_metrics_batch
 from mixdepth.evaluation.metrics.mixture_edges import component_edge_counts
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
+from mixdepth.networks.pose import relative_translation_scale
 from mixdepth.viz.colormaps import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
 
 __all__ = ["DepthSystem", "VALID_SOURCE_IDS"]
@@ -39,6 +40,8 @@ class DepthSystem(L.LightningModule):
         num_logged_images: validation images sent to TensorBoard each validation epoch.
         dense_gt: the validation ground truth is dense, so a mixture's ComponentSplit (components straddling each
             ground-truth edge) is logged with its other stability diagnostics.
+        oracle_pose: a diagnostic: use the batch's ground-truth poses (synthetic data) instead of the pose network,
+            to tell a depth network that cannot learn from a pose network that cannot.
     """
 
     def __init__(
@@ -55,6 +58,7 @@ class DepthSystem(L.LightningModule):
         eval_max_depth: float = 80.0,
         num_logged_images: int = 2,
         dense_gt: bool = False,
+        oracle_pose: bool = False,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -71,6 +75,11 @@ class DepthSystem(L.LightningModule):
             )
         self.depth_net = DepthNet(encoder, decoder)
         self.pose_net = pose_net if any(s != "s" for s in source_ids) else None
+        if self.pose_net is not None and self.pose_net.translation_scale is None:
+            start = getattr(method, "output_range", None)
+            if start is None or start.init_depth is None:
+                raise ValueError("pose_net.translation_scale=null needs a method whose output starts at a depth")
+            self.pose_net.translation_scale = relative_translation_scale(start.init_depth)
         self.method = method
         self.source_ids = source_ids
         self.optimizer_factory = optimizer
@@ -79,6 +88,7 @@ class DepthSystem(L.LightningModule):
         self.eval_min_depth, self.eval_max_depth = eval_min_depth, eval_max_depth
         self.num_logged_images = num_logged_images
         self.dense_gt = dense_gt
+        self.oracle_pose = oracle_pose
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -104,6 +114,10 @@ class DepthSystem(L.LightningModule):
                 if "T_stereo" not in batch:
                     raise KeyError("mode uses the stereo source 's' but the batch has no 'T_stereo'")
                 transforms[source] = batch["T_stereo"]
+            elif self.oracle_pose:
+                if "poses_gt" not in batch:
+                    raise KeyError("system.oracle_pose=true needs ground-truth poses ('poses_gt'; synthetic data)")
+                transforms[source] = batch["poses_gt"][source]
             elif int(source) < 0:
                 axisangle, translation = self.pose_net(inputs[source], inputs["0"])
                 transforms[source] = pose_vec_to_matrix(axisangle, translation, invert=True)
@@ -124,6 +138,8 @@ class DepthSystem(L.LightningModule):
         transforms = self.source_transforms(batch)
         losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
         temporal = [T for s, T in transforms.items() if s != "s"]
+        if temporal and "poses_gt" in batch and not self.oracle_pose:
+            losses.update(pose_errors(transforms, batch["poses_gt"]))
         if temporal:
             # Monocular scale: the depth the loss asks for is proportional to this translation (metres per frame
             # in the data's units); a pose net stuck near zero motion pushes the depth out of its output range.
@@ -234,3 +250,33 @@ class DepthSystem(L.LightningModule):
             "out_channels": self.method.out_channels,
             "source_ids": self.source_ids,
         }
+
+
+@torch.no_grad()
+def pose_errors(predicted: dict[str, torch.Tensor], truth: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """How far the pose network is from the ground truth, over the temporal sources both name.
+
+    Returns:
+        ``stats/pose_rotation_error_deg`` (angle of ``R_pred^T R_gt``), ``stats/pose_translation_angle_deg`` (angle
+        between the translation directions: scale-free, what monocular training can learn) and
+        ``stats/pose_translation_ratio`` (predicted / true translation length: the monocular depth scale).
+    """
+    rotation, direction, ratio = [], [], []
+    for source, T in predicted.items():
+        if source == "s" or source not in truth:
+            continue
+        gt = truth[source].to(T.dtype)
+        relative = T[:, :3, :3].transpose(1, 2) @ gt[:, :3, :3]
+        cos = ((relative.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
+        rotation.append(torch.rad2deg(torch.acos(cos)))
+        t_pred, t_gt = T[:, :3, 3], gt[:, :3, 3]
+        cos_t = torch.nn.functional.cosine_similarity(t_pred, t_gt, dim=-1).clamp(-1, 1)
+        direction.append(torch.rad2deg(torch.acos(cos_t)))
+        ratio.append(t_pred.norm(dim=-1) / t_gt.norm(dim=-1).clamp(min=1e-9))
+    if not rotation:
+        return {}
+    return {
+        "stats/pose_rotation_error_deg": torch.cat(rotation).mean(),
+        "stats/pose_translation_angle_deg": torch.cat(direction).mean(),
+        "stats/pose_translation_ratio": torch.cat(ratio).mean(),
+    }

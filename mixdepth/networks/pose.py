@@ -12,6 +12,22 @@ from mixdepth.networks.layers import check_image, imagenet_normalize
 
 # Monodepth2 scales the raw pose output so that a freshly initialised network predicts near-identity motion.
 POSE_OUTPUT_SCALE = 0.01
+# Translation per unit raw output, as a share of the depth training starts from (translation_scale=None).
+MOTION_FRACTION = 0.05
+
+
+def relative_translation_scale(start_depth: float, fraction: float = MOTION_FRACTION) -> float:
+    """Translation scale that makes a unit raw pose output a motion of ``fraction`` times ``start_depth``.
+
+    Monocular depth is only defined up to the scale of the predicted translation, and the depth output has a fixed
+    range: a pose network that starts at a few millimetres per frame asks for depths far below that range, so
+    neither network learns until the translation has grown by orders of magnitude (measured on the synthetic
+    sequences: 0.01 m after 400 steps against 0.75 m per frame; docs/results/synthetic.md). Tying the scale to the
+    depth start keeps the two consistent from the first step, for any data range.
+    """
+    if not start_depth > 0 or not fraction > 0:
+        raise ValueError(f"start_depth and fraction must be positive, got {start_depth!r}, {fraction!r}")
+    return fraction * start_depth
 
 
 class PoseNet(nn.Module):
@@ -41,7 +57,10 @@ class PoseNet(nn.Module):
         pretrained: load ImageNet weights; timm adapts the 3-channel first convolution to 6 channels.
         weights_path: local weights file of the full 3-channel timm model (see
             :func:`~mixdepth.networks.encoder.create_feature_model`); ``None`` with ``pretrained`` uses the hub.
-        rotation_scale, translation_scale: factors of the raw output (positive).
+        rotation_scale, translation_scale: factors of the raw output (positive). ``translation_scale=None``
+            follows the depth model: :class:`~mixdepth.system.DepthSystem` sets it to
+            :data:`MOTION_FRACTION` times the depth that training starts from (see
+            :func:`relative_translation_scale`).
 
     Shape:
         - Input: ``image_a``, ``image_b``: (B, 3, H, W) in [0, 1], H and W multiples of 32.
@@ -54,13 +73,17 @@ class PoseNet(nn.Module):
         pretrained: bool = False,
         weights_path: str | os.PathLike[str] | None = None,
         rotation_scale: float = POSE_OUTPUT_SCALE,
-        translation_scale: float = POSE_OUTPUT_SCALE,
+        translation_scale: float | None = POSE_OUTPUT_SCALE,
     ) -> None:
         super().__init__()
         for name, value in (("rotation_scale", rotation_scale), ("translation_scale", translation_scale)):
+            if name == "translation_scale" and value is None:
+                continue
             if not isinstance(value, (int, float)) or not value > 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        self.rotation_scale, self.translation_scale = float(rotation_scale), float(translation_scale)
+        self.rotation_scale = float(rotation_scale)
+        # None: set by the owner from the depth model's range (DepthSystem, see relative_translation_scale).
+        self.translation_scale = None if translation_scale is None else float(translation_scale)
         self.encoder = create_feature_model(encoder_name, pretrained=pretrained, weights_path=weights_path, in_chans=6)
         deepest_channels = self.encoder.feature_info.channels()[-1]
         width = 256
@@ -87,5 +110,7 @@ class PoseNet(nn.Module):
             )
         pair = torch.cat([imagenet_normalize(image_a), imagenet_normalize(image_b)], dim=1)
         deepest = self.encoder(pair)[-1]
+        if self.translation_scale is None:
+            raise RuntimeError("translation_scale is None: give a number, or build the pose net through DepthSystem")
         pose = self.head(deepest).mean(dim=(2, 3))
         return self.rotation_scale * pose[:, :3], self.translation_scale * pose[:, 3:]

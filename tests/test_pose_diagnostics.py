@@ -1,0 +1,66 @@
+"""Monocular diagnostics: pose errors against the ground truth, the oracle pose, the depth-relative pose scale."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hydra.utils import instantiate
+
+from mixdepth.config import compose_config
+from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.networks.pose import PoseNet, relative_translation_scale
+from mixdepth.system import pose_errors
+
+pytestmark = pytest.mark.usefixtures("single_thread")
+
+
+def test_pose_errors_by_hand():
+    truth = {"1": pose_vec_to_matrix(torch.tensor([[0.0, 0.0, 0.0]]), torch.tensor([[0.0, 0.0, 1.0]]))}
+    # 3 degrees of yaw too many, translation at 45 degrees and twice as long
+    yaw = math.radians(3.0)
+    predicted = {
+        "1": pose_vec_to_matrix(torch.tensor([[0.0, yaw, 0.0]]), torch.tensor([[math.sqrt(2), 0.0, math.sqrt(2)]])),
+        "s": torch.eye(4)[None],  # the stereo partner is never compared
+    }
+    errors = pose_errors(predicted, truth)
+    assert errors["stats/pose_rotation_error_deg"].item() == pytest.approx(3.0, abs=1e-3)
+    assert errors["stats/pose_translation_angle_deg"].item() == pytest.approx(45.0, abs=1e-3)
+    assert errors["stats/pose_translation_ratio"].item() == pytest.approx(2.0, rel=1e-5)
+    assert pose_errors({"s": torch.eye(4)[None]}, truth) == {}
+
+
+TINY = ["encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "data.train_samples=2"]
+
+
+def _batch(cfg):
+    datamodule = instantiate(cfg.data.datamodule)
+    datamodule.setup("fit")
+    return next(iter(datamodule.train_dataloader()))
+
+
+def test_oracle_pose_uses_the_ground_truth_and_the_network_is_compared_with_it(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "system.oracle_pose=true"], output_dir=tmp_path)
+    system = instantiate(cfg.system)
+    batch = _batch(cfg)
+    transforms = system.source_transforms(batch)
+    for source in ("-1", "1"):
+        torch.testing.assert_close(transforms[source], batch["poses_gt"][source])
+    system.oracle_pose = False
+    losses = system.compute_losses(batch)
+    assert 0 <= losses["stats/pose_rotation_error_deg"] < 180
+    assert losses["stats/pose_translation_ratio"] > 0  # a fresh pose net: tiny, but measured
+    del batch["poses_gt"]
+    system.oracle_pose = True
+    with pytest.raises(KeyError, match="oracle_pose"):
+        system.source_transforms(batch)
+
+
+def test_translation_scale_follows_the_depth_start(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "mode.pose_net.translation_scale=null"], output_dir=tmp_path)
+    system = instantiate(cfg.system)
+    # synthetic depth range [3, 75]: training starts at 15 m, a unit raw translation is 5 % of it
+    assert system.pose_net.translation_scale == pytest.approx(relative_translation_scale(15.0)) == 0.75
+    with pytest.raises(RuntimeError, match="translation_scale"):
+        PoseNet(translation_scale=None)(torch.rand(1, 3, 64, 64), torch.rand(1, 3, 64, 64))
