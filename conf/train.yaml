@@ -53,3 +53,5 @@ system:
   dense_gt: ${data.dense_gt}
   # Diagnostic: ground-truth poses (synthetic data) instead of the pose network.
   oracle_pose: false
+  # The pose network's learning rate relative to optimizer.lr.
+  pose_lr_scale: 1.0

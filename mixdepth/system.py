@@ -42,6 +42,7 @@ class DepthSystem(L.LightningModule):
             ground-truth edge) is logged with its other stability diagnostics.
         oracle_pose: a diagnostic: use the batch's ground-truth poses (synthetic data) instead of the pose network,
             to tell a depth network that cannot learn from a pose network that cannot.
+        pose_lr_scale: the pose network's learning rate relative to the optimiser's.
     """
 
     def __init__(
@@ -59,6 +60,7 @@ class DepthSystem(L.LightningModule):
         num_logged_images: int = 2,
         dense_gt: bool = False,
         oracle_pose: bool = False,
+        pose_lr_scale: float = 1.0,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -89,6 +91,9 @@ class DepthSystem(L.LightningModule):
         self.num_logged_images = num_logged_images
         self.dense_gt = dense_gt
         self.oracle_pose = oracle_pose
+        if not pose_lr_scale > 0:
+            raise ValueError(f"pose_lr_scale must be positive, got {pose_lr_scale!r}")
+        self.pose_lr_scale = float(pose_lr_scale)
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -237,7 +242,13 @@ class DepthSystem(L.LightningModule):
     # ----------------------------------------------------------------------------------------------- optimiser
     def configure_optimizers(self) -> Any:
         factory = self.optimizer_factory or (lambda params: torch.optim.Adam(params, lr=1e-4))
-        optimizer = factory(self.parameters())
+        if self.pose_net is None or self.pose_lr_scale == 1.0:
+            optimizer = factory(self.parameters())
+        else:
+            pose = {id(p) for p in self.pose_net.parameters()}
+            rest = [p for p in self.parameters() if id(p) not in pose]
+            optimizer = factory([{"params": rest}, {"params": list(self.pose_net.parameters())}])
+            optimizer.param_groups[1]["lr"] *= self.pose_lr_scale
         if self.scheduler_factory is None:
             return optimizer
         scheduler = self.scheduler_factory(optimizer)

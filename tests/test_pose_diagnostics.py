@@ -64,3 +64,13 @@ def test_translation_scale_follows_the_depth_start(tmp_path):
     assert system.pose_net.translation_scale == pytest.approx(relative_translation_scale(15.0)) == 0.75
     with pytest.raises(RuntimeError, match="translation_scale"):
         PoseNet(translation_scale=None)(torch.rand(1, 3, 64, 64), torch.rand(1, 3, 64, 64))
+
+
+def test_pose_learning_rate_scale(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "system.pose_lr_scale=10", "optimizer.lr=2e-4"], tmp_path)
+    system = instantiate(cfg.system)
+    optimizer = system.configure_optimizers()["optimizer"]
+    depth_group, pose_group = optimizer.param_groups
+    assert depth_group["lr"] == pytest.approx(2e-4) and pose_group["lr"] == pytest.approx(2e-3)
+    assert {id(p) for p in pose_group["params"]} == {id(p) for p in system.pose_net.parameters()}
+    assert len(depth_group["params"]) + len(pose_group["params"]) == len(list(system.parameters()))
