@@ -63,6 +63,7 @@ class SyntheticDataset(Dataset):
             probability 0.5, drawn from torch's global generator (so DataLoader worker seeding applies).
         supersample: sub-pixel rays per pixel along each axis (anti-aliasing); 1 disables it.
         cache: keep rendered samples in memory.
+        stereo_baseline: distance of the right camera in metres (``None``: the KITTI-like 0.54 m).
 
     A sample is a dict (see the project's data sample format):
         "frames": {fid: (3, H, W) float32 in [0, 1]} for "0" and ``frame_ids``,
@@ -83,6 +84,7 @@ class SyntheticDataset(Dataset):
         augment: bool = False,
         supersample: int = 2,
         cache: bool = True,
+        stereo_baseline: float | None = None,
     ):
         if split not in SPLIT_OFFSETS:
             raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
@@ -104,6 +106,9 @@ class SyntheticDataset(Dataset):
         self.augment = augment
         self.supersample = supersample
         self.cache = cache
+        if stereo_baseline is not None and not stereo_baseline > 0:
+            raise ValueError(f"stereo_baseline must be positive metres, got {stereo_baseline!r}")
+        self.stereo_baseline = stereo_baseline
         self._K = kitti_intrinsics(height, width)
         self.K = torch.from_numpy(self._K.astype(np.float32))
         self._cache: dict[int, dict] = {}
@@ -121,7 +126,12 @@ class SyntheticDataset(Dataset):
     def scene(self, index: int) -> SyntheticScene:
         """The scene (geometry, materials, camera poses) of sample ``index``."""
         index = self._check_index(index)
-        return generate_scene(scene_rng(self.seed, self.split, index))
+        scene = generate_scene(scene_rng(self.seed, self.split, index))
+        if self.stereo_baseline is not None:
+            right = np.eye(4)
+            right[0, 3] = self.stereo_baseline
+            scene.cam_to_world["s"] = right
+        return scene
 
     def _render(self, index: int) -> dict:
         scene = self.scene(index)

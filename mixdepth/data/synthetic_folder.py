@@ -1,6 +1,7 @@
 """Export the built-in synthetic scenes as a folder dataset (``data=folder`` layout), optionally at another scale.
 
     mixdepth-data synth-folder --output DIR [--samples 32] [--height 64 --width 320] [--world-scale 0.2]
+                               [--baseline 0.54]
 
 Scaling the whole world by ``s`` leaves every image unchanged and multiplies every depth and the stereo baseline by
 ``s``. With ``s = 0.2`` the street scenes (3-72 m) become a near-range scene (0.6-14 m, median about 2.5 m, as an
@@ -35,6 +36,7 @@ def write_synthetic_folder(
     seed: int = 0,
     sequence: str = "synthetic",
     declare_range: bool = True,
+    baseline: float | None = None,
 ) -> Path:
     """Write ``samples`` synthetic stereo frames with depth under ``root`` (folder layout, see the module docstring).
 
@@ -42,6 +44,8 @@ def write_synthetic_folder(
         root: output folder; refused if it already holds a ``calib.yaml`` (nothing is overwritten).
         world_scale: factor applied to depths and the baseline (``> 0``).
         declare_range: write the scaled ``depth_range`` into ``calib.yaml``.
+        baseline: stereo baseline of the written tree in metres (``None``: the scaled 0.54 m, i.e. the same images
+            as the street scenes). A near scene with a wide baseline has large disparities, as close-range rigs do.
 
     Returns:
         ``root``.
@@ -51,7 +55,14 @@ def write_synthetic_folder(
         raise ValueError(f"world_scale must be positive, got {world_scale!r}")
     if (root / "calib.yaml").exists():
         raise FileExistsError(f"{root / 'calib.yaml'} exists: choose an empty output folder")
-    dataset = SyntheticDataset("train", samples, height, width, frame_ids=["s"], seed=seed)
+    baseline = STEREO_BASELINE * world_scale if baseline is None else float(baseline)
+    if not baseline > 0:
+        raise ValueError(f"baseline must be positive metres, got {baseline!r}")
+    # Rendered in the unscaled world, where the right camera sits baseline / world_scale away.
+    render_baseline = baseline / world_scale
+    dataset = SyntheticDataset(
+        "train", samples, height, width, frame_ids=["s"], seed=seed, stereo_baseline=render_baseline
+    )
     K = dataset._K
     lines = [
         f"# {samples} synthetic scenes at {height}x{width}, world scaled by {world_scale} (mixdepth-data synth-folder)",
@@ -59,7 +70,7 @@ def write_synthetic_folder(
         f"fy: {K[1, 1]:.6f}",
         f"cx: {K[0, 2]:.6f}",
         f"cy: {K[1, 2]:.6f}",
-        f"baseline: {STEREO_BASELINE * world_scale:.6f}",
+        f"baseline: {baseline:.6f}",
     ]
     if declare_range:
         low, high = (world_scale * d for d in SYNTHETIC_DEPTH_RANGE)
@@ -86,9 +97,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-scale", type=float, default=1.0, help="depth and baseline factor (0.2: near range)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-range", action="store_true", help="do not declare depth_range in calib.yaml")
+    parser.add_argument("--baseline", type=float, default=None, help="stereo baseline (m); default: scaled 0.54")
     args = parser.parse_args(argv)
     root = write_synthetic_folder(
-        args.output, args.samples, args.height, args.width, args.world_scale, args.seed, declare_range=not args.no_range
+        args.output,
+        args.samples,
+        args.height,
+        args.width,
+        args.world_scale,
+        args.seed,
+        declare_range=not args.no_range,
+        baseline=args.baseline,
     )
     print(f"wrote {args.samples} stereo frames with depth to {root}")
     return 0
