@@ -18,10 +18,12 @@ from mixdepth.data.augment import (
 )
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.data.synthetic_render import render_view
-from mixdepth.data.synthetic_scene import kitti_intrinsics
+from mixdepth.data.synthetic_scene import YAW_RATE_DEG, kitti_intrinsics
 
 H, W = 96, 320
 ALL_SOURCES = ["-1", "1", "s"]
+# The sharp turns of the first releases: a wrongly mirrored yaw is large enough to see in the photometric error.
+SHARP_TURN = (0.5, 2.0)
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +142,8 @@ def test_stereo_and_motion_poses(dataset):
         assert 0.5 - 1e-4 <= camera_centre.norm() <= 1.0 + 1e-4
         assert sign * camera_centre[2] > 0.45  # moving forward
         yaw = math.degrees(math.atan2(T[0, 2].item(), T[0, 0].item()))
-        assert 0.3 < abs(yaw) < 2.5
+        low, high = YAW_RATE_DEG
+        assert 0.8 * low - 1e-6 < abs(yaw) < 1.2 * high + 1e-6  # per-frame jitter of 0.8-1.2
 
 
 @pytest.mark.parametrize("index", [0, 1, 2])
@@ -154,8 +157,22 @@ def test_ground_truth_depth_and_pose_explain_source_frames(dataset, index, sourc
     assert wrong_depth > 4 * correct, (correct, wrong_depth)
 
 
-def test_wrong_pose_is_detected(dataset):
-    sample = dataset[0]
+def test_yaw_range_changes_only_the_motion_poses():
+    gentle = SyntheticDataset("val", 1, 64, 192, ALL_SOURCES, cache=False)[0]
+    sharp = SyntheticDataset("val", 1, 64, 192, ALL_SOURCES, cache=False, yaw_rate_deg=SHARP_TURN)[0]
+    for fid in ("0", "s"):
+        assert torch.equal(gentle["frames"][fid], sharp["frames"][fid])
+    torch.testing.assert_close(gentle["depth_gt"], sharp["depth_gt"])
+    yaw = {name: math.degrees(math.atan2(s["poses_gt"]["1"][0, 2], s["poses_gt"]["1"][0, 0])) for name, s in
+           (("gentle", gentle), ("sharp", sharp))}  # fmt: skip
+    assert abs(yaw["sharp"]) > abs(yaw["gentle"]) and math.copysign(1, yaw["sharp"]) == math.copysign(1, yaw["gentle"])
+    with pytest.raises(ValueError, match="yaw_rate_deg"):
+        SyntheticDataset("val", 1, 64, 192, [], yaw_rate_deg=(2.0, 1.0))
+
+
+def test_wrong_pose_is_detected():
+    # Sharp turns, so that a yaw of the wrong sign (an unmirrored pose after a flip) is large enough to see.
+    sample = SyntheticDataset("train", 1, H, W, ALL_SOURCES, seed=0, yaw_rate_deg=SHARP_TURN)[0]
     T = sample["T_stereo"].clone()
     T[0, 3] *= -1  # the baseline sign is what a flip bug would break
     assert photometric_median(sample, "s", T=T) > 3 * photometric_median(sample, "s")
@@ -277,8 +294,8 @@ def test_supersampling_mixes_colours_across_object_edges():
 
 def _augmented_sample(predicate, index=0):
     """First augmented draw (over torch seeds) satisfying predicate(augmented, plain)."""
-    plain = SyntheticDataset("train", 4, H, W, ALL_SOURCES)[index]
-    augmented_set = SyntheticDataset("train", 4, H, W, ALL_SOURCES, augment=True)
+    plain = SyntheticDataset("train", 4, H, W, ALL_SOURCES, yaw_rate_deg=SHARP_TURN)[index]
+    augmented_set = SyntheticDataset("train", 4, H, W, ALL_SOURCES, augment=True, yaw_rate_deg=SHARP_TURN)
     for torch_seed in range(50):
         torch.manual_seed(torch_seed)
         sample = augmented_set[index]

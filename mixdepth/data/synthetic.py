@@ -30,6 +30,7 @@ from mixdepth.data.synthetic_render import render_view
 from mixdepth.data.synthetic_scene import (
     MAX_SAMPLES_PER_SPLIT,
     SPLIT_OFFSETS,
+    YAW_RATE_DEG,
     SyntheticScene,
     generate_scene,
     kitti_intrinsics,
@@ -64,6 +65,7 @@ class SyntheticDataset(Dataset):
         supersample: sub-pixel rays per pixel along each axis (anti-aliasing); 1 disables it.
         cache: keep rendered samples in memory.
         stereo_baseline: distance of the right camera in metres (``None``: the KITTI-like 0.54 m).
+        yaw_rate_deg: range of the camera's heading change per frame, degrees (random sign).
 
     A sample is a dict (see the project's data sample format):
         "frames": {fid: (3, H, W) float32 in [0, 1]} for "0" and ``frame_ids``,
@@ -85,6 +87,7 @@ class SyntheticDataset(Dataset):
         supersample: int = 2,
         cache: bool = True,
         stereo_baseline: float | None = None,
+        yaw_rate_deg: tuple[float, float] | list[float] = YAW_RATE_DEG,
     ):
         if split not in SPLIT_OFFSETS:
             raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
@@ -109,6 +112,10 @@ class SyntheticDataset(Dataset):
         if stereo_baseline is not None and not stereo_baseline > 0:
             raise ValueError(f"stereo_baseline must be positive metres, got {stereo_baseline!r}")
         self.stereo_baseline = stereo_baseline
+        yaw = tuple(float(v) for v in yaw_rate_deg)
+        if len(yaw) != 2 or not 0 <= yaw[0] <= yaw[1]:
+            raise ValueError(f"yaw_rate_deg must be [low, high] degrees with 0 <= low <= high, got {yaw_rate_deg!r}")
+        self.yaw_rate_deg = yaw
         self._K = kitti_intrinsics(height, width)
         self.K = torch.from_numpy(self._K.astype(np.float32))
         self._cache: dict[int, dict] = {}
@@ -126,7 +133,7 @@ class SyntheticDataset(Dataset):
     def scene(self, index: int) -> SyntheticScene:
         """The scene (geometry, materials, camera poses) of sample ``index``."""
         index = self._check_index(index)
-        scene = generate_scene(scene_rng(self.seed, self.split, index))
+        scene = generate_scene(scene_rng(self.seed, self.split, index), self.yaw_rate_deg)
         if self.stereo_baseline is not None:
             right = np.eye(4)
             right[0, 3] = self.stereo_baseline

@@ -32,6 +32,11 @@ KITTI_PRINCIPAL = (609.5593, 172.854)
 CAMERA_HEIGHT = 1.65
 STEREO_BASELINE = 0.54
 NEAREST_OBJECT_Z = 3.0
+# Heading change per frame (degrees): a car on a gentle curve. It was 0.5-2 (5-20 degrees per second at 10 Hz, a
+# sharp turn in every sample) until a from-scratch pose network was measured to learn the forward translation but
+# none of the rotation in the reproduction's budget (docs/results/synthetic.md); straight driving with gentle
+# curves is also what KITTI's drives mostly are.
+YAW_RATE_DEG = (0.1, 0.5)
 FARTHEST_OBJECT_Z = 40.0
 TEXTURE_TERMS = 6
 
@@ -132,10 +137,10 @@ def _rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
     return rot_y @ rot_x @ rot_z
 
 
-def _camera_poses(rng: np.random.Generator) -> dict[str, np.ndarray]:
+def _camera_poses(rng: np.random.Generator, yaw_rate_deg: tuple[float, float]) -> dict[str, np.ndarray]:
     # A car driving on a gentle arc: frame k has heading k*yaw and sits along the chord of the arc. The yaw is
     # kept away from zero so that a wrongly mirrored pose (flip augmentation) cannot go unnoticed.
-    yaw_rate = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(0.5, 2.0))
+    yaw_rate = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(*yaw_rate_deg))
     poses = {"0": np.eye(4)}
     for frame_id, k in FRAME_OFFSETS.items():
         yaw = k * yaw_rate * rng.uniform(0.8, 1.2)
@@ -251,8 +256,12 @@ class _BoxPlacer:
         return None
 
 
-def generate_scene(rng: np.random.Generator) -> SyntheticScene:
-    """Draws one street-like scene (geometry, materials, camera poses) from ``rng``; see the module docstring."""
+def generate_scene(rng: np.random.Generator, yaw_rate_deg: tuple[float, float] = YAW_RATE_DEG) -> SyntheticScene:
+    """Draws one street-like scene (geometry, materials, camera poses) from ``rng``; see the module docstring.
+
+    ``yaw_rate_deg``: range of the heading change per frame in degrees (its sign is random). The same ``rng`` gives
+    the same scene whatever the range: only the temporal frames' poses change with it.
+    """
     materials = _MaterialTable(rng)
     ground_y = CAMERA_HEIGHT
     facade_x = (float(rng.uniform(6.0, 10.0)), float(rng.uniform(6.0, 10.0)))
@@ -348,5 +357,5 @@ def generate_scene(rng: np.random.Generator) -> SyntheticScene:
         box_material=np.array([b[2] for b in boxes], dtype=np.int64),
         box_kind=tuple(b[3] for b in boxes),
         materials=materials.table(),
-        cam_to_world=_camera_poses(rng),
+        cam_to_world=_camera_poses(rng, yaw_rate_deg),
     )
