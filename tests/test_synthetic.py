@@ -158,7 +158,7 @@ def test_ground_truth_depth_and_pose_explain_source_frames(dataset, index, sourc
 
 
 def test_yaw_range_changes_only_the_motion_poses():
-    gentle = SyntheticDataset("val", 1, 64, 192, ALL_SOURCES, cache=False)[0]
+    gentle = SyntheticDataset("val", 1, 64, 192, ALL_SOURCES, cache=False, yaw_rate_deg=(0.1, 0.5))[0]
     sharp = SyntheticDataset("val", 1, 64, 192, ALL_SOURCES, cache=False, yaw_rate_deg=SHARP_TURN)[0]
     for fid in ("0", "s"):
         assert torch.equal(gentle["frames"][fid], sharp["frames"][fid])

@@ -7,6 +7,8 @@ pose_net:
   encoder_name: resnet18
   pretrained: false
   weights_path: null
-  # Raw output -> radians / metres (Monodepth2: 0.01 both). The translation sets the monocular depth scale.
-  rotation_scale: 0.01
-  translation_scale: 0.01
+  # Raw output -> radians / metres (Monodepth2: 0.01 both). The translation sets the monocular depth scale:
+  # null = 5 % of the depth training starts from (mixdepth.networks.pose.relative_translation_scale), and a rotation
+  # unit of 0.05 rad moves a point at that depth as far as a translation unit (docs/results/synthetic.md, mode M).
+  rotation_scale: 0.05
+  translation_scale: null

@@ -32,11 +32,10 @@ KITTI_PRINCIPAL = (609.5593, 172.854)
 CAMERA_HEIGHT = 1.65
 STEREO_BASELINE = 0.54
 NEAREST_OBJECT_Z = 3.0
-# Heading change per frame (degrees): a car on a gentle curve. It was 0.5-2 (5-20 degrees per second at 10 Hz, a
-# sharp turn in every sample) until a from-scratch pose network was measured to learn the forward translation but
-# none of the rotation in the reproduction's budget (docs/results/synthetic.md); straight driving with gentle
-# curves is also what KITTI's drives mostly are.
-YAW_RATE_DEG = (0.1, 0.5)
+# Heading change per frame (degrees): a car on a curve, 5-20 degrees per second at 10 Hz. Gentler curves (0.1-0.5)
+# were tried for mode M and did not help a from-scratch pose network (docs/results/synthetic.md), so the sequences
+# stay as they were; SyntheticDataset(yaw_rate_deg=...) chooses another range.
+YAW_RATE_DEG = (0.5, 2.0)
 FARTHEST_OBJECT_Z = 40.0
 TEXTURE_TERMS = 6
 
