@@ -70,24 +70,33 @@ def render_markdown(table: Table) -> str:
     for block in table.blocks:
         marks = {column.key: rank_block(block, column) for column in table.columns}
         for position, row in enumerate(block.rows):
-            cells = []
-            for column in table.columns:
-                cell = row.cells.get(column.key)
-                if cell is None:
-                    cells.append("")
-                    continue
-                text = _format_number(cell, column)
-                mark = marks[column.key].get(position)
-                if mark == "best":
-                    text = f"**{text}**"
-                elif mark == "second":
-                    text = f"<u>{text}</u>"
-                cells.append(text + _count_suffix(cell))
+            cells = _marked_cells(row, table.columns, marks, position, _MARKDOWN_MARKS)
             lines.append("| " + " | ".join([*row.labels, *cells]) + " |")
     if table.notes:
         lines.append("")
         lines += [f"- {note}" for note in table.notes]
     return "\n".join(lines) + "\n"
+
+
+# How the best and second-best value of a block are emphasised, per output format ("{}" is the number).
+_MARKDOWN_MARKS = {"best": "**{}**", "second": "<u>{}</u>"}
+_LATEX_MARKS = {"best": r"\textbf{{{}}}", "second": r"\underline{{{}}}"}
+
+
+def _marked_cells(row, columns, marks: dict, position: int, emphasis: dict[str, str]) -> list[str]:
+    """The formatted cells of one row, best / second values emphasised with ``emphasis``, counts appended."""
+    cells = []
+    for column in columns:
+        cell = row.cells.get(column.key)
+        if cell is None:
+            cells.append("")
+            continue
+        text = _format_number(cell, column)
+        mark = marks[column.key].get(position)
+        if mark in emphasis:
+            text = emphasis[mark].format(text)
+        cells.append(text + _count_suffix(cell))
+    return cells
 
 
 # -------------------------------------------------------------------------------------------------------- LaTeX
@@ -117,19 +126,7 @@ def _latex_rows(table: Table, indent: str) -> list[str]:
             if section_index:
                 lines.append(indent + r"\midrule")
             for row in section:
-                cells = []
-                for column in table.columns:
-                    cell = row.cells.get(column.key)
-                    if cell is None:
-                        cells.append("")
-                        continue
-                    text = _format_number(cell, column)
-                    mark = marks[column.key].get(position)
-                    if mark == "best":
-                        text = rf"\textbf{{{text}}}"
-                    elif mark == "second":
-                        text = rf"\underline{{{text}}}"
-                    cells.append(text + _count_suffix(cell))
+                cells = _marked_cells(row, table.columns, marks, position, _LATEX_MARKS)
                 lines.append(indent + " & ".join([*(_latex_escape(x) for x in row.labels), *cells]) + r" \\")
                 position += 1
     return lines
