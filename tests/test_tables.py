@@ -159,6 +159,8 @@ def test_paper_rows_are_reference_only(fake_tables):
     latex = (fake_tables / "paper" / "table1.tex").read_text()
     assert latex.count(r"\midrule\midrule") == 2 and r"\multirow{2}{*}{Method}" in latex
     assert r"\cmidrule(lr){3-6} \cmidrule(lr){7-9}" in latex and r"F-Score$\uparrow$" in latex
+    # the same emphasis as the Markdown table: HR-Depth's best AbsRel (1.80) bold, Ours MD2's (1.81) underlined
+    assert r"\textbf{1.80}" in latex and r"\underline{1.81}" in latex
 
 
 def test_rank_block_hand_cases():
