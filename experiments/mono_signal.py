@@ -16,11 +16,11 @@ import argparse
 
 import torch
 
-from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.core.geometry import homogeneous_pixel_grid, project_disparity, reprojection_terms
-from mixdepth.losses.reprojection import identity_errors, min_over_sources
 from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
+from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.losses.reprojection import identity_errors, min_over_sources
 
 
 def candidates(depth: torch.Tensor) -> dict[str, torch.Tensor]:
