@@ -55,3 +55,5 @@ system:
   oracle_pose: false
   # The pose network's learning rate relative to optimizer.lr.
   pose_lr_scale: 1.0
+  # Train only the pose network for the first N steps (for a warm-started depth network in mode M).
+  depth_frozen_steps: 0

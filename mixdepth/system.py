@@ -43,6 +43,8 @@ class DepthSystem(L.LightningModule):
         oracle_pose: a diagnostic: use the batch's ground-truth poses (synthetic data) instead of the pose network,
             to tell a depth network that cannot learn from a pose network that cannot.
         pose_lr_scale: the pose network's learning rate relative to the optimiser's.
+        depth_frozen_steps: train only the pose network for this many first steps (with a warm-started depth
+            network, so that a pose network still at its initialisation cannot drag the depth away).
     """
 
     def __init__(
@@ -61,6 +63,7 @@ class DepthSystem(L.LightningModule):
         dense_gt: bool = False,
         oracle_pose: bool = False,
         pose_lr_scale: float = 1.0,
+        depth_frozen_steps: int = 0,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -94,6 +97,9 @@ class DepthSystem(L.LightningModule):
         if not pose_lr_scale > 0:
             raise ValueError(f"pose_lr_scale must be positive, got {pose_lr_scale!r}")
         self.pose_lr_scale = float(pose_lr_scale)
+        if not isinstance(depth_frozen_steps, int) or depth_frozen_steps < 0:
+            raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
+        self.depth_frozen_steps = depth_frozen_steps
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -151,6 +157,11 @@ class DepthSystem(L.LightningModule):
             with torch.no_grad():
                 losses["stats/pose_translation"] = torch.stack([T[:, :3, 3].norm(dim=-1) for T in temporal]).mean()
         return losses
+
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        frozen = self.global_step < self.depth_frozen_steps
+        for parameter in self.depth_net.parameters():
+            parameter.requires_grad_(not frozen)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         losses = self.compute_losses(batch)

@@ -74,3 +74,24 @@ def test_pose_learning_rate_scale(tmp_path):
     assert depth_group["lr"] == pytest.approx(2e-4) and pose_group["lr"] == pytest.approx(2e-3)
     assert {id(p) for p in pose_group["params"]} == {id(p) for p in system.pose_net.parameters()}
     assert len(depth_group["params"]) + len(pose_group["params"]) == len(list(system.parameters()))
+
+
+def test_depth_frozen_steps_train_only_the_pose_network(tmp_path):
+    import lightning as L
+
+    cfg = compose_config("train", [*TINY, "mode=M", "system.depth_frozen_steps=2"], tmp_path)
+    system = instantiate(cfg.system)
+    depth_before = [p.detach().clone() for p in system.depth_net.parameters()]
+    pose_before = [p.detach().clone() for p in system.pose_net.parameters()]
+    datamodule = instantiate(cfg.data.datamodule)
+    trainer = L.Trainer(max_steps=2, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        limit_val_batches=0, accelerator="cpu")  # fmt: skip
+    trainer.fit(system, datamodule=datamodule)
+    assert all(torch.equal(a, b) for a, b in zip(depth_before, system.depth_net.parameters(), strict=True))
+    assert any(not torch.equal(a, b) for a, b in zip(pose_before, system.pose_net.parameters(), strict=True))
+    # after the frozen steps the depth network trains again
+    trainer = L.Trainer(max_steps=3, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        limit_val_batches=0, accelerator="cpu")  # fmt: skip
+    system.depth_frozen_steps = 0
+    trainer.fit(system, datamodule=datamodule)
+    assert any(not torch.equal(a, b) for a, b in zip(depth_before, system.depth_net.parameters(), strict=True))
