@@ -155,9 +155,8 @@ def output_range(
         start = None if init_depth is None else float(init_depth)
     else:
         raise ValueError(f"init_depth must be 'auto', null or a depth in metres, got {init_depth!r}")
-    resolved = OutputRange(low, high, start)
-    resolved.logit_offset  # noqa: B018 - validates init_depth against the range now, naming it
-    return resolved
+    disparity_logit_offset(start, low, high)  # raises now, naming init_depth, if it lies outside the range
+    return OutputRange(low, high, start)
 
 
 def soft_clamp(x: torch.Tensor, low: float, high: float) -> torch.Tensor:
