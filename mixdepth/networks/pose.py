@@ -22,7 +22,7 @@ def relative_translation_scale(start_depth: float, fraction: float = MOTION_FRAC
     Monocular depth is only defined up to the scale of the predicted translation, and the depth output has a fixed
     range: a pose network that starts at a few millimetres per frame asks for depths far below that range, so
     neither network learns until the translation has grown by orders of magnitude (measured on the synthetic
-    sequences: 0.01 m after 400 steps against 0.75 m per frame; docs/results/synthetic.md). Tying the scale to the
+    sequences: 0.04 m after 400 steps against 0.5-1 m per frame; docs/results/synthetic.md). Tying the scale to the
     depth start keeps the two consistent from the first step, for any data range.
     """
     if not start_depth > 0 or not fraction > 0:
