@@ -43,7 +43,7 @@ def main(out: str) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     runs = {label: RESEARCH / name for label, name in LONG_RUNS.items() if (RESEARCH / name / "tensorboard").is_dir()}
     figure = curves_figure(
-        run_curves(runs, ["val/AbsRel"]), title="mode S, 1200 steps: validation AbsRel", y_label="AbsRel (%)"
+        run_curves(runs, ["val/AbsRel"]), title="S, 1200 steps", y_label="validation AbsRel (%)", width=1100
     )
     save_plot(figure, out_dir / "research_long_val_AbsRel.png")
     for label, run in runs.items():
