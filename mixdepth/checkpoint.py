@@ -90,14 +90,16 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
     if own_range is not None and source_method:
         from mixdepth.core.distribution import output_range
 
-        defaults = {
-            "depth_range": None,
-            "range_margin": 2.0,
-            "min_depth": None,
-            "max_depth": None,
-            "init_depth": "auto",
+        # The methods' config keys -> output_range's arguments; keys the old config lacks keep output_range's
+        # own defaults, as they did when that model was built.
+        arguments = {
+            "depth_range": "depth_range",
+            "range_margin": "margin",
+            "min_depth": "min_depth",
+            "max_depth": "max_depth",
+            "init_depth": "init_depth",
         }
-        theirs = output_range(*(source_method.get(key, default) for key, default in defaults.items()))
+        theirs = output_range(**{arg: source_method[key] for key, arg in arguments.items() if key in source_method})
         if theirs != own_range:
             raise CheckpointError(
                 f"{path} was trained with output range {theirs}, this model uses {own_range}: set the same "

@@ -8,6 +8,8 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, open_dict
 
+from mixdepth.core.distribution import parse_depth_range
+
 __all__ = ["CONFIG_DIR", "DEFAULT_DEPTH_RANGE", "compose_config", "check_config", "resolve_depth_range"]
 
 CONFIG_DIR = Path(os.environ.get("MIXDEPTH_CONFIG_DIR", Path(__file__).resolve().parent.parent / "conf"))
@@ -60,14 +62,7 @@ def resolve_depth_range(cfg: DictConfig) -> tuple[float, float]:
             )
         with open_dict(cfg):
             data.depth_range = [float(v) for v in value]
-    items = list(data.depth_range) if not isinstance(data.depth_range, (str, int, float)) else []
-    try:
-        low, high = (float(v) for v in items)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"data.depth_range must be [min, max] in metres, got {data.depth_range!r}") from error
-    if not 0 < low < high:
-        raise ValueError(f"data.depth_range needs 0 < min < max (metres), got {data.depth_range!r}")
-    return low, high
+    return parse_depth_range(data.depth_range, "data.depth_range")
 
 
 def check_config(cfg: DictConfig) -> None:

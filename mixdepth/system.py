@@ -159,9 +159,11 @@ class DepthSystem(L.LightningModule):
         return losses
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
-        frozen = self.global_step < self.depth_frozen_steps
+        trainable = self.global_step >= self.depth_frozen_steps
+        if next(self.depth_net.parameters()).requires_grad == trainable:
+            return  # nothing changes at this step: skip the loop over every depth parameter
         for parameter in self.depth_net.parameters():
-            parameter.requires_grad_(not frozen)
+            parameter.requires_grad_(trainable)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         losses = self.compute_losses(batch)

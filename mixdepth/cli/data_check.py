@@ -46,6 +46,8 @@ class SplitReport:
     unreadable: list[tuple[str, str]] = field(default_factory=list)
     bad_samples: int = 0
     error: str | None = None
+    # The dataset that was checked, for later checks of the same run (the depth-range report); not reported.
+    built: Any = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -89,7 +91,9 @@ def check_data(cfg: DictConfig, splits: list[str] | None = None, decode: bool = 
             cause = error.__cause__ or error
             reports.append(SplitReport(split=split, error=f"{type(cause).__name__}: {cause}"))
             continue
-        reports.append(check_dataset(dataset, split, decode))
+        report = check_dataset(dataset, split, decode)
+        report.built = dataset
+        reports.append(report)
     return reports
 
 
@@ -139,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         print(format_report(report, args.max_listed))
     ok = all(r.ok for r in reports)
     if ok:
-        lines, _ = depth_range_report(cfg)
+        lines, _ = depth_range_report(cfg, built={r.split: r.built for r in reports if r.built is not None})
         print("\n".join(lines))
     print("OK: every file the selected splits need is present and readable" if ok else "PROBLEMS FOUND")
     return 0 if ok else 1

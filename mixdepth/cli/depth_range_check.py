@@ -14,6 +14,7 @@ names the keys to set.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -55,19 +56,28 @@ def stereo_sweep_depth(sample: dict[str, Any], low: float, high: float, steps: i
     return float(depths[best[textured]].median()) if textured.any() else float("nan")
 
 
-def _first_samples(cfg: DictConfig, split: str, count: int) -> list[dict]:
-    node = cfg.data.datamodule.get(split)
-    if node is None:
-        return []
-    try:
-        dataset = instantiate(node)
-    except Exception:  # the file checks report why a split cannot be built
-        return []
+def _first_samples(cfg: DictConfig, split: str, count: int, built: Mapping[str, Any]) -> list[dict]:
+    dataset = built.get(split)
+    if dataset is None:
+        node = cfg.data.datamodule.get(split)
+        if node is None:
+            return []
+        try:
+            dataset = instantiate(node)
+        except Exception:  # the file checks report why a split cannot be built
+            return []
     return [dataset[i] for i in range(min(count, len(dataset)))]
 
 
-def depth_range_report(cfg: DictConfig, samples: int = SAMPLES) -> tuple[list[str], bool]:
-    """Lines describing the configured depth range and the data's own estimates; ``ok`` is False on a mismatch."""
+def depth_range_report(
+    cfg: DictConfig, samples: int = SAMPLES, built: Mapping[str, Any] | None = None
+) -> tuple[list[str], bool]:
+    """Lines describing the configured depth range and the data's own estimates; ``ok`` is False on a mismatch.
+
+    ``built``: datasets already instantiated by split name (``mixdepth-data check`` passes those it checked);
+    other splits are built here.
+    """
+    built = built or {}
     low, high = resolve_depth_range(cfg)
     model = cfg.get("model", {})
     resolved = output_range([low, high], float(model.get("range_margin", 2.0)))
@@ -76,12 +86,12 @@ def depth_range_report(cfg: DictConfig, samples: int = SAMPLES) -> tuple[list[st
         f"[{resolved.min_depth:g}, {resolved.max_depth:g}] m and starts at {resolved.init_depth:.3g} m"
     ]
     estimates = []
-    gt = [s for split in ("val", "test") for s in _first_samples(cfg, split, samples) if "depth_gt" in s]
+    gt = [s for split in ("val", "test") for s in _first_samples(cfg, split, samples, built) if "depth_gt" in s]
     if gt:
         values = torch.cat([s["depth_gt"][torch.isfinite(s["depth_gt"]) & (s["depth_gt"] > 0)] for s in gt])
         if values.numel():
             estimates.append(("ground-truth median", float(values.median())))
-    stereo = [s for s in _first_samples(cfg, "train", samples) if "s" in s["frames"] and "T_stereo" in s]
+    stereo = [s for s in _first_samples(cfg, "train", samples, built) if "s" in s["frames"] and "T_stereo" in s]
     if stereo:
         sweep = [stereo_sweep_depth(s, low / 20.0, high * 20.0) for s in stereo]
         estimates.append(("coarse stereo match median", float(torch.tensor(sweep).nanmedian())))

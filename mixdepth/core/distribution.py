@@ -27,6 +27,7 @@ __all__ = [
     "disparity_logit_offset",
     "OutputRange",
     "output_range",
+    "parse_depth_range",
     "soft_clamp",
     "VarianceModel",
     "decode_mixture",
@@ -108,6 +109,22 @@ class OutputRange:
 LEGACY_RANGE = OutputRange(0.1, 100.0, 10.0)
 
 
+def parse_depth_range(value: object, name: str = "depth_range") -> tuple[float, float]:
+    """``value`` as a depth range ``(min, max)`` in metres with ``0 < min < max``.
+
+    Raises:
+        ValueError: naming ``name`` (a config key, a file's key) when ``value`` is not two such numbers.
+    """
+    message = f"{name} must be [min, max] with 0 < min < max (metres), got {value!r}"
+    try:
+        low, high = (float(v) for v in value)  # type: ignore[union-attr]
+    except (TypeError, ValueError) as error:
+        raise ValueError(message) from error
+    if not 0 < low < high:
+        raise ValueError(message)
+    return low, high
+
+
 def output_range(
     depth_range: tuple[float, float] | list[float] | None = None,
     margin: float = 2.0,
@@ -136,12 +153,9 @@ def output_range(
     if depth_range is None:
         derived = LEGACY_RANGE
     else:
-        values = list(depth_range)
-        if len(values) != 2 or not 0 < float(values[0]) < float(values[1]):
-            raise ValueError(f"depth_range must be [min, max] with 0 < min < max (metres), got {depth_range!r}")
+        low, high = parse_depth_range(depth_range)
         if not margin >= 1.0:
             raise ValueError(f"range_margin must be >= 1, got {margin!r}")
-        low, high = float(values[0]), float(values[1])
         derived = OutputRange(low / margin, high * margin, math.sqrt(low * high))
     low = derived.min_depth if min_depth is None else float(min_depth)
     high = derived.max_depth if max_depth is None else float(max_depth)

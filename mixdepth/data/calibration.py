@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mixdepth.core.distribution import parse_depth_range
 from mixdepth.data.images import DatasetError
 
 __all__ = [
@@ -210,11 +211,8 @@ def read_folder_calibration(path: str | Path) -> FolderCalibration:
 def _depth_range(node, where: str) -> tuple[float, float]:
     import yaml
 
-    items = node.value if isinstance(node, yaml.SequenceNode) else None
+    value = [item.value for item in node.value] if isinstance(node, yaml.SequenceNode) else node.value
     try:
-        low, high = (float(item.value) for item in items)  # type: ignore[union-attr]
-    except (TypeError, ValueError) as error:
-        raise CalibrationError(f"{where}: depth_range must be [min, max] in metres, got {node.value!r}") from error
-    if not 0 < low < high:
-        raise CalibrationError(f"{where}: depth_range needs 0 < min < max (metres), got [{low}, {high}]")
-    return low, high
+        return parse_depth_range(value)
+    except ValueError as error:
+        raise CalibrationError(f"{where}: {error}") from error

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.data.synthetic_scene import NEAREST_OBJECT_Z, STEREO_BASELINE
+from mixdepth.data.synthetic_scene import NEAREST_OBJECT_Z, STEREO_BASELINE, kitti_intrinsics
 
 __all__ = ["write_synthetic_folder", "main"]
 
@@ -63,7 +63,7 @@ def write_synthetic_folder(
     dataset = SyntheticDataset(
         "train", samples, height, width, frame_ids=["s"], seed=seed, stereo_baseline=render_baseline
     )
-    K = dataset._K
+    K = kitti_intrinsics(height, width)  # the camera the dataset renders with
     lines = [
         f"# {samples} synthetic scenes at {height}x{width}, world scaled by {world_scale} (mixdepth-data synth-folder)",
         f"fx: {K[0, 0]:.6f}",

@@ -20,7 +20,7 @@ class BaselineMethod(nn.Module):
 
     Args:
         depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
-            it (see :func:`mixdepth.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+            it (see :func:`mixdepth.core.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
         range_margin: factor between the data range and the disparity sigmoid's range.
         min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``

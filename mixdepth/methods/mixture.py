@@ -44,7 +44,7 @@ class MixtureMethod(nn.Module):
     Args:
         variance: disparity variance model (ablation variant); default per-pixel.
         depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
-            it (see :func:`mixdepth.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+            it (see :func:`mixdepth.core.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
         range_margin: factor between the data range and the disparity sigmoid's range.
         min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
@@ -59,7 +59,7 @@ class MixtureMethod(nn.Module):
         ssim_weight: SSIM weight of the photometric error (0.85).
         ssim_context: ``"component"`` (paper: each component's SSIM window is its own warped image) or
             ``"selected"`` (the neighbours come from the image alpha selects; see
-            :mod:`mixdepth.photometric_context`; the error variance is then with respect to the centre disparity,
+            :mod:`mixdepth.core.photometric_context`; the error variance is then with respect to the centre disparity,
             whatever ``error_variance`` says).
         sigma_loss: ``"paper"`` (``L_sigma = (sigma_E - mu_E)^2`` as printed, eq. 12: its gradient also moves the
             depth and pose through ``mu_E`` and the colour sensitivities) or ``"variance_only"`` (released code:
@@ -123,7 +123,7 @@ class MixtureMethod(nn.Module):
         return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.logit_offset)
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """Inference outputs at ``size`` (see :func:`mixdepth.distribution.predict_mixture`)."""
+        """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
         return predict_mixture(self.decode(raw), size)
 
     def _component_errors(
