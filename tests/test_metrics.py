@@ -137,6 +137,48 @@ def test_pointcloud_matches_brute_force():
     assert metrics["IoU"] == pytest.approx(iou, rel=1e-9)
 
 
+def test_pointcloud_of_a_far_prediction_matches_brute_force():
+    # A prediction far from the truth (every point beyond the threshold but some): the bounded F-Score queries and
+    # the Chamfer queries must still agree with the all-pairs computation.
+    rng = np.random.default_rng(3)
+    gt = rng.uniform(2.0, 6.0, size=(20, 26))
+    pred = np.where(rng.random(gt.shape) < 0.3, gt + rng.normal(0.0, 0.03, size=gt.shape), 9.0)
+    mask = rng.random(gt.shape) < 0.8
+    K = np.array([[30.0, 0.0, 12.5], [0.0, 28.0, 9.5], [0.0, 0.0, 1.0]])
+    metrics = pointcloud_metrics(torch.from_numpy(pred), torch.from_numpy(gt), torch.from_numpy(K), mask)
+    chamfer, f_score, iou = brute_force_pointcloud(pred, gt, K, mask)
+    assert 0 < f_score < 50
+    assert metrics["Chamfer"] == pytest.approx(chamfer, rel=1e-9)
+    assert metrics["F-Score"] == pytest.approx(f_score, rel=1e-9)
+    assert metrics["IoU"] == pytest.approx(iou, rel=1e-9)
+
+
+def test_pointcloud_chamfer_subsample_is_seeded_and_close_to_exact():
+    # 120x160 = 19,200 points, above the default Chamfer sample of 8192: F-Score and IoU stay exact, Chamfer is a
+    # seeded estimate (identical on every call) within 2 % of the exact mean.
+    rng = np.random.default_rng(4)
+    gt = torch.from_numpy(rng.uniform(3.0, 40.0, size=(120, 160)))
+    pred = gt * torch.from_numpy(np.exp(rng.normal(0.0, 0.2, size=gt.shape)))
+    K = torch.tensor([[150.0, 0.0, 79.5], [0.0, 150.0, 59.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    mask = torch.ones(gt.shape, dtype=torch.bool)
+    exact = pointcloud_metrics(pred, gt, K, mask, chamfer_samples=None)
+    first = pointcloud_metrics(pred, gt, K, mask)
+    assert first == pointcloud_metrics(pred, gt, K, mask)
+    assert first["F-Score"] == exact["F-Score"] and first["IoU"] == exact["IoU"]
+    assert first["Chamfer"] != exact["Chamfer"]  # really a subsample
+    assert first["Chamfer"] == pytest.approx(exact["Chamfer"], rel=0.02)
+    whole = pointcloud_metrics(pred, gt, K, mask, chamfer_samples=gt.numel())
+    assert whole["Chamfer"] == pytest.approx(exact["Chamfer"], rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True, "many"])
+def test_pointcloud_rejects_bad_chamfer_samples(bad):
+    gt = torch.full((4, 5), 3.0)
+    K = torch.tensor([[5.0, 0.0, 2.0], [0.0, 5.0, 1.5], [0.0, 0.0, 1.0]])
+    with pytest.raises(ValueError, match="chamfer_samples"):
+        pointcloud_metrics(gt, gt, K, gt > 0, chamfer_samples=bad)
+
+
 def test_backprojection_uses_integer_pixel_centres():
     depth = torch.full((3, 4), 2.0)
     K = torch.tensor([[10.0, 0.0, 1.0], [0.0, 20.0, 2.0], [0.0, 0.0, 1.0]])

@@ -23,6 +23,7 @@ from mixdepth.networks import DepthNet, TimmEncoder, build_decoder
 
 LOSS_RATIO_TARGET = 2.5
 STEP_RATIO_TARGET = 1.15
+POINTCLOUD_TARGET_S = 0.5
 
 
 def _timed(fn: Callable[[], None], repeats: int, device: torch.device) -> float:
@@ -147,6 +148,29 @@ def bench_eval(images: int, points: int, repeats: int) -> dict:
     return {"images": images, "valid_points_per_image": points, "images_per_s": images / seconds}
 
 
+def bench_pointcloud(repeats: int) -> dict:
+    """Seconds per dense 192x640 synthetic test image of :func:`pointcloud_metrics`, for a prediction near the truth
+    and for constant 10 m and 30 m ones (the degenerate outputs of an early checkpoint); target at most 0.5 s each."""
+    from mixdepth.data.synthetic import SyntheticDataset
+    from mixdepth.evaluation.metrics import pointcloud_metrics
+
+    sample = SyntheticDataset("test", 1, 192, 640, ["0"], cache=False)[0]
+    gt, K = sample["depth_gt"][0].double(), sample["K"]
+    mask = gt > 0
+    predictions = {
+        "near": gt * 1.05,
+        "constant_10m": torch.full_like(gt, 10.0),
+        "constant_30m": torch.full_like(gt, 30.0),
+    }
+    result: dict = {"points": int(mask.sum()), "target_s": POINTCLOUD_TARGET_S}
+    for name, pred in predictions.items():
+        result[f"{name}_s"] = _timed(
+            lambda pred=pred: pointcloud_metrics(pred, gt, K, mask), repeats, torch.device("cpu")
+        )
+    result["met"] = all(result[f"{name}_s"] <= POINTCLOUD_TARGET_S for name in predictions)
+    return result
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="auto", help="cpu, cuda or auto")
@@ -160,7 +184,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--step-batch", type=int, default=None, help="batch of the training-step benchmark")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2, help="DataLoader workers of the data benchmark")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["loss", "step", "eval", "data"])
+    parser.add_argument("--skip", nargs="*", default=[], choices=["loss", "step", "eval", "pointcloud", "data"])
     parser.add_argument("--output", default="bench_results/bench.json")
     args = parser.parse_args(argv)
     device = torch.device(
@@ -189,6 +213,10 @@ def main(argv: list[str] | None = None) -> dict:
         print("evaluation: full metric suite at 1242x375, ~20k valid points per image")
         report["eval"] = bench_eval(images=4, points=20000, repeats=args.repeats)
         print(json.dumps(report["eval"], indent=2))
+    if "pointcloud" not in args.skip:
+        print("point-cloud metrics: one dense 192x640 synthetic image, near and constant predictions")
+        report["pointcloud"] = bench_pointcloud(args.repeats)
+        print(json.dumps(report["pointcloud"], indent=2))
     if "data" not in args.skip:
         from mixdepth.cli.bench_data import bench_data_loading
 

@@ -1,8 +1,18 @@
 """Point-cloud metrics (Chamfer distance, F-Score, IoU) between back-projected predicted and ground-truth depth.
 
 Both clouds are back-projected from the same pixels (the ground-truth-valid ones), so they hold the same number of
-points; nearest neighbours are searched in both directions with ``scipy.spatial.cKDTree`` (a full-resolution KITTI
-ground truth of ~20k points takes a few tens of milliseconds on one core).
+points; nearest neighbours are searched in both directions with ``scipy.spatial.cKDTree``.
+
+Time is bounded whatever the prediction. An exact nearest-neighbour query from a point far from the other cloud
+visits many tree nodes (a constant 30 m prediction against a dense 192x640 ground truth took 2.6 s on one core, a
+near-perfect one 0.5 s), so:
+
+* F-Score and IoU only need to know whether a neighbour lies within the threshold: the queries carry
+  ``distance_upper_bound=threshold`` and stop there. Exact.
+* Chamfer needs the distances themselves: it is the exact mean over every point when a cloud has at most
+  ``chamfer_samples`` points (8192 by default), and otherwise the mean over a seeded uniform subsample of that many
+  query points per direction, each against the *full* other cloud (an unbiased estimate; on the synthetic test
+  images it is within 0.3 % of the exact value). ``chamfer_samples=None`` asks for the exact value at any size.
 """
 
 from __future__ import annotations
@@ -20,7 +30,11 @@ from mixdepth.evaluation.metrics.image import (
     _default_valid,
 )
 
-__all__ = ["backproject_to_points", "pointcloud_metrics"]
+__all__ = ["CHAMFER_SAMPLES", "backproject_to_points", "pointcloud_metrics"]
+
+CHAMFER_SAMPLES = 8192
+# Fixed: the subsample must be the same for every run and every model that is compared.
+_CHAMFER_SEED = 0
 
 
 def _as_intrinsics(K: ArrayLike) -> np.ndarray:
@@ -65,6 +79,7 @@ def pointcloud_metrics(
     K: ArrayLike,
     mask: ArrayLike | None = None,
     threshold: float = 0.1,
+    chamfer_samples: int | None = CHAMFER_SAMPLES,
 ) -> dict[str, float]:
     """Chamfer distance, F-Score and IoU between the point clouds of a predicted and a ground-truth depth map.
 
@@ -80,6 +95,8 @@ def pointcloud_metrics(
         mask: boolean ``(H, W)`` of the pixels to compare, typically the GT-valid ones; default ``gt > 0`` and
             finite. Both clouds come from the same pixels.
         threshold: distance for F-Score and IoU, metres (0.1 in the protocol).
+        chamfer_samples: query points per direction for the Chamfer mean when the clouds are larger (a seeded
+            uniform subsample, see the module docstring); ``None``: always exact.
 
     Returns:
         dict with float values for ``Chamfer`` (m), ``F-Score`` (%) and ``IoU`` (%).
@@ -90,6 +107,10 @@ def pointcloud_metrics(
     mask_t = _default_valid(gt_t) if mask is None else _as_mask(mask, "mask", gt_t.shape).to(gt_t.device)
     if not isinstance(threshold, int | float) or not threshold > 0:
         raise ValueError(f"threshold must be a positive number of metres, got {threshold!r}")
+    if chamfer_samples is not None and (
+        isinstance(chamfer_samples, bool) or not isinstance(chamfer_samples, int) or chamfer_samples < 1
+    ):
+        raise ValueError(f"chamfer_samples must be a positive int or None, got {chamfer_samples!r}")
     if not bool(mask_t.any()):
         raise ValueError("mask selects no pixel")
     _check_positive_at(gt_t, mask_t, "gt")
@@ -97,12 +118,17 @@ def pointcloud_metrics(
 
     pred_points = backproject_to_points(pred_t, K, mask_t)
     gt_points = backproject_to_points(gt_t, K, mask_t)
-    # workers=1: the protocol budget is one core per image, and evaluation may run images in parallel
-    pred_to_gt, _ = cKDTree(gt_points).query(pred_points, k=1, workers=1)
-    gt_to_pred, _ = cKDTree(pred_points).query(gt_points, k=1, workers=1)
+    gt_tree, pred_tree = cKDTree(gt_points), cKDTree(pred_points)
+    # workers=1: the protocol budget is one core per image, and evaluation may run images in parallel.
+    # A missing neighbour within the bound comes back as an infinite distance.
+    pred_near, _ = gt_tree.query(pred_points, k=1, distance_upper_bound=threshold, workers=1)
+    gt_near, _ = pred_tree.query(gt_points, k=1, distance_upper_bound=threshold, workers=1)
+    queries = _chamfer_queries(len(pred_points), chamfer_samples)
+    pred_to_gt, _ = gt_tree.query(pred_points[queries], k=1, workers=1)
+    gt_to_pred, _ = pred_tree.query(gt_points[queries], k=1, workers=1)
 
-    precision = float(np.mean(pred_to_gt < threshold))
-    recall = float(np.mean(gt_to_pred < threshold))
+    precision = float(np.mean(pred_near < threshold))
+    recall = float(np.mean(gt_near < threshold))
     both = precision * recall
     if precision + recall > 0:
         f_score = 100.0 * 2.0 * both / (precision + recall)
@@ -114,3 +140,10 @@ def pointcloud_metrics(
         "F-Score": f_score,
         "IoU": iou,
     }
+
+
+def _chamfer_queries(count: int, samples: int | None) -> np.ndarray | slice:
+    """Indices of the Chamfer query points: all of them, or a seeded uniform subsample of ``samples``."""
+    if samples is None or count <= samples:
+        return slice(None)
+    return np.sort(np.random.default_rng(_CHAMFER_SEED).choice(count, size=samples, replace=False))
