@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.core.photometric import target_window_stats
 from mixdepth.losses import component_gate, mixture_loss_maps, selection_weights
 from mixdepth.methods import BaselineMethod, MixtureMethod
 from mixdepth.methods.common import automask_errors, out_of_view_fraction
@@ -36,7 +37,8 @@ def _sigma_gradients(sigma_loss: str) -> tuple[torch.Tensor, torch.Tensor, dict]
     out = method([raw], target, {"s": source}, {"s": _stereo()}, K)
     # L_sigma through the method's own pieces (the terms under loss/ are detached).
     params = method.decode(raw)
-    mean, var, _ = method._component_errors(params, target, source, _stereo(), K)
+    targets = target.repeat(2, 1, 1, 1)  # one copy per component, as the loss call prepares it
+    mean, var, _ = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
     weights = selection_weights(mean, var, params.alpha, method.selection)
     gate = component_gate(weights, params.alpha, method.gate)
     maps = mixture_loss_maps(mean, var, params.alpha, weights, gate, sigma_loss == "variance_only")

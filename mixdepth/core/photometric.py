@@ -2,7 +2,10 @@
 
 The error is the Monodepth convention ``E = 0.85 (1 - SSIM) / 2 + 0.15 |C - T|`` averaged over colour channels, with
 SSIM on a 3x3 box window, reflect padding, ``C1 = 0.01^2``, ``C2 = 0.03^2`` and the SSIM term clamped to
-``[0, 1]``. Window sums use Kornia's ``box_blur``; Kornia's own ``ssim`` uses a Gaussian window, not this one.
+``[0, 1]``. Window means use :func:`mixdepth.core.box_filter.box_mean3` (equal to Kornia's ``box_blur`` with reflect
+borders, about three times faster on CPU); Kornia's own ``ssim`` uses a Gaussian window, not this one. The target's
+window statistics can be computed once (:func:`target_window_stats`) and shared by every source, component and
+scale that compares against the same target.
 
 :func:`error_moments` propagates the colour sensitivity ``s = dC/dd`` (from
 :func:`mixdepth.core.propagation.warp_with_sensitivity`) into the mean and variance of ``E``; the derivation is
@@ -14,8 +17,8 @@ from __future__ import annotations
 from typing import Literal
 
 import torch
-from kornia.filters import box_blur
 
+from mixdepth.core.box_filter import box_mean3
 from mixdepth.core.window_variance import window_variance
 
 __all__ = [
@@ -25,6 +28,7 @@ __all__ = [
     "ssim",
     "ssim_from_window_stats",
     "ssim_partials",
+    "target_window_stats",
     "photometric_error",
     "error_moments",
 ]
@@ -45,15 +49,39 @@ def _check_pair(x: torch.Tensor, y: torch.Tensor, names: tuple[str, str] = ("pre
         raise ValueError(f"{names[0]} must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
 
 
-def _window(x: torch.Tensor) -> torch.Tensor:
-    # The non-separable 3x3 kernel is faster than two 1-D passes at this size on CPU.
-    return box_blur(x, (3, 3), border_type="reflect", separable=False)
+_window = box_mean3
+
+TargetStats = tuple[torch.Tensor, torch.Tensor]
 
 
-def _ssim_parts(x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
-    # One window pass over all five statistics instead of five calls.
-    stats = _window(torch.cat([x, y, x * x, y * y, x * y], dim=1))
-    return ssim_from_window_stats(*torch.chunk(stats, 5, dim=1))
+def target_window_stats(target: torch.Tensor) -> TargetStats:
+    """Window means of ``y`` and ``y^2`` of a target image, to share between comparisons against it.
+
+    Args:
+        target: ``(B, C, H, W)``.
+
+    Returns:
+        ``(mean_y, mean_yy)``, each ``(B, C, H, W)``.
+    """
+    if not isinstance(target, torch.Tensor) or target.ndim != 4:
+        raise ValueError(f"target must be a (B, C, H, W) tensor, got {getattr(target, 'shape', type(target))}")
+    mean_y, mean_yy = torch.chunk(_window(torch.cat([target, target * target], dim=1)), 2, dim=1)
+    return mean_y, mean_yy
+
+
+def _check_target_stats(stats: TargetStats | None, target: torch.Tensor) -> TargetStats:
+    if stats is None:
+        return target_window_stats(target)
+    if len(stats) != 2 or any(tuple(part.shape) != tuple(target.shape) for part in stats):
+        raise ValueError(f"target_stats must be two maps of the target's shape {tuple(target.shape)}")
+    return stats
+
+
+def _ssim_parts(x: torch.Tensor, y: torch.Tensor, target_stats: TargetStats | None = None) -> dict[str, torch.Tensor]:
+    # One window pass over the prediction's three statistics; the target's two come shared or are computed here.
+    my, myy = _check_target_stats(target_stats, y)
+    mx, mxx, mxy = torch.chunk(_window(torch.cat([x, x * x, x * y], dim=1)), 3, dim=1)
+    return ssim_from_window_stats(mx, my, mxx, myy, mxy)
 
 
 def ssim_from_window_stats(
@@ -109,19 +137,25 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return _ssim_parts(x, y)["ssim"]
 
 
-def photometric_error(pred: torch.Tensor, target: torch.Tensor, ssim_weight: float = SSIM_WEIGHT) -> torch.Tensor:
+def photometric_error(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    ssim_weight: float = SSIM_WEIGHT,
+    target_stats: TargetStats | None = None,
+) -> torch.Tensor:
     """Per-pixel ``E = w (1 - SSIM) / 2 + (1 - w) |pred - target|`` averaged over channels (paper eq. 7).
 
     Args:
         pred: ``(B, C, H, W)`` synthesised image.
         target: ``(B, C, H, W)`` target image.
         ssim_weight: ``w``, 0.85 by convention.
+        target_stats: the target's :func:`target_window_stats` when already computed.
 
     Returns:
         ``(B, 1, H, W)`` error.
     """
     _check_pair(pred, target)
-    ssim_term = ((1 - ssim(pred, target)) / 2).clamp(0, 1)
+    ssim_term = ((1 - _ssim_parts(pred, target, target_stats)["ssim"]) / 2).clamp(0, 1)
     l1 = (pred - target).abs()
     return (ssim_weight * ssim_term + (1 - ssim_weight) * l1).mean(1, keepdim=True)
 
@@ -146,6 +180,8 @@ def error_moments(
     target: torch.Tensor,
     method: ErrorVarianceMethod = "window",
     ssim_weight: float = SSIM_WEIGHT,
+    target_stats: TargetStats | None = None,
+    variance_only: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """First-order mean and variance of the photometric error of one mixture component.
 
@@ -165,6 +201,10 @@ def error_moments(
         target: ``(B, C, H, W)`` target image.
         method: ``"window"`` or ``"center"``.
         ssim_weight: weight ``w`` of the SSIM term.
+        target_stats: the target's :func:`target_window_stats` when already computed.
+        variance_only: the variance sees the colour, the sensitivity and the SSIM statistics through detached
+            copies, so its gradient reaches only ``disp_var`` (``sigma_loss="variance_only"``); the mean keeps its
+            full gradient. Computed from one SSIM pass, not two.
 
     Returns:
         ``mean`` ``(B, 1, H, W)`` (= ``E`` at the mean colour) and ``var`` ``(B, 1, H, W)``.
@@ -175,10 +215,12 @@ def error_moments(
         raise ValueError(f"method must be 'window' or 'center', got {method!r}")
 
     x, y = color_mean, target
-    parts = _ssim_parts(x, y)
-    s = parts["ssim"]
-    ssim_term = (1 - s) / 2
+    parts = _ssim_parts(x, y, target_stats)
+    ssim_term = (1 - parts["ssim"]) / 2
     mean = (ssim_weight * ssim_term.clamp(0, 1) + (1 - ssim_weight) * (x - y).abs()).mean(1, keepdim=True)
+    if variance_only:
+        parts = {key: value.detach() for key, value in parts.items()}
+        x, sensitivity, ssim_term = x.detach(), sensitivity.detach(), ssim_term.detach()
 
     # dSSIM_i/dx_j = w_ij (a_i + 2 b_i x_j + g_i y_j), from SSIM's dependence on the window mean, variance, covariance.
     ds_dmean, ds_dvar, ds_dcov = ssim_partials(parts)

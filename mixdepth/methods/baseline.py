@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from mixdepth.core.distribution import disparity_from_logits, output_range, upsample
-from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
+from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
@@ -78,7 +78,11 @@ class BaselineMethod(nn.Module):
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         size = tuple(target.shape[-2:])
-        identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo) if self.automask else None
+        # Every scale is compared at full resolution against the same target: its window statistics are shared.
+        target_stats = target_window_stats(target)
+        identity = None
+        if self.automask:
+            identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo, target_stats)
         totals: dict[str, torch.Tensor] = {}
         for scale, raw in enumerate(outputs):
             disp_native = self.decode(raw)
@@ -87,7 +91,7 @@ class BaselineMethod(nn.Module):
             errors, valids = [], []
             for name, source in sources.items():
                 warped, valid = warp(source, disp, K, transforms[name])
-                errors.append(photometric_error(warped, target, self.ssim_weight))
+                errors.append(photometric_error(warped, target, self.ssim_weight, target_stats))
                 valids.append(valid)
             error, _, usable, automasked = min_over_sources(errors, None, valids, identity)
             photometric = masked_mean(error, usable)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.losses.reprojection import identity_errors
 
 __all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean", "out_of_view_fraction"]
@@ -44,6 +44,7 @@ def automask_errors(
     sources: dict[str, torch.Tensor],
     ssim_weight: float = SSIM_WEIGHT,
     include_stereo: bool = False,
+    target_stats: TargetStats | None = None,
 ) -> list[torch.Tensor] | None:
     """Identity errors of the sources against the target, ``(B, 1, H, W)`` each (Monodepth2 automasking).
 
@@ -53,6 +54,8 @@ def automask_errors(
     receive a gradient. ``include_stereo=True`` lets it join as Monodepth2 and the paper's released code do: far,
     textureless and ambiguous pixels then leave the loss.
 
+    ``target_stats``: the target's window statistics when the caller already has them.
+
     Returns:
         one map per candidate source, or ``None`` when there is none (mode S without ``include_stereo``).
     """
@@ -60,7 +63,7 @@ def automask_errors(
     if not temporal:
         return None
     with torch.no_grad():
-        return identity_errors([photometric_error(image, target, ssim_weight) for image in temporal])
+        return identity_errors([photometric_error(image, target, ssim_weight, target_stats) for image in temporal])
 
 
 def image_at(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:

@@ -13,7 +13,14 @@ from mixdepth.core.distribution import (
     output_range,
     predict_mixture,
 )
-from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod, error_moments, photometric_error
+from mixdepth.core.photometric import (
+    SSIM_WEIGHT,
+    ErrorVarianceMethod,
+    TargetStats,
+    error_moments,
+    photometric_error,
+    target_window_stats,
+)
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.reprojection import min_over_sources
@@ -129,15 +136,19 @@ class MixtureMethod(nn.Module):
     def _component_errors(
         self,
         params: MixtureParams,
-        target: torch.Tensor,
+        targets: torch.Tensor,
+        target_stats: TargetStats,
         source: torch.Tensor,
         transform: torch.Tensor,
         K: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Error mean, variance and validity ``(B, 2, H, W)`` of both components for one source view."""
+        """Error mean, variance and validity ``(B, 2, H, W)`` of both components for one source view.
+
+        ``targets`` is the target repeated for both components (``(2B, 3, H, W)``) and ``target_stats`` its window
+        statistics, computed once per loss call.
+        """
         mu, var = _components_to_batch(params.mu), _components_to_batch(params.var)
         twice = (2, 1, 1, 1)
-        target2 = target.repeat(twice)
         color, sensitivity, valid = warp_with_sensitivity(
             source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
         )
@@ -146,21 +157,17 @@ class MixtureMethod(nn.Module):
         if self.ssim_context == "selected":
             first, second = color.chunk(2)
             context = selected_image(first, second, params.alpha).repeat(twice)
-            mean, error_var = error_moments_in_context(color, sensitivity, var, context, target2, self.ssim_weight)
+            mean, error_var = error_moments_in_context(color, sensitivity, var, context, targets, self.ssim_weight)
             if only_var:
                 detached = (color.detach(), sensitivity.detach(), var, context.detach())
-                _, error_var = error_moments_in_context(*detached, target2, self.ssim_weight)
+                _, error_var = error_moments_in_context(*detached, targets, self.ssim_weight)
         elif self.variance.propagates:
-            if only_var:
-                mean = photometric_error(color, target2, self.ssim_weight)
-                detached = (color.detach(), sensitivity.detach(), var)
-                _, error_var = error_moments(*detached, target2, self.error_variance, self.ssim_weight)
-            else:
-                mean, error_var = error_moments(color, sensitivity, var, target2, self.error_variance, self.ssim_weight)
+            mean, error_var = error_moments(
+                color, sensitivity, var, targets, self.error_variance, self.ssim_weight, target_stats, only_var
+            )
         else:
-            mean = photometric_error(color, target2, self.ssim_weight)
-        if not self.variance.propagates:
             # No propagation (const_color): the error variance is the variant's learned constant.
+            mean = photometric_error(color, targets, self.ssim_weight, target_stats)
             error_var = self.variance.error_variance(mean)
         return _batch_to_components(mean), _batch_to_components(error_var), _batch_to_components(valid)
 
@@ -187,7 +194,14 @@ class MixtureMethod(nn.Module):
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         size = tuple(target.shape[-2:])
-        identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo) if self.automask else None
+        # Every scale is compared at full resolution against the same target: its window statistics are shared.
+        targets = target.repeat(2, 1, 1, 1)
+        target_stats = target_window_stats(targets)
+        identity = None
+        if self.automask:
+            identity = automask_errors(
+                target, sources, self.ssim_weight, self.automask_stereo, target_window_stats(target)
+            )
         totals: dict[str, torch.Tensor] = {}
 
         def accumulate(key: str, value: torch.Tensor) -> None:
@@ -204,7 +218,9 @@ class MixtureMethod(nn.Module):
             else:
                 log_var_smooth = torch.zeros((), device=raw.device)
             full = params.resized(size)
-            per_source = [self._component_errors(full, target, sources[n], transforms[n], K) for n in sources]
+            per_source = [
+                self._component_errors(full, targets, target_stats, sources[n], transforms[n], K) for n in sources
+            ]
             means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
             mean, var, usable, automasked = min_over_sources(means, variances, valids, identity)
             weights = selection_weights(mean, var, full.alpha, self.selection)

@@ -1,0 +1,60 @@
+"""The reflect-padded 3x3 box mean of the SSIM window, as shifted-slice sums with a hand-written adjoint.
+
+Kornia's ``box_blur(x, (3, 3), border_type="reflect")`` gives the same values (to float rounding) through
+``avg_pool2d``; on CPU that took 384 ms for a ``(4, 15, 192, 640)`` tensor on one thread against 128 ms for two
+passes of three shifted slices, and the photometric loss filters such tensors for every scale, source and
+component. Autograd through the slices would allocate a zero-filled padded tensor per slice in the backward pass;
+the filter is linear, so its backward is its adjoint written out: the same box sum over the zero-padded gradient,
+folded back through the reflection.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
+
+__all__ = ["box_mean3"]
+
+_PAD = [1, 1, 1, 1]
+
+
+def _box_sum_valid(padded: torch.Tensor) -> torch.Tensor:
+    """``(N, C, H + 2, W + 2)`` -> ``(N, C, H, W)``: the sum over each 3x3 window that fits (separable)."""
+    rows = padded[..., :-2, :] + padded[..., 1:-1, :]
+    rows += padded[..., 2:, :]
+    out = rows[..., :-2] + rows[..., 1:-1]
+    out += rows[..., 2:]
+    return out
+
+
+class _BoxMean3(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x):  # noqa: D102 - see box_mean3
+        ctx.input_shape = x.shape
+        return _box_sum_valid(F.pad(x, _PAD, mode="reflect")).div_(9.0)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):  # noqa: D102
+        # Adjoint of "valid 3x3 sum over the reflect-padded input": the full 3x3 sum of the gradient (zero padding
+        # by 2 gives the padded input's size), then the reflection folded back onto the interior.
+        grad_padded = _box_sum_valid(F.pad(grad / 9.0, [2, 2, 2, 2]))
+        dummy = grad.new_empty(ctx.input_shape)
+        return torch.ops.aten.reflection_pad2d_backward(grad_padded, dummy, _PAD)
+
+
+def box_mean3(x: torch.Tensor) -> torch.Tensor:
+    """Mean over each pixel's 3x3 window with reflect padding (the SSIM window of the photometric error).
+
+    Args:
+        x: ``(B, C, H, W)`` floating-point tensor, ``H, W >= 2``.
+
+    Returns:
+        ``(B, C, H, W)``.
+    """
+    if not isinstance(x, torch.Tensor) or x.ndim != 4 or not x.is_floating_point():
+        raise ValueError(f"x must be a floating-point (B, C, H, W) tensor, got {getattr(x, 'shape', type(x))}")
+    if x.shape[-1] < 2 or x.shape[-2] < 2:
+        raise ValueError(f"x must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
+    return _BoxMean3.apply(x)
