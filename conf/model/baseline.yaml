@@ -12,3 +12,5 @@ smoothness_weight: 1.0e-3
 automask: true
 # Let the unwarped stereo partner join the automask candidates (Monodepth2).
 automask_stereo: false
+# Run the per-source warp, SSIM and error variance through torch.compile (the first step compiles: minutes on CPU).
+compile: false

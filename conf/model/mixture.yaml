@@ -29,3 +29,5 @@ sigma_loss: paper
 alpha_automasked: include
 # Let the unwarped stereo partner join the automask candidates (Monodepth2, released code).
 automask_stereo: false
+# Run the per-source warp, SSIM and error variance through torch.compile (the first step compiles: minutes on CPU).
+compile: false

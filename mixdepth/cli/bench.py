@@ -184,7 +184,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--step-batch", type=int, default=None, help="batch of the training-step benchmark")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2, help="DataLoader workers of the data benchmark")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["loss", "step", "eval", "pointcloud", "data"])
+    parser.add_argument(
+        "--skip", nargs="*", default=[], choices=["loss", "stages", "step", "eval", "pointcloud", "data"]
+    )
     parser.add_argument("--output", default="bench_results/bench.json")
     args = parser.parse_args(argv)
     device = torch.device(
@@ -204,6 +206,14 @@ def main(argv: list[str] | None = None) -> dict:
             args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device
         )
         print(json.dumps(report["loss"], indent=2))
+    if "stages" not in args.skip:
+        from mixdepth.cli.bench_stages import bench_stages
+
+        print("loss stages (forward + backward, per loss call)")
+        report["stages"] = bench_stages(
+            args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device, _timed
+        )
+        print(json.dumps(report["stages"], indent=2))
     if "step" not in args.skip:
         batch = args.step_batch or args.batch
         print(f"training step: {args.encoder} + {args.decoder}, batch {batch}, {args.height}x{args.width}, stereo")

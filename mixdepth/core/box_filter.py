@@ -57,4 +57,7 @@ def box_mean3(x: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"x must be a floating-point (B, C, H, W) tensor, got {getattr(x, 'shape', type(x))}")
     if x.shape[-1] < 2 or x.shape[-2] < 2:
         raise ValueError(f"x must be at least 2x2 for the reflect-padded 3x3 window, got {tuple(x.shape)}")
+    if torch.compiler.is_compiling():
+        # Under torch.compile the plain slices fuse, and the compiler derives the same adjoint.
+        return _box_sum_valid(F.pad(x, _PAD, mode="reflect")) / 9.0
     return _BoxMean3.apply(x)

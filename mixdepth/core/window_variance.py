@@ -27,6 +27,17 @@ def _slice(padded: torch.Tensor, dy: int, dx: int, height: int, width: int) -> t
     return padded[:, :, 1 + dy : 1 + dy + height, 1 + dx : 1 + dx + width]
 
 
+def _offset_slope(
+    coefs: torch.Tensor, padded_fields: torch.Tensor, weight: torch.Tensor, l1_term: torch.Tensor, dy: int, dx: int
+) -> torch.Tensor:
+    """``g_o`` for one offset: ``m_o sum_k c_k F_k(i + o)``, plus ``L`` at the centre offset; a fresh tensor."""
+    height, width = coefs.shape[-2:]
+    g = torch.linalg.vecdot(coefs, _slice(padded_fields, dy, dx, height, width), dim=1).unsqueeze(1).mul_(weight)
+    if dy == 0 and dx == 0:
+        g += l1_term
+    return g
+
+
 class _WindowVariance(torch.autograd.Function):
     @staticmethod
     def forward(ctx, coefs, fields, disp_var, l1_term, multiplicity):  # noqa: D102 - see module docstring
@@ -35,10 +46,8 @@ class _WindowVariance(torch.autograd.Function):
         padded_var = F.pad(disp_var, _PAD, mode="reflect")
         var = torch.zeros_like(l1_term)
         for index, (dy, dx) in enumerate(OFFSETS):
-            g = (coefs * _slice(padded_fields, dy, dx, height, width)).sum(1, keepdim=True) * multiplicity[index]
-            if dy == 0 and dx == 0:
-                g = g + l1_term
-            var = var + g.square() * _slice(padded_var, dy, dx, height, width)
+            g = _offset_slope(coefs, padded_fields, multiplicity[index], l1_term, dy, dx)
+            var.addcmul_(g.square_(), _slice(padded_var, dy, dx, height, width))
         ctx.save_for_backward(coefs, fields, disp_var, l1_term, multiplicity)
         return var
 
@@ -53,19 +62,19 @@ class _WindowVariance(torch.autograd.Function):
         grad_padded_fields = torch.zeros_like(padded_fields)
         grad_padded_var = torch.zeros_like(padded_var)
         grad_l1 = None
+        twice_grad = 2 * grad_var
         for index, (dy, dx) in enumerate(OFFSETS):
             shifted = _slice(padded_fields, dy, dx, height, width)
             weight = multiplicity[index]
-            g = (coefs * shifted).sum(1, keepdim=True) * weight
+            g = _offset_slope(coefs, padded_fields, weight, l1_term, dy, dx)
+            _slice(grad_padded_var, dy, dx, height, width).addcmul_(grad_var, g.square())
+            upstream = g.mul_(twice_grad).mul_(_slice(padded_var, dy, dx, height, width))  # d var / d g_o
             if dy == 0 and dx == 0:
-                g = g + l1_term
-            upstream = 2 * grad_var * g * _slice(padded_var, dy, dx, height, width)  # d var / d g_o
-            if dy == 0 and dx == 0:
-                grad_l1 = upstream
-            scaled = upstream * weight
-            grad_coefs += scaled * shifted
-            _slice(grad_padded_fields, dy, dx, height, width).add_(scaled * coefs)
-            _slice(grad_padded_var, dy, dx, height, width).add_(grad_var * g.square())
+                grad_l1 = upstream.clone()
+            scaled = upstream.mul_(weight)
+            # In place, no temporaries: these two are the bulk of the work (K channels each).
+            grad_coefs.addcmul_(scaled, shifted)
+            _slice(grad_padded_fields, dy, dx, height, width).addcmul_(scaled, coefs)
         grad_fields = torch.ops.aten.reflection_pad2d_backward(grad_padded_fields, fields, list(_PAD))
         grad_disp_var = torch.ops.aten.reflection_pad2d_backward(grad_padded_var, disp_var, list(_PAD))
         return grad_coefs, grad_fields, grad_disp_var, grad_l1, None
@@ -102,4 +111,20 @@ def window_variance(
         )
     if tuple(multiplicity.shape) != (9, 1, 1, *coefs.shape[-2:]):
         raise ValueError(f"multiplicity must be (9, 1, 1, H, W), got {tuple(multiplicity.shape)}")
+    if torch.compiler.is_compiling():
+        # Under torch.compile the plain form is better: the compiler fuses the nine slices and derives the backward.
+        return _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity)
     return _WindowVariance.apply(coefs, fields, disp_var, l1_term, multiplicity)
+
+
+def _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity) -> torch.Tensor:
+    height, width = coefs.shape[-2:]
+    padded_fields = F.pad(fields, _PAD, mode="reflect")
+    padded_var = F.pad(disp_var, _PAD, mode="reflect")
+    var = torch.zeros_like(l1_term)
+    for index, (dy, dx) in enumerate(OFFSETS):
+        g = (coefs * _slice(padded_fields, dy, dx, height, width)).sum(1, keepdim=True) * multiplicity[index]
+        if dy == 0 and dx == 0:
+            g = g + l1_term
+        var = var + g.square() * _slice(padded_var, dy, dx, height, width)
+    return var

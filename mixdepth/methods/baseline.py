@@ -6,11 +6,18 @@ import torch
 from torch import nn
 
 from mixdepth.core.distribution import disparity_from_logits, output_range, upsample
-from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error, target_window_stats
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
-from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean, out_of_view_fraction
+from mixdepth.methods.common import (
+    automask_errors,
+    check_loss_inputs,
+    compiled,
+    image_at,
+    masked_mean,
+    out_of_view_fraction,
+)
 
 __all__ = ["BaselineMethod"]
 
@@ -29,6 +36,7 @@ class BaselineMethod(nn.Module):
         automask: let identity errors join the minimum.
         ssim_weight: SSIM weight of the photometric error (0.85).
         automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2).
+        compile: run the per-source warp and photometric error through ``torch.compile``.
     """
 
     out_channels = 1
@@ -44,6 +52,7 @@ class BaselineMethod(nn.Module):
         automask: bool = True,
         ssim_weight: float = SSIM_WEIGHT,
         automask_stereo: bool = False,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
@@ -51,6 +60,21 @@ class BaselineMethod(nn.Module):
         self.logit_offset = self.output_range.logit_offset
         self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight
         self.automask_stereo = automask_stereo
+        self.compile_errors = bool(compile)
+        self._error = compiled(self._source_error) if compile else self._source_error
+
+    def _source_error(
+        self,
+        source: torch.Tensor,
+        disp: torch.Tensor,
+        K: torch.Tensor,
+        transform: torch.Tensor,
+        target: torch.Tensor,
+        target_stats: TargetStats,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Photometric error ``(B, 1, H, W)`` and validity of one source view warped with ``disp``."""
+        warped, valid = warp(source, disp, K, transform)
+        return photometric_error(warped, target, self.ssim_weight, target_stats), valid
 
     def decode(self, raw: torch.Tensor) -> torch.Tensor:
         """``(B, 1, h, w)`` raw output -> ``(B, 1, h, w)`` disparity."""
@@ -90,8 +114,8 @@ class BaselineMethod(nn.Module):
             disp = upsample(disp_native, size)
             errors, valids = [], []
             for name, source in sources.items():
-                warped, valid = warp(source, disp, K, transforms[name])
-                errors.append(photometric_error(warped, target, self.ssim_weight, target_stats))
+                error, valid = self._error(source, disp, K, transforms[name], target, target_stats)
+                errors.append(error)
                 valids.append(valid)
             error, _, usable, automasked = min_over_sources(errors, None, valids, identity)
             photometric = masked_mean(error, usable)

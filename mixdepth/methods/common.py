@@ -8,7 +8,16 @@ import torch.nn.functional as F
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.losses.reprojection import identity_errors
 
-__all__ = ["check_loss_inputs", "automask_errors", "image_at", "masked_mean", "out_of_view_fraction"]
+__all__ = ["check_loss_inputs", "automask_errors", "compiled", "image_at", "masked_mean", "out_of_view_fraction"]
+
+
+def compiled(fn):
+    """``fn`` through ``torch.compile`` with static shapes.
+
+    The methods compile only the per-source comparison, whose inputs are at full resolution for every scale and
+    source: one graph per batch size (a smaller last batch compiles once more), never one per scale.
+    """
+    return torch.compile(fn, dynamic=False)
 
 
 def check_loss_inputs(

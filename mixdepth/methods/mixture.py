@@ -26,7 +26,14 @@ from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
-from mixdepth.methods.common import automask_errors, check_loss_inputs, image_at, masked_mean, out_of_view_fraction
+from mixdepth.methods.common import (
+    automask_errors,
+    check_loss_inputs,
+    compiled,
+    image_at,
+    masked_mean,
+    out_of_view_fraction,
+)
 
 __all__ = ["MixtureMethod"]
 
@@ -75,6 +82,8 @@ class MixtureMethod(nn.Module):
             or ``"exclude"`` (the paper's "static pixels are filtered out"; the released code drops them too).
         automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2 and the released
             code do; off keeps mode S free of automasking).
+        compile: run the per-source warp, SSIM and error variance through ``torch.compile`` (same values and
+            gradients to float rounding; the first call compiles, which takes minutes on a CPU).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -99,6 +108,7 @@ class MixtureMethod(nn.Module):
         sigma_loss: str = "paper",
         alpha_automasked: str = "include",
         automask_stereo: bool = False,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         if sigma_loss not in ("paper", "variance_only"):
@@ -124,6 +134,10 @@ class MixtureMethod(nn.Module):
         self.automask, self.ssim_weight = automask, ssim_weight
         self.ssim_context = ssim_context
         self.sigma_loss, self.alpha_automasked, self.automask_stereo = sigma_loss, alpha_automasked, automask_stereo
+        self.compile_errors = bool(compile)
+        # Warp, SSIM and variance of one source: ~90 % of the loss, and at full resolution for every scale and
+        # source, so one compiled graph serves them all (see mixdepth.methods.common.compiled).
+        self._errors = compiled(self._component_errors) if compile else self._component_errors
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
@@ -218,9 +232,7 @@ class MixtureMethod(nn.Module):
             else:
                 log_var_smooth = torch.zeros((), device=raw.device)
             full = params.resized(size)
-            per_source = [
-                self._component_errors(full, targets, target_stats, sources[n], transforms[n], K) for n in sources
-            ]
+            per_source = [self._errors(full, targets, target_stats, sources[n], transforms[n], K) for n in sources]
             means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
             mean, var, usable, automasked = min_over_sources(means, variances, valids, identity)
             weights = selection_weights(mean, var, full.alpha, self.selection)
