@@ -8,9 +8,12 @@ defaults:
 
 task_name: infer
 ckpt_path: ???
-# An image file or a folder of images.
-input: ???
+# An image file or a folder of images (required).
+input: null
+# The output folder: not the input folder nor inside it.
 output: ${paths.output_dir}
+# Replace outputs that exist already (otherwise refused, naming them).
+overwrite: false
 # Also look into sub-folders of a folder input (outputs are named with the sub-folder path joined by "_").
 recursive: false
 # Ignore files whose extension is not an image one instead of reporting them as failures.

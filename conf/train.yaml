@@ -13,15 +13,20 @@ defaults:
   - callbacks: default
   - paths: default
   - hydra: default
-  - debug: null
   - experiment: null
+  # After the experiment, so that a debug preset (fewer epochs, batches) wins over it.
+  - debug: null
 
 task_name: train
 seed: 42
 # Run the test split with the best checkpoint after fitting and write metrics.json.
 test_after_fit: true
-# Resume from a Lightning checkpoint.
+# Resume: a checkpoint path, or "last" = the newest checkpoints/last.ckpt of this run directory (hydra.run.dir=...)
+# or else of the newest run under logs/train/ (training continues in that run's directory; docs/reliability.md).
 ckpt_path: null
+# A run directory that already holds checkpoints is refused unless this is a resume of it or overwrite=true
+# (which deletes that run's checkpoints, TensorBoard logs and metrics first).
+overwrite: false
 # Warm start: a new run initialised from a trained mixdepth checkpoint (e.g. a mixture from a baseline: both mean
 # heads copied from the baseline's disparity head; mixdepth.checkpoint.warm_start).
 init_from: null

@@ -3,16 +3,47 @@
 from __future__ import annotations
 
 import os
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from hydra import compose, initialize_config_dir
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.core.distribution import parse_depth_range
 
-__all__ = ["CONFIG_DIR", "DEFAULT_DEPTH_RANGE", "compose_config", "check_config", "resolve_depth_range"]
+__all__ = [
+    "CONFIG_DIR",
+    "DEFAULT_DEPTH_RANGE",
+    "ConfigValueError",
+    "compose_config",
+    "check_config",
+    "check_types",
+    "refuse_unused_groups",
+    "resolve_depth_range",
+]
 
-CONFIG_DIR = Path(os.environ.get("MIXDEPTH_CONFIG_DIR", Path(__file__).resolve().parent.parent / "conf"))
+
+def _config_dir() -> Path:
+    """``$MIXDEPTH_CONFIG_DIR``; else the ``conf/`` tree a wheel installs inside the package (``mixdepth/conf``);
+    else the repository's top-level ``conf/`` (a source checkout or an editable install)."""
+    if os.environ.get("MIXDEPTH_CONFIG_DIR"):
+        return Path(os.environ["MIXDEPTH_CONFIG_DIR"])
+    installed = Path(str(resources.files("mixdepth") / "conf"))
+    if (installed / "train.yaml").is_file():
+        return installed
+    return Path(__file__).resolve().parent.parent / "conf"
+
+
+CONFIG_DIR = _config_dir()
+# The output stride of every encoder (its deepest feature is 1/32 of the input); the decoders' reflection padding
+# needs that feature to be at least 2 x 2.
+ENCODER_STRIDE = 32
+
+
+class ConfigValueError(ValueError):
+    """A configuration value of the wrong type or out of range (the message names the key)."""
 
 
 def compose_config(
@@ -66,12 +97,18 @@ def resolve_depth_range(cfg: DictConfig) -> tuple[float, float]:
 
 
 def check_config(cfg: DictConfig) -> None:
-    """Reject values that would otherwise fail deep inside training, naming the key."""
+    """Reject values that would otherwise fail deep inside training, naming the key: types against the presets
+    (:func:`check_types`), then ranges."""
+    check_types(cfg)
     data = cfg.data
     for key in ("height", "width"):
         value = data.get(key)
-        if not isinstance(value, int) or value <= 0 or value % 32:
-            raise ValueError(f"data.{key} must be a positive multiple of 32 (encoder stride), got {value!r}")
+        integer = isinstance(value, int) and not isinstance(value, bool)
+        if not integer or value < 2 * ENCODER_STRIDE or value % ENCODER_STRIDE:
+            raise ConfigValueError(
+                f"data.{key} must be a multiple of {ENCODER_STRIDE} (the encoder stride) and at least "
+                f"{2 * ENCODER_STRIDE}, got {value!r}"
+            )
     for key in ("batch_size",):
         if not isinstance(data.get(key), int) or data.get(key) <= 0:
             raise ValueError(f"data.{key} must be a positive integer, got {data.get(key)!r}")
@@ -81,3 +118,118 @@ def check_config(cfg: DictConfig) -> None:
         resolve_depth_range(cfg)
     if "mode" in cfg and not cfg.mode.source_ids:
         raise ValueError("mode.source_ids must name at least one source frame")
+
+
+# key -> (test, what it must be); checked when the key is present.
+_RANGES: dict[str, tuple[Any, str]] = {
+    "seed": (lambda v: isinstance(v, int) and v >= 0, "a non-negative integer"),
+    "optimizer.lr": (lambda v: _number(v) and v > 0, "a positive number"),
+    "optimizer.weight_decay": (lambda v: _number(v) and v >= 0, "a non-negative number"),
+    "scheduler.step_size": (lambda v: isinstance(v, int) and v > 0, "a positive integer"),
+    "scheduler.gamma": (lambda v: _number(v) and v > 0, "a positive number"),
+    "model.alpha_weight": (lambda v: _number(v) and v >= 0, "a non-negative number"),
+    "model.smoothness_weight": (lambda v: _number(v) and v >= 0, "a non-negative number"),
+    "trainer.max_epochs": (lambda v: v is None or (isinstance(v, int) and v >= -1), "an integer >= -1 or null"),
+    "trainer.max_steps": (lambda v: isinstance(v, int) and v >= -1, "an integer >= -1 (-1: no limit)"),
+    "trainer.accumulate_grad_batches": (lambda v: isinstance(v, int) and v >= 1, "a positive integer"),
+    "callbacks.step_checkpoint.every_n_train_steps": (
+        lambda v: v is None or (isinstance(v, int) and v >= 0),
+        "a non-negative integer or null",
+    ),
+}
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    if _number(value):
+        return "number"
+    if isinstance(value, (list, tuple)):
+        return "list"
+    return "str" if isinstance(value, str) else "other"
+
+
+def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            if key != "defaults":
+                out.update(_leaves(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+@lru_cache(maxsize=4)
+def _preset_kinds(config_dir: str) -> dict[str, frozenset[str]]:
+    """Per dotted key, the kinds of value (number, bool, str, list) the shipped presets give it (None: no
+    information; interpolations are skipped)."""
+    kinds: dict[str, set[str]] = {}
+    root = Path(config_dir)
+    for path in sorted(root.rglob("*.yaml")):
+        group = path.parent.relative_to(root).as_posix()
+        if group.startswith("hydra"):
+            continue
+        text = path.read_text()
+        prefix = "" if group == "." or "@package _global_" in text else group.replace("/", ".") + "."
+        node = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        for key, value in _leaves(node).items():
+            if value is None or (isinstance(value, str) and "${" in value):
+                continue
+            kinds.setdefault(prefix + key, set()).add(_kind(value))
+    return {key: frozenset(value) for key, value in kinds.items()}
+
+
+def check_types(cfg: DictConfig) -> None:
+    """Refuse values whose type no preset uses for that key (``optimizer.lr=abc``: a word where every preset has
+    a number) and values out of range (:data:`_RANGES`), naming the key and the value.
+
+    Raises:
+        ConfigValueError: the first offending keys.
+    """
+    container = OmegaConf.to_container(cfg, resolve=False)
+    container.pop("hydra", None)
+    kinds = _preset_kinds(str(CONFIG_DIR))
+    problems = []
+    for key, raw in _leaves(container).items():
+        value = OmegaConf.select(cfg, key, throw_on_missing=False) if isinstance(raw, str) and "${" in raw else raw
+        expected = kinds.get(key)
+        if value is None or not expected or isinstance(value, (dict, DictConfig)):
+            continue
+        kind = _kind(value)
+        if kind not in expected and "str" not in expected and not (kind == "number" and "bool" in expected):
+            problems.append(f"{key}={value!r} must be a {' or '.join(sorted(expected))}")
+    for key, (test, what) in _RANGES.items():
+        value = OmegaConf.select(cfg, key, default="<absent>", throw_on_missing=False)
+        reported = any(line.startswith(f"{key}=") for line in problems)
+        if value != "<absent>" and not reported and not test(value):
+            problems.append(f"{key}={value!r} must be {what}")
+    if problems:
+        raise ConfigValueError("invalid configuration: " + "; ".join(problems))
+
+
+def refuse_unused_groups(app: str, used: tuple[str, ...]) -> None:
+    """In a Hydra app, refuse command-line overrides that select a config group the app ignores (``+encoder=x``
+    for ``mixdepth-eval``, which rebuilds the model from its checkpoint) or add top-level keys it never reads.
+
+    Raises:
+        ConfigValueError: naming the override.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return
+    groups = {p.name for p in CONFIG_DIR.iterdir() if p.is_dir()} - {"hydra", "paths", *used}
+    for override in HydraConfig.get().overrides.task:
+        key = override.split("=", 1)[0].lstrip("+~")
+        top = key.split("@")[0].split("/")[0].split(".")[0]
+        if top in groups:
+            raise ConfigValueError(
+                f"{app} does not use the config group or key {top!r} ({override}): the model comes from the "
+                "checkpoint; remove the override"
+            )
+        if override.startswith("+") and "." not in key and "/" not in key:
+            raise ConfigValueError(f"{app} has no setting {key!r} ({override}); it would be ignored")

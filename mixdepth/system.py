@@ -178,7 +178,8 @@ class DepthSystem(L.LightningModule):
         )
         for key in shown & set(losses):
             self.log(f"train/{key}", losses[key], prog_bar=True, batch_size=batch_size)
-        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
+        # The loss of the global batch (the mean over the ranks) in data-parallel training.
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size, sync_dist=True)
         return losses["loss"]
 
     # ---------------------------------------------------------------------------------------------- validation
@@ -231,7 +232,10 @@ class DepthSystem(L.LightningModule):
         metrics, pred = self.evaluate_batch(batch)
         batch_size = batch["depth_gt"].shape[0]
         for key, value in metrics.items():
-            self.log(f"val/{key}", value.float().mean(), batch_size=batch_size, prog_bar=key == "AbsRel")
+            # sync_dist: the batch-size-weighted mean over every rank's images (each rank validates its share).
+            self.log(
+                f"val/{key}", value.float().mean(), batch_size=batch_size, prog_bar=key == "AbsRel", sync_dist=True
+            )
         if batch_idx == 0:
             self.log_images(batch, pred)
 
@@ -274,6 +278,14 @@ class DepthSystem(L.LightningModule):
             "out_channels": self.method.out_channels,
             "source_ids": self.source_ids,
         }
+        # The training step draws from the global generator (e.g. the automasking noise); a resumed run continues
+        # from the same state. Data order and augmentations have their own (mixdepth.data.sampling).
+        checkpoint["mixdepth_rng"] = {"torch": torch.get_rng_state()}
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        state = checkpoint.get("mixdepth_rng")
+        if state is not None:
+            torch.set_rng_state(state["torch"])
 
 
 @torch.no_grad()

@@ -74,7 +74,7 @@ def test_system_instantiates_for_every_model_mode_decoder(model, mode, decoder, 
 def test_trainer_options_compose(trainer, tmp_path):
     cfg = compose_config("train", [f"trainer={trainer}"], output_dir=tmp_path)
     assert cfg.trainer._target_ == "lightning.pytorch.Trainer"
-    if trainer == "cpu":
+    if trainer in ("cpu", "base"):
         instantiated = instantiate(cfg.trainer, logger=False, enable_checkpointing=False)
         assert instantiated.max_epochs == 30
     else:

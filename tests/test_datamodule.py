@@ -42,15 +42,20 @@ def test_synthetic_batches_collate_with_the_right_shapes():
 
 
 def test_only_the_train_loader_shuffles_and_drops_the_last_batch():
-    module = DepthDataModule(IndexDataset(50), IndexDataset(50), IndexDataset(7), batch_size=4)
-    torch.manual_seed(0)
+    module = DepthDataModule(IndexDataset(50), IndexDataset(50), IndexDataset(7), batch_size=4, seed=0)
     train_order = loader_order(module.train_dataloader())
     assert len(train_order) == 48  # 50 // 4 full batches
     assert len(set(train_order)) == 48 and train_order != sorted(train_order)
     assert loader_order(module.val_dataloader()) == list(range(50))
     assert loader_order(module.test_dataloader()) == list(range(7))
+    # The order is a function of the module's seed and the epoch, not of the global random state.
     torch.manual_seed(1)
-    assert loader_order(module.train_dataloader()) != train_order
+    assert loader_order(module.train_dataloader()) == train_order
+    other = DepthDataModule(IndexDataset(50), None, batch_size=4, seed=1)
+    assert loader_order(other.train_dataloader()) != train_order
+    loader = module.train_dataloader()
+    loader.batch_sampler.set_epoch(1)
+    assert loader_order(loader) != train_order
 
 
 def test_eval_batch_size_and_worker_defaults():
@@ -62,8 +67,7 @@ def test_eval_batch_size_and_worker_defaults():
 
 def test_missing_datasets_and_bad_arguments_raise():
     module = DepthDataModule(IndexDataset(8), None, None, batch_size=2)
-    with pytest.raises(ValueError, match="val"):
-        module.val_dataloader()
+    assert module.val_dataloader() == []  # data without ground truth: no validation
     with pytest.raises(ValueError, match="test"):
         module.test_dataloader()
     with pytest.raises(ValueError, match="train"):

@@ -1,5 +1,7 @@
-_target_: lightning.pytorch.Trainer
-default_root_dir: ${paths.output_dir}
+# One CPU process (the full list of settable Trainer arguments is in base.yaml).
+defaults:
+  - base
+  - _self_
 accelerator: cpu
 devices: 1
 max_epochs: 30

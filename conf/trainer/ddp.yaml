@@ -5,4 +5,6 @@ accelerator: gpu
 devices: -1
 strategy: ddp
 sync_batchnorm: true
-use_distributed_sampler: true
+# The data module splits every global batch and the validation set between the ranks itself
+# (mixdepth.data.sampling), so that resume is exact and no validation image counts twice.
+use_distributed_sampler: false

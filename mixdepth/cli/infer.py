@@ -21,7 +21,14 @@ import torch
 from omegaconf import DictConfig
 
 from mixdepth.checkpoint import CheckpointError, load_system
-from mixdepth.config import CONFIG_DIR
+from mixdepth.cli.infer_paths import (
+    MIN_IMAGE_SIDE,
+    InferPathError,
+    check_input_output,
+    existing_outputs,
+    output_suffixes,
+)
+from mixdepth.config import CONFIG_DIR, refuse_unused_groups
 from mixdepth.report.pointcloud_io import depth_to_pointcloud, write_ply
 from mixdepth.viz.colormaps import colorize_alpha, colorize_depth, colorize_map
 
@@ -229,22 +236,40 @@ def run_infer(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
     Raises:
         mixdepth.checkpoint.CheckpointError: the checkpoint is missing or unusable.
         FileNotFoundError: the input does not exist.
+        InferPathError: no input, an output inside the input folder, nothing to process, or outputs that exist
+            already (without ``overwrite=true``).
     """
     get = cfg.get
+    source, output_dir = check_input_output(get("input"), get("output"))
+    files = list_inputs(source, bool(get("recursive", False)))
+    if get("skip_non_images", False):
+        files = [f for f in files if f.suffix.lower() in IMAGE_EXTENSIONS]
+    if not files:
+        raise InferPathError(f"input={source} holds no file to process (extensions {', '.join(IMAGE_EXTENSIONS)})")
+    names = _output_names(files, source)
+    suffixes = output_suffixes(mixture=True, ply=bool(get("ply", False)))
+    existing = existing_outputs(output_dir, names.values(), suffixes)
+    if existing and not get("overwrite", False):
+        shown = ", ".join(str(p) for p in existing[:3])
+        shown += f" and {len(existing) - 3} more" if len(existing) > 3 else ""
+        raise InferPathError(
+            f"output={output_dir} already holds outputs ({shown}): set overwrite=true or choose another output"
+        )
     system, train_config = load_system(get("ckpt_path"))
     device = _device(get("device", "auto"))
     system.to(device)
     trained = train_config.get("data") or {}
     input_size = (int(get("input_height") or trained["height"]), int(get("input_width") or trained["width"]))
-    files = list_inputs(get("input"), bool(get("recursive", False)))
-    if get("skip_non_images", False):
-        files = [f for f in files if f.suffix.lower() in IMAGE_EXTENSIONS]
-    names = _output_names(files, Path(get("input")))
-    output_dir = Path(get("output"))
     outputs, failures = {}, {}
     for path in _progress(files, bool(get("progress", True))):
+        before = set(existing_outputs(output_dir, [names[path]], suffixes))
         try:
             image = load_image(path)
+            if min(image.shape[:2]) < MIN_IMAGE_SIDE:
+                raise ImageReadError(
+                    f"{path}: image of {image.shape[1]} x {image.shape[0]} px is too small "
+                    f"(each side needs at least {MIN_IMAGE_SIDE} px)"
+                )
             prediction = predict_image(system, image, input_size, device)
             K = None
             if get("ply", False):
@@ -256,6 +281,9 @@ def run_infer(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
                 prediction, image, output_dir, names[path], K, bool(get("ply_binary", True)), get("ply_max_depth")
             )
         except (ImageReadError, OSError, ValueError) as error:
+            # No partial outputs: remove what this image wrote before it failed.
+            for partial in set(existing_outputs(output_dir, [names[path]], suffixes)) - before:
+                partial.unlink()
             message = str(error)
             failures[str(path)] = message if str(path) in message else f"{path}: {message}"
     return {"outputs": outputs, "failures": failures, "output_dir": str(output_dir)}
@@ -274,8 +302,9 @@ def _report(result: dict[str, Any]) -> int:
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="infer")
 def _hydra_main(cfg: DictConfig) -> None:
     try:
+        refuse_unused_groups("mixdepth-infer", ())
         result = run_infer(cfg)
-    except (CheckpointError, FileNotFoundError) as error:
+    except (CheckpointError, FileNotFoundError, InferPathError) as error:
         print(f"mixdepth-infer: error: {error}", file=sys.stderr)
         sys.exit(2)
     status = _report(result)

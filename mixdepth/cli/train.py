@@ -12,7 +12,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from mixdepth.checkpoint import warm_start
+from mixdepth.cli.run_dir import prepare_run_dir, rank
 from mixdepth.config import CONFIG_DIR, check_config
+from mixdepth.data.checks import preflight
 from mixdepth.evaluation import evaluate_with_data_config, write_results
 
 __all__ = ["train", "main"]
@@ -26,26 +28,39 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit a :class:`~mixdepth.system.DepthSystem` and (optionally) evaluate it on the test split.
 
     Everything is written under ``cfg.paths.output_dir``: ``checkpoints/{best,last}.ckpt``, ``tensorboard/`` and
-    ``metrics.json``. Returns the test metrics (empty when not evaluated) and the artifact paths.
+    ``metrics.json``. Returns the test metrics (empty when not evaluated) and the artifact paths. A directory that
+    holds another run's checkpoints is refused (``mixdepth.cli.run_dir``); the first sample of every split is
+    checked before the first step (``mixdepth.data.checks.preflight``).
     """
     check_config(cfg)
+    ckpt_path = prepare_run_dir(cfg)
     L.seed_everything(cfg.seed, workers=True)
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, output_dir / "config.yaml", resolve=True)
+    if rank() == 0:
+        OmegaConf.save(cfg, output_dir / "config.yaml", resolve=True)
 
     datamodule = instantiate(cfg.data.datamodule)
+    monitor = (cfg.get("callbacks") or {}).get("model_checkpoint", {}) or {}
+    preflight(
+        datamodule,
+        (cfg.data.height, cfg.data.width),
+        needs_val_depth=bool(monitor.get("monitor")),
+        needs_test_depth=bool(cfg.get("test_after_fit")),
+    )
     system = instantiate(cfg.system)
     system.run_config = OmegaConf.to_container(cfg, resolve=True)
     if cfg.get("init_from"):
-        if cfg.get("ckpt_path"):
+        if ckpt_path:
             raise ValueError("init_from starts a new run from trained weights and ckpt_path resumes one: set only one")
         counts = warm_start(system, cfg.init_from)
         print(f"warm start from {cfg.init_from}: {counts}")
     callbacks = _instantiate_dict(cfg.get("callbacks"))
     loggers = _instantiate_dict(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    trainer.fit(system, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
+    if not trainer.is_global_zero:
+        return {"output_dir": str(output_dir), "metrics": {}}  # rank 0 alone tests and writes metrics.json
 
     result: dict[str, Any] = {"output_dir": str(output_dir), "metrics": {}}
     checkpoint_dir = output_dir / "checkpoints"
@@ -59,7 +74,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             state = torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
             system.load_state_dict(state)
         datamodule.setup("test")
-        loader = datamodule.test_dataloader()
+        loader = datamodule.eval_loader(datamodule.test_set)
         summary, rows = evaluate_with_data_config(system, loader, cfg.data, cfg.mode.median_scaling)
         paths = write_results(output_dir, summary, rows)
         result["metrics"] = summary

@@ -142,7 +142,10 @@ def check_readable(path: str | Path) -> str | None:
             if cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is None:
                 return "unreadable (OpenCV cannot decode it)"
         elif suffix == ".npy":
-            np.load(path, mmap_mode="r", allow_pickle=False)
+            array = np.load(path, mmap_mode="r", allow_pickle=False)
+            shape = tuple(n for n in array.shape if n != 1)
+            if path.parent.name == "depth" and len(shape) != 2:
+                return f"not a depth map: shape {array.shape}, expected (H, W)"
         elif suffix in (".h5", ".mat"):
             import h5py
 

@@ -116,7 +116,7 @@ def evaluate(
     entropy_sum, edge_count = 0.0, 0
     flying, discontinuities = 0, 0
     component_counts = {"discontinuities": 0, "split": 0, "oracle_flying": 0}
-    seen = 0
+    seen, duplicates, evaluated = 0, 0, set()
     for batch in batches:
         if "depth_gt" not in batch:
             raise KeyError("evaluation batches need 'depth_gt'; this split has no ground truth")
@@ -127,6 +127,12 @@ def evaluate(
         mixture = dense_gt and "mu" in prediction
         K_all = scale_intrinsics(batch["K"].to(device).double(), tuple(image.shape[-2:]), tuple(gt_all.shape[-2:]))
         for i in range(gt_all.shape[0]):
+            if int(batch["index"][i]) in evaluated:
+                # A dataset with skip_unreadable=true served another image in place of an unreadable one: count
+                # it once, so the unreadable image is left out instead of a readable one counting twice.
+                duplicates += 1
+                continue
+            evaluated.add(int(batch["index"][i]))
             gt = gt_all[i, 0]
             valid = torch.isfinite(gt) & (gt > min_depth) & (gt < max_depth)
             if not bool(valid.any()):
@@ -171,6 +177,9 @@ def evaluate(
         summary["ComponentSplit"] = 100.0 * component_counts["split"] / pooled
         summary["OracleFlyingPoints"] = 100.0 * component_counts["oracle_flying"] / pooled
     summary["num_images"] = len(rows)
+    if duplicates:
+        summary["num_skipped"] = duplicates
+        print(f"evaluation: {duplicates} unreadable image(s) skipped; metrics cover the {len(rows)} readable ones")
     return summary, rows
 
 

@@ -1,0 +1,41 @@
+# Every common Lightning Trainer argument, at Lightning's own default, so that any of them can be set on the
+# command line (trainer.max_steps=N, trainer.accumulate_grad_batches=4, ...) without a "+". cpu / gpu / ddp build
+# on this file. https://lightning.ai/docs/pytorch/stable/common/trainer.html#trainer-flags
+_target_: lightning.pytorch.Trainer
+default_root_dir: ${paths.output_dir}
+accelerator: auto
+strategy: auto
+devices: auto
+num_nodes: 1
+precision: 32-true
+fast_dev_run: false
+max_epochs: 30
+min_epochs: null
+max_steps: -1
+min_steps: null
+max_time: null
+limit_train_batches: null
+limit_val_batches: null
+limit_test_batches: null
+limit_predict_batches: null
+overfit_batches: 0.0
+val_check_interval: null
+check_val_every_n_epoch: 1
+num_sanity_val_steps: 0
+log_every_n_steps: 10
+enable_checkpointing: null
+enable_progress_bar: null
+enable_model_summary: null
+accumulate_grad_batches: 1
+gradient_clip_val: null
+gradient_clip_algorithm: null
+deterministic: false
+benchmark: null
+inference_mode: true
+use_distributed_sampler: true
+profiler: null
+detect_anomaly: false
+barebones: false
+plugins: null
+sync_batchnorm: false
+reload_dataloaders_every_n_epochs: 0
