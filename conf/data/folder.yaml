@@ -1,6 +1,5 @@
 # Your own videos / stereo pairs: data=folder data.root=PATH (layout in docs/datasets.md). Validation and test use
-# the frames that have depth/ ground truth; without any, train with
-# data.datamodule.test=null test_after_fit=false callbacks.model_checkpoint.monitor=null.
+# the frames that have depth/ ground truth; without any, use data=folder_nogt.
 name: folder
 height: 192
 width: 640

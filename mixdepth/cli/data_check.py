@@ -26,6 +26,7 @@ from omegaconf import DictConfig
 
 from mixdepth.cli.depth_range_check import depth_range_report
 from mixdepth.config import compose_config
+from mixdepth.data.checks import PreflightError, check_sample, load_first
 from mixdepth.data.images import check_readable
 
 __all__ = ["SplitReport", "check_data", "check_dataset", "main"]
@@ -45,13 +46,15 @@ class SplitReport:
     missing: list[str] = field(default_factory=list)
     unreadable: list[tuple[str, str]] = field(default_factory=list)
     bad_samples: int = 0
+    # What the training pre-flight finds in the first sample (mixdepth.data.checks).
+    sample_problems: list[str] = field(default_factory=list)
     error: str | None = None
     # The dataset that was checked, for later checks of the same run (the depth-range report); not reported.
     built: Any = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
-        return self.error is None and not self.missing and not self.unreadable
+        return self.error is None and not self.missing and not self.unreadable and not self.sample_problems
 
 
 def check_dataset(dataset: Any, split: str = "", decode: bool = True) -> SplitReport:
@@ -92,6 +95,13 @@ def check_data(cfg: DictConfig, splits: list[str] | None = None, decode: bool = 
             reports.append(SplitReport(split=split, error=f"{type(cause).__name__}: {cause}"))
             continue
         report = check_dataset(dataset, split, decode)
+        if report.ok and decode:  # the training pre-flight's checks of the first sample
+            try:
+                sample = load_first(dataset, split)
+                size = (cfg.data.height, cfg.data.width)
+                report.sample_problems = check_sample(sample, size, needs_depth=split != "train")
+            except PreflightError as error:
+                report.sample_problems = [str(error)]
         report.built = dataset
         reports.append(report)
     return reports
@@ -109,6 +119,7 @@ def format_report(report: SplitReport, max_listed: int = 5) -> str:
     ]
     lines += [f"  missing    {path}" for path in report.missing[:max_listed]]
     lines += [f"  unreadable {path}: {reason}" for path, reason in report.unreadable[:max_listed]]
+    lines += [f"  first sample: {problem}" for problem in report.sample_problems]
     hidden = max(0, len(report.missing) - max_listed) + max(0, len(report.unreadable) - max_listed)
     if hidden:
         lines.append(f"  ... and {hidden} more")

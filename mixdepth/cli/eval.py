@@ -11,7 +11,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import load_system
-from mixdepth.config import CONFIG_DIR
+from mixdepth.config import CONFIG_DIR, refuse_unused_groups
 from mixdepth.evaluation import evaluate_with_data_config, write_results
 
 __all__ = ["run_eval", "main"]
@@ -69,6 +69,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="eval")
 def main(cfg: DictConfig) -> None:
     """Console entry point."""
+    refuse_unused_groups("mixdepth-eval", ("data",))
     run_eval(cfg)
 
 

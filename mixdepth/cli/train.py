@@ -9,7 +9,7 @@ import hydra
 import lightning as L
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import warm_start
 from mixdepth.cli.run_dir import prepare_run_dir, rank
@@ -33,6 +33,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     checked before the first step (``mixdepth.data.checks.preflight``).
     """
     check_config(cfg)
+    if cfg.data.get("ground_truth", True) is False:
+        _without_ground_truth(cfg)
     ckpt_path = prepare_run_dir(cfg)
     L.seed_everything(cfg.seed, workers=True)
     output_dir = Path(cfg.paths.output_dir)
@@ -81,6 +83,16 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         result["metrics_path"] = str(paths["metrics"])
     _print_summary(result)
     return result
+
+
+def _without_ground_truth(cfg: DictConfig) -> None:
+    """Data without ground truth (``data.ground_truth=false``, e.g. ``data=folder_nogt``): nothing to validate,
+    monitor or test, so no best checkpoint and no test after fitting."""
+    with open_dict(cfg):
+        if cfg.get("callbacks") and cfg.callbacks.get("model_checkpoint") is not None:
+            cfg.callbacks.model_checkpoint = None
+        cfg.test_after_fit = False
+    print("data without ground truth: no validation, no best.ckpt (last.ckpt only), no test after fitting")
 
 
 def _print_summary(result: dict[str, Any]) -> None:

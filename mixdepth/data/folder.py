@@ -202,13 +202,21 @@ class FolderDataset(OnDiskDataset):
 
     def load(self, index: int) -> dict:
         target = self.targets[index]
-        frames, stored_size = {}, None
+        frames, stored_size, shapes = {}, None, {}
         for fid in self.frame_ids:
             path = self._frame_path(target, fid)
             image = read_image(path)
+            shapes[fid] = (path, image.shape[:2])
             if fid == "0":
                 stored_size = image.shape[:2]
             frames[fid] = self.resize(self._cropped(image, path))
+        odd = [(path, shape) for path, shape in shapes.values() if shape != stored_size]
+        if odd and "0" in shapes:
+            (path, shape), (own, size) = odd[0], shapes["0"]
+            raise DatasetError(
+                f"{path} is {shape[1]}x{shape[0]} but {own} is {size[1]}x{size[0]}: the frames of a sample (stereo "
+                "partner, neighbours) must have the same size, or the shared intrinsics would be wrong"
+            )
         calibration = self.calibrations[target.sequence]
         K, size = calibration.K, stored_size
         if self.crop is not None:
