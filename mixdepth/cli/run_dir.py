@@ -123,6 +123,10 @@ def prepare_run_dir(cfg: DictConfig) -> str | None:
             print(f"ckpt_path=last: continuing run {run_dir} (the new directory {output_dir} stays empty)")
             _set_output_dir(cfg, run_dir)
             output_dir = run_dir
+        if requeued and ckpt is None:  # Lightning's own pre-emption checkpoint, where newer
+            hpc = sorted(run_dir.glob("hpc_ckpt_*.ckpt"), key=lambda p: p.stat().st_mtime)
+            if hpc and hpc[-1].stat().st_mtime > found.stat().st_mtime:
+                found = hpc[-1]
         print(f"resuming from {found}")
         ckpt = str(found)
     checkpoints = output_dir / "checkpoints"
