@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-TINY = ["debug=limit", "encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "mode=S",
-        "trainer.max_epochs=1", "trainer.limit_train_batches=1", "data.val_samples=2", "data.test_samples=2"]  # fmt: skip
+TINY = ["debug=limit", "encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "mode=S"]
+TINY += ["trainer.max_epochs=1", "trainer.limit_train_batches=1", "data.val_samples=2", "data.test_samples=2"]
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -63,8 +63,9 @@ def test_the_wheel_installs_with_its_configs_and_trains(tmp_path):
     env.pop("MIXDEPTH_CONFIG_DIR", None)
     subprocess.run([python, "-m", "pip", "install", "--no-deps", str(wheel)], check=True, capture_output=True,
                    timeout=600, env=env)  # fmt: skip
-    where = subprocess.run([python, "-c", "import mixdepth.config as c; print(c.__file__); print(c.CONFIG_DIR)"],
-                           check=True, capture_output=True, text=True, env=env, cwd=tmp_path).stdout.split()  # fmt: skip
+    probe = "import mixdepth.config as c; print(c.__file__); print(c.CONFIG_DIR)"
+    where = subprocess.run([python, "-c", probe], check=True, capture_output=True, text=True, env=env, cwd=tmp_path)
+    where = where.stdout.split()
     assert where[0].startswith(purelib) and where[1] == str(Path(purelib) / "mixdepth" / "conf")
     (tmp_path / "work").mkdir()
     command = [venv / "bin" / "mixdepth-train", "debug=fdr", "encoder=convnext_atto", "data.height=64",
