@@ -127,6 +127,8 @@ def _tiny_data_root(data: str, root):
         return root
     if data == "folder":
         return data_trees.write_folder_tree(root).root
+    if data == "folder_nogt":
+        return data_trees.write_folder_tree(root, with_depth=False).root
     raise AssertionError(f"no tiny tree for data={data}: add one to this test")
 
 
@@ -156,6 +158,9 @@ def test_data_options_instantiate(data, tmp_path):
         sample = datamodule.train_set[0]
         assert set(sample["frames"]) == {"0", *cfg.mode.source_ids}
         assert sample["frames"]["0"].shape == (3, 64, 96)
+    if data == "folder_nogt":  # no ground truth: no validation or test split
+        assert datamodule.val_set is None and datamodule.test_set is None
+        return
     test_sample = datamodule.test_set[0]
     assert test_sample["inputs"]["0"].shape == (3, 64, 96) and test_sample["K"].shape == (3, 3)
     assert test_sample["depth_gt"].ndim == 3 and test_sample["depth_gt"].shape[0] == 1

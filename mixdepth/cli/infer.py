@@ -240,6 +240,8 @@ def run_infer(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
             already (without ``overwrite=true``).
     """
     get = cfg.get
+    if get("ckpt_path") is None or not Path(str(get("ckpt_path"))).is_file():
+        raise CheckpointError(f"checkpoint not found: {get('ckpt_path')}")
     source, output_dir = check_input_output(get("input"), get("output"))
     files = list_inputs(source, bool(get("recursive", False)))
     if get("skip_non_images", False):
