@@ -1,9 +1,11 @@
 """``make bench`` / ``python -m mixdepth.cli.bench``: loss, training-step and evaluation throughput.
 
 Prints the results and writes ``bench_results/bench.json``. Targets (checked and reported, never asserted in tests):
-the mixture loss at most 2.5x the baseline loss, memory saved for backward proportional to ``B x H x W``, and a
-mixture training step at most 1.15x the baseline step for ConvNeXt-Base at 192x640, loading a KITTI-sized batch
-faster than one training step, and the metric suite's images per second at KITTI resolution.
+the mixture loss at most 2.5x the baseline loss, memory saved for backward proportional to ``B x H x W``, a
+mixture training step at most 1.5x (CPU) or 1.15x (GPU) the baseline step for ConvNeXt-Base at 192x640, loading a
+KITTI-sized batch faster than one training step, at least 10 images/s for the metric suite at KITTI resolution, and
+at most 0.5 s for the point-cloud metrics of a dense image whatever the prediction. ``--device cuda --precision
+bf16-mixed --mode MS`` is the paper's GPU setting (``experiments/gpu_check.sh``).
 """
 
 from __future__ import annotations
@@ -11,61 +13,24 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import torch
 
-from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.cli.bench_step import COMPILE_CHOICES, MODE_SOURCES, PRECISIONS, bench_step, raw_outputs, scene, timed
 from mixdepth.methods import BaselineMethod, MixtureMethod
-from mixdepth.networks import DepthNet, TimmEncoder, build_decoder
 
 LOSS_RATIO_TARGET = 2.5
-STEP_RATIO_TARGET = 1.15
+# The step target: 1.5x on CPU, 1.15x on a GPU (where the encoder dominates and the loss fuses).
+STEP_RATIO_TARGET = {"cpu": 1.5, "cuda": 1.15}
 POINTCLOUD_TARGET_S = 0.5
-
-
-def _timed(fn: Callable[[], None], repeats: int, device: torch.device) -> float:
-    fn()  # warm-up (allocator, kernels)
-    times = []
-    for _ in range(repeats):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2]
-
-
-def _scene(batch: int, height: int, width: int, sources: int, device: torch.device, seed: int = 0):
-    generator = torch.Generator().manual_seed(seed)
-    target = torch.rand(batch, 3, height, width, generator=generator).to(device)
-    images = {str(i + 1): torch.rand(batch, 3, height, width, generator=generator).to(device) for i in range(sources)}
-    transforms = {
-        key: pose_vec_to_matrix(
-            0.01 * torch.randn(batch, 3, generator=generator), 0.2 * torch.randn(batch, 3, generator=generator)
-        ).to(device)
-        for key in images
-    }
-    K = torch.tensor([[0.58 * width, 0, width / 2], [0, 1.92 * height, height / 2], [0, 0, 1.0]], device=device)
-    return target, images, transforms, K.expand(batch, 3, 3).contiguous()
-
-
-def _raw_outputs(method, batch: int, height: int, width: int, scales: int, device: torch.device):
-    return [
-        torch.randn(batch, method.out_channels, height >> s, width >> s, device=device, requires_grad=True)
-        for s in range(scales)
-    ]
 
 
 def saved_bytes_for_backward(method, batch: int, height: int, width: int, sources: int, scales: int) -> int:
     """Bytes of tensors autograd keeps for the backward pass of one loss evaluation (CPU)."""
     device = torch.device("cpu")
-    target, images, transforms, K = _scene(batch, height, width, sources, device)
-    outputs = _raw_outputs(method, batch, height, width, scales, device)
+    target, images, transforms, K = scene(batch, height, width, sources, device)
+    outputs = raw_outputs(method, batch, height, width, scales, device)
     total = 0
 
     def pack(tensor: torch.Tensor) -> torch.Tensor:
@@ -78,48 +43,49 @@ def saved_bytes_for_backward(method, batch: int, height: int, width: int, source
     return total
 
 
-def bench_loss(batch: int, height: int, width: int, sources: int, scales: int, repeats: int, device: torch.device):
-    """Forward + backward time of the mixture and baseline losses on random inputs."""
-    target, images, transforms, K = _scene(batch, height, width, sources, device)
-    result = {}
-    for name, method in (("baseline", BaselineMethod()), ("mixture", MixtureMethod())):
+def bench_loss(
+    batch: int,
+    height: int,
+    width: int,
+    sources: int,
+    scales: int,
+    repeats: int,
+    device: torch.device,
+    compile_loss: bool = False,
+):
+    """Forward + backward time of the mixture and baseline losses on random inputs (``compile_loss``: through
+    ``torch.compile``, reporting how many graphs were compiled over the timed calls)."""
+    from torch._dynamo.utils import counters
+
+    target, images, transforms, K = scene(batch, height, width, sources, device)
+    result: dict = {"compile": compile_loss}
+    for name, method in (
+        ("baseline", BaselineMethod(compile=compile_loss)),
+        ("mixture", MixtureMethod(compile=compile_loss)),
+    ):
         method = method.to(device)
-        outputs = _raw_outputs(method, batch, height, width, scales, device)
+        outputs = raw_outputs(method, batch, height, width, scales, device)
 
         def run(method=method, outputs=outputs) -> None:
             method(outputs, target, images, transforms, K)["loss"].backward()
 
-        result[f"{name}_s"] = _timed(run, repeats, device)
+        graphs = counters["stats"]["unique_graphs"]
+        result[f"{name}_s"] = timed(run, repeats, device)
+        if compile_loss:
+            result[f"{name}_compiled_graphs"] = counters["stats"]["unique_graphs"] - graphs
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(device)
+            run()
+            result[f"{name}_peak_memory_gib"] = torch.cuda.max_memory_allocated(device) / 2**30
     result["ratio"] = result["mixture_s"] / result["baseline_s"]
     result["target_ratio"] = LOSS_RATIO_TARGET
+    if device.type == "cuda":
+        result["peak_memory_ratio"] = result["mixture_peak_memory_gib"] / result["baseline_peak_memory_gib"]
     # Memory kept for backward must scale with B x H x W only: doubling B doubles it, as does doubling H x W.
     small = saved_bytes_for_backward(MixtureMethod(), 1, height // 2, width // 2, sources, scales)
     double_batch = saved_bytes_for_backward(MixtureMethod(), 2, height // 2, width // 2, sources, scales)
     result["saved_bytes_per_pixel_batch1"] = small / (height // 2 * width // 2)
     result["saved_bytes_ratio_when_batch_doubles"] = double_batch / small
-    return result
-
-
-def bench_step(encoder_name: str, decoder: str, batch: int, height: int, width: int, repeats: int, device):
-    """Full training step (forward, backward, Adam) of mixture vs baseline with the same encoder, stereo source."""
-    target, images, transforms, K = _scene(batch, height, width, 1, device)
-    result = {"encoder": encoder_name, "decoder": decoder}
-    for name, method in (("baseline", BaselineMethod()), ("mixture", MixtureMethod())):
-        torch.manual_seed(0)
-        encoder = TimmEncoder(encoder_name)
-        net = DepthNet(encoder, build_decoder(decoder, encoder, method.out_channels)).to(device)
-        method = method.to(device)
-        optimizer = torch.optim.Adam(list(net.parameters()) + list(method.parameters()), lr=1e-4)
-
-        def step(net=net, method=method, optimizer=optimizer) -> None:
-            loss = method(net(target), target, images, transforms, K)["loss"]
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-
-        result[f"{name}_s"] = _timed(step, repeats, device)
-    result["ratio"] = result["mixture_s"] / result["baseline_s"]
-    result["target_ratio"] = STEP_RATIO_TARGET
     return result
 
 
@@ -144,7 +110,7 @@ def bench_eval(images: int, points: int, repeats: int) -> dict:
         "K": K.expand(images, 3, 3),
         "index": torch.arange(images),
     }
-    seconds = _timed(lambda: evaluate(FixedPrediction(), [batch], progress=False), repeats, torch.device("cpu"))
+    seconds = timed(lambda: evaluate(FixedPrediction(), [batch], progress=False), repeats, torch.device("cpu"))
     return {"images": images, "valid_points_per_image": points, "images_per_s": images / seconds}
 
 
@@ -164,7 +130,7 @@ def bench_pointcloud(repeats: int) -> dict:
     }
     result: dict = {"points": int(mask.sum()), "target_s": POINTCLOUD_TARGET_S}
     for name, pred in predictions.items():
-        result[f"{name}_s"] = _timed(
+        result[f"{name}_s"] = timed(
             lambda pred=pred: pointcloud_metrics(pred, gt, K, mask), repeats, torch.device("cpu")
         )
     result["met"] = all(result[f"{name}_s"] <= POINTCLOUD_TARGET_S for name in predictions)
@@ -182,6 +148,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--encoder", default="convnext_base")
     parser.add_argument("--decoder", default="md2", choices=["md2", "hrdepth"])
     parser.add_argument("--step-batch", type=int, default=None, help="batch of the training-step benchmark")
+    parser.add_argument("--mode", default="S", choices=sorted(MODE_SOURCES), help="sources of the training step")
+    parser.add_argument("--precision", default="32", choices=PRECISIONS, help="training-step precision")
+    parser.add_argument("--compile", default="none", choices=COMPILE_CHOICES, help="torch.compile the loss / all")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2, help="DataLoader workers of the data benchmark")
     parser.add_argument(
@@ -203,7 +172,7 @@ def main(argv: list[str] | None = None) -> dict:
     if "loss" not in args.skip:
         print(f"loss: batch {args.batch}, {args.height}x{args.width}, {args.sources} sources, {args.scales} scales")
         report["loss"] = bench_loss(
-            args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device
+            args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device, args.compile != "none"
         )
         print(json.dumps(report["loss"], indent=2))
     if "stages" not in args.skip:
@@ -211,13 +180,28 @@ def main(argv: list[str] | None = None) -> dict:
 
         print("loss stages (forward + backward, per loss call)")
         report["stages"] = bench_stages(
-            args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device, _timed
+            args.batch, args.height, args.width, args.sources, args.scales, args.repeats, device
         )
         print(json.dumps(report["stages"], indent=2))
     if "step" not in args.skip:
         batch = args.step_batch or args.batch
-        print(f"training step: {args.encoder} + {args.decoder}, batch {batch}, {args.height}x{args.width}, stereo")
-        report["step"] = bench_step(args.encoder, args.decoder, batch, args.height, args.width, args.repeats, device)
+        print(
+            f"training step: {args.encoder} + {args.decoder}, batch {batch}, {args.height}x{args.width}, mode "
+            f"{args.mode}, precision {args.precision}, compile {args.compile}"
+        )
+        report["step"] = bench_step(
+            args.encoder,
+            args.decoder,
+            batch,
+            args.height,
+            args.width,
+            args.repeats,
+            device,
+            args.mode,
+            args.precision,
+            args.compile,
+        )
+        report["step"]["target_ratio"] = STEP_RATIO_TARGET.get(device.type, STEP_RATIO_TARGET["cuda"])
         print(json.dumps(report["step"], indent=2))
     if "eval" not in args.skip:
         print("evaluation: full metric suite at 1242x375, ~20k valid points per image")

@@ -1,6 +1,7 @@
-"""Stage breakdown of the mixture and baseline losses (``python -m mixdepth.cli.bench --skip ...`` runs it as
-``stages``): forward + backward time of each stage, timed on its own with fresh leaf inputs and multiplied by how
-often one loss call runs it (scales x sources), so the columns add up to about the whole loss.
+"""Stage breakdown of the mixture and baseline losses (the ``stages`` entry of ``make bench``).
+
+Each stage is timed forward + backward on its own, with fresh leaf inputs, and multiplied by how often one loss
+call runs it (scales x sources), so the entries add up to about the whole loss.
 
 The mixture's floor is the work it cannot avoid relative to the baseline: two components' warps and SSIM (2x the
 baseline's), the bilinear derivative sampling, and the first-order variance terms.
@@ -12,6 +13,7 @@ from collections.abc import Callable
 
 import torch
 
+from mixdepth.cli.bench_step import scene, timed
 from mixdepth.core.distribution import upsample
 from mixdepth.core.photometric import error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp, warp_with_sensitivity
@@ -34,11 +36,9 @@ def _leaf(shape, device, low=0.0, high=1.0, seed=0) -> torch.Tensor:
     return (low + (high - low) * torch.rand(shape, generator=generator)).to(device).requires_grad_()
 
 
-def bench_stages(batch, height, width, sources, scales, repeats, device, timed: Callable) -> dict:
+def bench_stages(batch, height, width, sources, scales, repeats, device) -> dict:
     """Seconds per loss call of each stage, forward + backward, for both methods (see the module docstring)."""
-    from mixdepth.cli.bench import _scene
-
-    target, images, transforms, K = _scene(batch, height, width, sources, device)
+    target, images, transforms, K = scene(batch, height, width, sources, device)
     source, transform = next(iter(images.values())), next(iter(transforms.values()))
     calls = scales * sources
     mixture, baseline = MixtureMethod().to(device), BaselineMethod().to(device)

@@ -1,0 +1,156 @@
+"""Benchmark inputs and the full training-step benchmark of ``make bench`` (CPU or CUDA, fp32 or bf16 autocast).
+
+The step is what a training run repeats: depth network forward, the pose network for each temporal source (modes
+M and MS), the method's loss, backward and an Adam step. It reports seconds per step, images per second, peak GPU
+memory and the projected wall time of the paper's run (:data:`PAPER_EPOCHS` x :data:`PAPER_IMAGES`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from contextlib import nullcontext
+
+import torch
+
+from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.methods import BaselineMethod, MixtureMethod
+from mixdepth.networks import DepthNet, PoseNet, TimmEncoder, build_decoder
+
+__all__ = ["PAPER_EPOCHS", "PAPER_IMAGES", "timed", "scene", "raw_outputs", "bench_step"]
+
+PAPER_EPOCHS = 30
+PAPER_IMAGES = 39_810  # KITTI Eigen-Zhou training split
+MODE_SOURCES = {"S": ("s",), "M": ("-1", "1"), "MS": ("-1", "1", "s")}
+PRECISIONS = ("32", "bf16-mixed")
+COMPILE_CHOICES = ("none", "loss", "all")
+
+
+def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
+    """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call (synchronising CUDA)."""
+    fn()  # warm-up (allocator, kernels, compilation)
+    times = []
+    for _ in range(repeats):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    return sorted(times)[len(times) // 2]
+
+
+def scene(batch: int, height: int, width: int, sources: int, device: torch.device, seed: int = 0):
+    """Random target, ``sources`` source images with small random poses, and KITTI-like intrinsics."""
+    generator = torch.Generator().manual_seed(seed)
+    target = torch.rand(batch, 3, height, width, generator=generator).to(device)
+    images = {str(i + 1): torch.rand(batch, 3, height, width, generator=generator).to(device) for i in range(sources)}
+    transforms = {
+        key: pose_vec_to_matrix(
+            0.01 * torch.randn(batch, 3, generator=generator), 0.2 * torch.randn(batch, 3, generator=generator)
+        ).to(device)
+        for key in images
+    }
+    K = torch.tensor([[0.58 * width, 0, width / 2], [0, 1.92 * height, height / 2], [0, 0, 1.0]], device=device)
+    return target, images, transforms, K.expand(batch, 3, 3).contiguous()
+
+
+def raw_outputs(method, batch: int, height: int, width: int, scales: int, device: torch.device) -> list[torch.Tensor]:
+    """Random raw decoder outputs, one per scale, that require gradients."""
+    return [
+        torch.randn(batch, method.out_channels, height >> s, width >> s, device=device, requires_grad=True)
+        for s in range(scales)
+    ]
+
+
+def _check_step_options(mode: str, precision: str, compile_mode: str) -> None:
+    if mode not in MODE_SOURCES:
+        raise ValueError(f"mode must be one of {sorted(MODE_SOURCES)}, got {mode!r}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if compile_mode not in COMPILE_CHOICES:
+        raise ValueError(f"compile must be one of {COMPILE_CHOICES}, got {compile_mode!r}")
+
+
+def bench_step(
+    encoder_name: str,
+    decoder: str,
+    batch: int,
+    height: int,
+    width: int,
+    repeats: int,
+    device: torch.device,
+    mode: str = "S",
+    precision: str = "32",
+    compile_mode: str = "none",
+) -> dict:
+    """Full training step of the mixture and the baseline with the same networks (see the module docstring).
+
+    Args:
+        mode: ``"S"`` (stereo source), ``"M"`` (frames -1, +1 with the pose network) or ``"MS"``.
+        precision: ``"32"`` or ``"bf16-mixed"`` (autocast; the sampling grid stays float32 inside the warp).
+        compile_mode: ``"none"``, ``"loss"`` (``model.compile=true``) or ``"all"`` (also the networks).
+    """
+    _check_step_options(mode, precision, compile_mode)
+    source_ids = MODE_SOURCES[mode]
+    target, images, _, K = scene(batch, height, width, len(source_ids), device)
+    frames = dict(zip(source_ids, images.values(), strict=True))
+    stereo = pose_vec_to_matrix(torch.zeros(batch, 3), torch.tensor([[-0.1, 0.0, 0.0]]).expand(batch, 3)).to(device)
+    autocast = (
+        torch.autocast(device_type=device.type, dtype=torch.bfloat16) if precision == "bf16-mixed" else nullcontext()
+    )
+    result: dict = {
+        "encoder": encoder_name,
+        "decoder": decoder,
+        "mode": mode,
+        "batch": batch,
+        "size": [height, width],
+        "precision": precision,
+        "compile": compile_mode,
+    }
+    for name, method_class in (("baseline", BaselineMethod), ("mixture", MixtureMethod)):
+        torch.manual_seed(0)
+        method = method_class(depth_range=(1.0, 80.0), compile=compile_mode != "none").to(device)
+        encoder = TimmEncoder(encoder_name)
+        net = DepthNet(encoder, build_decoder(decoder, encoder, method.out_channels)).to(device)
+        pose_net = PoseNet(translation_scale=0.05 * method.output_range.init_depth).to(device) if mode != "S" else None
+        if compile_mode == "all":
+            net.compile()
+            if pose_net is not None:
+                pose_net.compile()
+        parameters = list(net.parameters()) + list(method.parameters())
+        parameters += list(pose_net.parameters()) if pose_net is not None else []
+        optimizer = torch.optim.Adam(parameters, lr=1e-4)
+
+        def step(net=net, method=method, pose_net=pose_net, optimizer=optimizer) -> None:
+            with autocast:
+                transforms = {}
+                for source, image in frames.items():
+                    if source == "s":
+                        transforms[source] = stereo
+                    else:
+                        pair = (image, target) if int(source) < 0 else (target, image)
+                        axisangle, translation = pose_net(*pair)
+                        invert = int(source) < 0
+                        transforms[source] = pose_vec_to_matrix(axisangle.float(), translation.float(), invert=invert)
+                outputs = [output.float() for output in net(target)]
+                loss = method(outputs, target, frames, transforms, K)["loss"]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(device)
+        seconds = timed(step, repeats, device)
+        images_per_s = batch / seconds
+        result[f"{name}_s"] = seconds
+        result[f"{name}_images_per_s"] = images_per_s
+        result[f"{name}_paper_run_hours"] = PAPER_EPOCHS * PAPER_IMAGES / images_per_s / 3600
+        if device.type == "cuda":
+            result[f"{name}_peak_memory_gib"] = torch.cuda.max_memory_allocated(device) / 2**30
+        del net, method, pose_net, optimizer
+        if device.type == "cuda":
+            torch.cuda.empty_cache()
+    result["ratio"] = result["mixture_s"] / result["baseline_s"]
+    return result
