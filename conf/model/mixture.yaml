@@ -31,3 +31,5 @@ alpha_automasked: include
 automask_stereo: false
 # Run the per-source warp, SSIM and error variance through torch.compile (the first step compiles: minutes on CPU).
 compile: false
+# Recompute each per-source comparison in the backward pass instead of keeping it (less memory; faster at large batch on CPU).
+recompute_errors: false

@@ -59,10 +59,15 @@ def bench_loss(
 
     target, images, transforms, K = scene(batch, height, width, sources, device)
     result: dict = {"compile": compile_loss}
-    for name, method in (
-        ("baseline", BaselineMethod(compile=compile_loss)),
-        ("mixture", MixtureMethod(compile=compile_loss)),
-    ):
+    variants = {
+        "baseline": BaselineMethod(compile=compile_loss),
+        "mixture": MixtureMethod(compile=compile_loss),
+        # the same maths, intermediates recomputed in the backward pass (model.recompute_errors=true)
+        "mixture_recompute": MixtureMethod(compile=compile_loss, recompute_errors=True),
+        # the released code's centre-pixel error variance instead of the exact window (model.error_variance=center)
+        "mixture_center": MixtureMethod(compile=compile_loss, error_variance="center"),
+    }
+    for name, method in variants.items():
         method = method.to(device)
         outputs = raw_outputs(method, batch, height, width, scales, device)
 
@@ -77,15 +82,27 @@ def bench_loss(
             torch.cuda.reset_peak_memory_stats(device)
             run()
             result[f"{name}_peak_memory_gib"] = torch.cuda.max_memory_allocated(device) / 2**30
-    result["ratio"] = result["mixture_s"] / result["baseline_s"]
+    for name in variants:
+        if name != "baseline":
+            result[f"{name}_ratio"] = result[f"{name}_s"] / result["baseline_s"]
+    result["ratio"] = result["mixture_ratio"]
     result["target_ratio"] = LOSS_RATIO_TARGET
     if device.type == "cuda":
-        result["peak_memory_ratio"] = result["mixture_peak_memory_gib"] / result["baseline_peak_memory_gib"]
-    # Memory kept for backward must scale with B x H x W only: doubling B doubles it, as does doubling H x W.
-    small = saved_bytes_for_backward(MixtureMethod(), 1, height // 2, width // 2, sources, scales)
-    double_batch = saved_bytes_for_backward(MixtureMethod(), 2, height // 2, width // 2, sources, scales)
-    result["saved_bytes_per_pixel_batch1"] = small / (height // 2 * width // 2)
-    result["saved_bytes_ratio_when_batch_doubles"] = double_batch / small
+        for name in variants:
+            result[f"{name}_peak_memory_ratio"] = result[f"{name}_peak_memory_gib"] / result["baseline_peak_memory_gib"]
+    # Memory kept for backward (CPU, at half the size): it must scale with B x H x W only, so doubling B doubles it.
+    args = (height // 2, width // 2, sources, scales)
+    baseline_kept = saved_bytes_for_backward(BaselineMethod(), 1, *args)
+    for name, factory in (
+        ("mixture", MixtureMethod),
+        ("mixture_recompute", lambda: MixtureMethod(recompute_errors=True)),
+    ):
+        kept = saved_bytes_for_backward(factory(), 1, *args)
+        result[f"{name}_saved_bytes_per_pixel"] = kept / (height // 2 * width // 2)
+        result[f"{name}_saved_bytes_vs_baseline"] = kept / baseline_kept
+    result["saved_bytes_ratio_when_batch_doubles"] = saved_bytes_for_backward(MixtureMethod(), 2, *args) / (
+        result["mixture_saved_bytes_per_pixel"] * (height // 2 * width // 2)
+    )
     return result
 
 

@@ -4,11 +4,20 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from torch.utils.checkpoint import checkpoint
 
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.losses.reprojection import identity_errors
 
-__all__ = ["check_loss_inputs", "automask_errors", "compiled", "image_at", "masked_mean", "out_of_view_fraction"]
+__all__ = [
+    "check_loss_inputs",
+    "automask_errors",
+    "compiled",
+    "image_at",
+    "masked_mean",
+    "out_of_view_fraction",
+    "recomputed",
+]
 
 
 def compiled(fn):
@@ -18,6 +27,15 @@ def compiled(fn):
     source: one graph per batch size (a smaller last batch compiles once more), never one per scale.
     """
     return torch.compile(fn, dynamic=False)
+
+
+def recomputed(fn):
+    """``fn`` under activation checkpointing: its intermediates are recomputed in the backward pass, not kept."""
+
+    def run(*args):
+        return checkpoint(fn, *args, use_reentrant=False)
+
+    return run
 
 
 def check_loss_inputs(

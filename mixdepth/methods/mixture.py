@@ -33,6 +33,7 @@ from mixdepth.methods.common import (
     image_at,
     masked_mean,
     out_of_view_fraction,
+    recomputed,
 )
 
 __all__ = ["MixtureMethod"]
@@ -84,6 +85,10 @@ class MixtureMethod(nn.Module):
             code do; off keeps mode S free of automasking).
         compile: run the per-source warp, SSIM and error variance through ``torch.compile`` (same values and
             gradients to float rounding; the first call compiles, which takes minutes on a CPU).
+        recompute_errors: keep only the inputs of each per-source comparison for the backward pass and recompute
+            the rest there (activation checkpointing): the same gradients, about 1/10 of the memory kept for
+            backward, and faster where memory is the bottleneck (on two CPU cores at batch 8, 192x640: 2x faster;
+            at batch 2: 1.25x slower).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -109,6 +114,7 @@ class MixtureMethod(nn.Module):
         alpha_automasked: str = "include",
         automask_stereo: bool = False,
         compile: bool = False,
+        recompute_errors: bool = False,
     ) -> None:
         super().__init__()
         if sigma_loss not in ("paper", "variance_only"):
@@ -137,7 +143,9 @@ class MixtureMethod(nn.Module):
         self.compile_errors = bool(compile)
         # Warp, SSIM and variance of one source: ~90 % of the loss, and at full resolution for every scale and
         # source, so one compiled graph serves them all (see mixdepth.methods.common.compiled).
-        self._errors = compiled(self._component_errors) if compile else self._component_errors
+        errors = compiled(self._component_errors) if compile else self._component_errors
+        self.recompute_errors = bool(recompute_errors)
+        self._errors = recomputed(errors) if recompute_errors else errors
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""

@@ -1,4 +1,5 @@
-"""The compiled loss path (``model.compile=true``): same losses and gradients as eager, one graph for all scales."""
+"""How the loss is executed, not what it computes: ``model.compile=true`` (same losses and gradients as eager, one
+graph for all scales) and ``model.recompute_errors=true`` (same gradients, less memory kept for backward)."""
 
 from __future__ import annotations
 
@@ -43,6 +44,7 @@ def test_compiled_loss_equals_eager_and_compiles_once(method_class):
         result = {}
         for name, method in (("eager", eager), ("compiled", compiled)):
             outputs = [raw * (1 + 0.1 * step) for raw in raws]
+            torch.manual_seed(step)  # the automask's tie-breaking noise
             loss = method(outputs, target, sources, transforms, K)["loss"]
             result[name] = (loss, torch.autograd.grad(loss, raws))
         torch.testing.assert_close(result["compiled"][0], result["eager"][0], rtol=1e-5, atol=1e-9)
@@ -51,3 +53,26 @@ def test_compiled_loss_equals_eager_and_compiles_once(method_class):
             torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5 * float(expected.abs().max()))
     # Three scales and two sources, two steps: one compiled graph (plus none for the eager model).
     assert counters["stats"]["unique_graphs"] - before == 1
+
+
+def test_recomputed_errors_give_the_same_gradients_and_keep_less_memory():
+    from mixdepth.cli.bench import saved_bytes_for_backward
+
+    target, sources, transforms, K = _scene()
+    plain, recompute = MixtureMethod().double(), MixtureMethod(recompute_errors=True).double()
+    generator = torch.Generator().manual_seed(2)
+    raws = [
+        torch.randn(1, 5, 32 >> s, 48 >> s, generator=generator, dtype=torch.float64).requires_grad_() for s in range(2)
+    ]
+    results = []
+    for method in (plain, recompute):
+        torch.manual_seed(5)  # the automask's tie-breaking noise
+        out = method(raws, target, sources, transforms, K)
+        results.append((out, torch.autograd.grad(out["loss"], raws)))
+    for key in ("loss", "loss/mu", "loss/sigma", "loss/alpha"):
+        torch.testing.assert_close(results[1][0][key], results[0][0][key], rtol=0, atol=0)
+    for got, expected in zip(results[1][1], results[0][1], strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-15)
+    kept = saved_bytes_for_backward(MixtureMethod(), 1, 32, 48, 2, 2)
+    kept_recomputed = saved_bytes_for_backward(MixtureMethod(recompute_errors=True), 1, 32, 48, 2, 2)
+    assert kept_recomputed < kept / 3
