@@ -30,16 +30,3 @@ def test_training_step_benchmark_runs_every_mode_and_precision(mode, precision):
 def test_training_step_benchmark_rejects_bad_options(kwargs, message):
     with pytest.raises(ValueError, match=message):
         bench_step("convnext_atto", "md2", 1, 64, 64, 1, torch.device("cpu"), **kwargs)
-
-
-def test_allocator_tuning_applies_on_glibc_and_can_be_turned_off(monkeypatch):
-    import ctypes.util
-    import sys
-
-    from mixdepth.cli.allocator import tune_cpu_allocator
-
-    monkeypatch.setenv("MIXDEPTH_MALLOC_TUNING", "0")
-    assert tune_cpu_allocator() is False
-    monkeypatch.delenv("MIXDEPTH_MALLOC_TUNING")
-    glibc = sys.platform.startswith("linux") and ctypes.util.find_library("c") is not None
-    assert tune_cpu_allocator() is glibc

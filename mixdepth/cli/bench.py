@@ -17,7 +17,6 @@ from pathlib import Path
 
 import torch
 
-from mixdepth.cli.allocator import tune_cpu_allocator
 from mixdepth.cli.bench_step import COMPILE_CHOICES, MODE_SOURCES, PRECISIONS, bench_step, raw_outputs, scene, timed
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
@@ -176,7 +175,6 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--output", default="bench_results/bench.json")
     args = parser.parse_args(argv)
-    report_allocator = tune_cpu_allocator()
     device = torch.device(
         "cuda"
         if args.device == "auto" and torch.cuda.is_available()
@@ -187,7 +185,6 @@ def main(argv: list[str] | None = None) -> dict:
         "machine": platform.processor() or platform.machine(),
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
-        "malloc_tuned": report_allocator,
     }
     if "loss" not in args.skip:
         print(f"loss: batch {args.batch}, {args.height}x{args.width}, {args.sources} sources, {args.scales} scales")

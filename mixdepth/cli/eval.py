@@ -11,7 +11,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import load_system
-from mixdepth.cli.allocator import tune_cpu_allocator
 from mixdepth.config import CONFIG_DIR, refuse_unused_groups
 from mixdepth.evaluation import evaluate_with_data_config, write_results
 
@@ -71,7 +70,6 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     """Console entry point."""
     refuse_unused_groups("mixdepth-eval", ("data",))
-    tune_cpu_allocator()
     run_eval(cfg)
 
 

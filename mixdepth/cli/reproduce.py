@@ -26,7 +26,6 @@ import torch
 from hydra.utils import instantiate
 
 from mixdepth.checkpoint import load_system
-from mixdepth.cli.allocator import tune_cpu_allocator
 from mixdepth.cli.train import train
 from mixdepth.config import compose_config
 from mixdepth.evaluation import MIXTURE_DIAGNOSTIC_KEYS, evaluate_with_data_config, write_results
@@ -281,7 +280,6 @@ def reproduce(
 
 
 def main(argv: list[str] | None = None) -> int:
-    tune_cpu_allocator()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", default=f"logs/reproduce/{time.strftime('%Y-%m-%d_%H-%M-%S')}")
     parser.add_argument("--modes", nargs="+", default=["M", "S"], choices=["M", "S", "MS"])

@@ -12,7 +12,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import warm_start
-from mixdepth.cli.allocator import tune_cpu_allocator
 from mixdepth.cli.run_dir import prepare_run_dir, rank
 from mixdepth.config import CONFIG_DIR, check_config
 from mixdepth.data.checks import preflight
@@ -111,7 +110,6 @@ def _print_summary(result: dict[str, Any]) -> None:
 def main(cfg: DictConfig) -> None:
     """Console entry point."""
     torch.set_float32_matmul_precision("high")
-    tune_cpu_allocator()
     train(cfg)
 
 
