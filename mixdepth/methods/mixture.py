@@ -86,9 +86,9 @@ class MixtureMethod(nn.Module):
         compile: run the per-source warp, SSIM and error variance through ``torch.compile`` (same values and
             gradients to float rounding; the first call compiles, which takes minutes on a CPU).
         recompute_errors: keep only the inputs of each per-source comparison for the backward pass and recompute
-            the rest there (activation checkpointing): the same gradients, about 1/10 of the memory kept for
-            backward, and faster where memory is the bottleneck (on two CPU cores at batch 8, 192x640: 2x faster;
-            at batch 2: 1.25x slower).
+            the rest there (activation checkpointing): the same gradients, 1/13 of the memory kept for backward,
+            and faster where memory is the bottleneck (two CPU cores, 192x640: about 1.3x faster at batch 8,
+            1.25x slower at batch 2; ``docs/benchmarks.md``).
     """
 
     out_channels = MIXTURE_CHANNELS
