@@ -303,6 +303,19 @@ def test_local_patch_entropy_matches_brute_force():
     assert result[1, 1] == 0.0
 
 
+def test_edge_entropy_map_scores_edge_pixels_like_the_full_patch_entropy():
+    # The map is computed only at edge pixels (including the image border and flat patches); it must equal the
+    # full-image local patch entropy there and be zero elsewhere.
+    rng = np.random.default_rng(5)
+    depth = np.where(rng.random((2, 1, 24, 30)) < 0.5, 3.0, 12.0) * rng.uniform(0.95, 1.05, size=(2, 1, 24, 30))
+    depth[0, 0, :6, :6] = 5.0
+    depth_t = torch.from_numpy(depth)
+    entropy, edges = edge_entropy_map(depth_t)
+    assert edges.sum() > 50 and bool(edges[..., 0, :].any() or edges[..., :, 0].any())
+    full = local_patch_entropy(depth_t)
+    torch.testing.assert_close(entropy, torch.where(edges, full, 0.0), rtol=0, atol=1e-12)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # edge accuracy and completeness
 

@@ -132,8 +132,27 @@ def edge_entropy_map(depth: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
     """
     depth = _as_depth_batch(depth, "depth")
     edges = depth_edges(depth)
-    entropy = local_patch_entropy(depth)
-    return torch.where(edges, entropy, 0.0), edges
+    return _patch_entropy_at(depth, edges), edges
+
+
+def _patch_entropy_at(depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """:func:`local_patch_entropy` evaluated only where ``mask`` is set (0 elsewhere): edges are a few per cent of
+    the pixels, so this is several times faster than the full map and gives the same values."""
+    work = depth if depth.dtype == torch.float64 else depth.float()
+    height, width = work.shape[-2:]
+    padded = F.pad(work, (1, 1, 1, 1), mode="replicate")
+    batch_index, channel_index, rows, cols = torch.nonzero(mask, as_tuple=True)
+    patch = torch.stack(
+        [padded[batch_index, channel_index, rows + dy, cols + dx] for dy in range(3) for dx in range(3)], dim=1
+    )  # (N, 9)
+    lowest, highest = patch.min(dim=1, keepdim=True).values, patch.max(dim=1, keepdim=True).values
+    span = highest - lowest
+    flat = span <= 0
+    p = torch.where(flat, 0.0, (patch - lowest) / torch.where(flat, 1.0, span)).clamp(0.0, 1.0)
+    entropy = -(torch.xlogy(p, p) + torch.xlogy(1.0 - p, 1.0 - p)).sum(dim=1) / (9.0 * math.log(2.0))
+    out = torch.zeros_like(work)
+    out[batch_index, channel_index, rows, cols] = entropy
+    return out
 
 
 @torch.no_grad()
