@@ -14,7 +14,9 @@ from data_trees import (
     KITTI_DRIVE,
     KITTI_FOLDER,
     stereo_alignment_errors,
+    texture,
     write_kitti_tree,
+    write_rgb,
     write_split,
 )
 
@@ -207,3 +209,13 @@ def test_loading_benchmark_reports_throughput(capsys):
     assert result["images_per_s"] == pytest.approx(1 / result["seconds_per_batch"])
     assert result["frames_per_s"] == pytest.approx(4 * result["images_per_s"])
     assert "images/s" in capsys.readouterr().out
+
+
+def test_a_stereo_partner_of_another_size_is_refused_naming_it(tmp_path):
+    # The frames of a sample share one intrinsic matrix: a right image of another size must not be resized silently.
+    tree = write_kitti_tree(tmp_path / "k", frames=range(3), gt_frames=())
+    right = tree.root / KITTI_FOLDER / "image_03" / "data" / "0000000001.png"
+    write_rgb(right, texture(tree.height, tree.width + 20))
+    write_split(tree.root / "splits" / "one.txt", [(1, "l")])
+    with pytest.raises(DatasetError, match=r"0000000001\.png is 228x64 but .*0000000001\.png is 208x64"):
+        dataset(tree, "one.txt", frame_ids=("s",))[0]

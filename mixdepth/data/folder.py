@@ -32,6 +32,7 @@ from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
     check_crop,
+    check_same_size,
     crop_intrinsics,
     make_sample,
     read_depth_npy,
@@ -210,13 +211,7 @@ class FolderDataset(OnDiskDataset):
             if fid == "0":
                 stored_size = image.shape[:2]
             frames[fid] = self.resize(self._cropped(image, path))
-        odd = [(path, shape) for path, shape in shapes.values() if shape != stored_size]
-        if odd and "0" in shapes:
-            (path, shape), (own, size) = odd[0], shapes["0"]
-            raise DatasetError(
-                f"{path} is {shape[1]}x{shape[0]} but {own} is {size[1]}x{size[0]}: the frames of a sample (stereo "
-                "partner, neighbours) must have the same size, or the shared intrinsics would be wrong"
-            )
+        check_same_size(shapes)
         calibration = self.calibrations[target.sequence]
         K, size = calibration.K, stored_size
         if self.crop is not None:

@@ -65,6 +65,26 @@ def resolve_image(stem: Path, suffixes: Sequence[str] = IMAGE_SUFFIXES) -> Path:
     raise FileNotFoundError(f"frame not found: {stem}{suffixes[0]} (also tried {', '.join(suffixes[1:])})")
 
 
+def check_same_size(shapes: dict[str, tuple[Path, tuple[int, ...]]]) -> None:
+    """Refuse a sample whose frames differ in size: they share one intrinsic matrix.
+
+    Args:
+        shapes: per frame id, the file and its stored ``(height, width)``; ``"0"`` (the target) is the reference.
+
+    Raises:
+        DatasetError: naming the first frame whose size differs from the target's.
+    """
+    if "0" not in shapes:
+        return
+    own, size = shapes["0"]
+    for path, shape in shapes.values():
+        if tuple(shape) != tuple(size):
+            raise DatasetError(
+                f"{path} is {shape[1]}x{shape[0]} but {own} is {size[1]}x{size[0]}: the frames of a sample (stereo "
+                "partner, neighbours) must have the same size, or the shared intrinsics would be wrong"
+            )
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """Read an 8-bit colour image.
 

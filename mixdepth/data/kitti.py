@@ -25,6 +25,7 @@ from mixdepth.data.calibration import RectifiedCamera, kitti_rectified_camera
 from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
+    check_same_size,
     make_sample,
     read_depth_png,
     read_image,
@@ -145,12 +146,15 @@ class KittiDataset(OnDiskDataset):
 
     def load(self, index: int) -> dict:
         entry = self.entries[index]
-        frames, stored_size = {}, None
+        frames, stored_size, shapes = {}, None, {}
         for fid in self.frame_ids:
-            image = read_image(resolve_image(self._frame_stem(entry, fid)))
+            path = resolve_image(self._frame_stem(entry, fid))
+            image = read_image(path)
+            shapes[fid] = (path, image.shape[:2])
             if fid == "0":
                 stored_size = image.shape[:2]
             frames[fid] = self.resize(image)
+        check_same_size(shapes)
         target = self.cameras[entry.date][entry.camera]
         K = self.network_intrinsics(target.K, target.size or stored_size)
         T_stereo = None

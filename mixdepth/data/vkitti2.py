@@ -25,6 +25,7 @@ from mixdepth.data.calibration import read_vkitti_extrinsics, read_vkitti_intrin
 from mixdepth.data.images import (
     DatasetError,
     OnDiskDataset,
+    check_same_size,
     make_sample,
     read_depth_png,
     read_image,
@@ -149,12 +150,15 @@ class VKitti2Dataset(OnDiskDataset):
 
     def load(self, index: int) -> dict:
         t = self.targets[index]
-        frames, stored_size = {}, None
+        frames, stored_size, shapes = {}, None, {}
         for fid in self.frame_ids:
-            image = read_image(self._rgb_path(t, *self._source(t, fid)))
+            path = self._rgb_path(t, *self._source(t, fid))
+            image = read_image(path)
+            shapes[fid] = (path, image.shape[:2])
             if fid == "0":
                 stored_size = image.shape[:2]
             frames[fid] = self.resize(image)
+        check_same_size(shapes)
         K_table = self.intrinsics[(t.scene, t.variation)]
         if (t.frame, t.camera) not in K_table:
             text = self.root / TEXT_DIR / t.scene / t.variation / "intrinsic.txt"
