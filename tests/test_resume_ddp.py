@@ -96,7 +96,8 @@ def test_two_process_ddp_equals_one_process_with_the_global_batch(tmp_path):
     assert len(single) == len(parallel) == 3
     assert parallel == pytest.approx(single, abs=1e-5)
     _assert_same_weights(_weights(tmp_path / "single"), _weights(tmp_path / "ddp"), atol=1e-5)
-    # best.ckpt is chosen on the whole validation set: rank 0 alone would see half of it.
-    assert _best_score(tmp_path / "ddp") == pytest.approx(_best_score(tmp_path / "single"), rel=1e-6)
+    # best.ckpt is chosen on the whole validation set: rank 0 alone would see half of it. The tolerance is float32
+    # summation in another order (1e-6 relative was seen), far below what half the set would change.
+    assert _best_score(tmp_path / "ddp") == pytest.approx(_best_score(tmp_path / "single"), rel=1e-5)
     single_val, parallel_val = _scalars(tmp_path / "single", "val/AbsRel"), _scalars(tmp_path / "ddp", "val/AbsRel")
-    assert len(parallel_val) == 1 and parallel_val == pytest.approx(single_val, rel=1e-6)
+    assert len(parallel_val) == 1 and parallel_val == pytest.approx(single_val, rel=1e-5)
