@@ -26,15 +26,8 @@ THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 1.01)  # 1.01: component 1 ev
 
 
 def with_threshold(system, tau: float):
-    """Make ``system.predict_depth`` pick component 2 only where ``alpha >= tau`` (the rest of the outputs stay)."""
-    predict = type(system.method).predict
-
-    def thresholded(raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
-        out = predict(system.method, raw, size)
-        disp = torch.where(out["alpha"] >= tau, out["mu"][:, 1:2], out["mu"][:, 0:1])
-        return {**out, "disp": disp, "depth": 1.0 / disp}
-
-    system.method.predict = thresholded
+    """The same model, selecting component 2 only where ``alpha >= tau`` (``model.alpha_threshold``)."""
+    system.method.alpha_threshold = float(tau)
     return system
 
 
@@ -64,7 +57,9 @@ def main() -> None:
     for run in args.runs:
         val = {tau: evaluate_split(run, args.checkpoint, "val", tau, pointcloud=False)["AbsRel"] for tau in THRESHOLDS}
         chosen = min(val, key=val.get)
-        test = {tau: evaluate_split(run, args.checkpoint, "test", tau, pointcloud=True) for tau in sorted({0.5, chosen})}
+        test = {
+            tau: evaluate_split(run, args.checkpoint, "test", tau, pointcloud=True) for tau in sorted({0.5, chosen})
+        }
         keys = ("AbsRel", "EdgeEntropy", "EdgeComp", "FlyingPoints")
         results[run.name] = {
             "checkpoint": args.checkpoint,

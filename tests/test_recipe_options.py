@@ -134,3 +134,24 @@ def test_out_of_view_fraction():
     assert near([raw], target, {"s": source}, far_away, K)["stats/out_of_view"].item() == 1.0
     valids = [torch.tensor([[[[True, False]]]]), torch.tensor([[[[False, False]]]])]
     assert out_of_view_fraction(valids).item() == pytest.approx(0.75)
+
+
+def test_alpha_threshold_selects_component_two_only_where_alpha_reaches_it():
+    method = MixtureMethod(alpha_threshold=0.7)
+    raw = torch.zeros(1, 5, 1, 3)
+    raw[:, 0], raw[:, 1] = -1.0, 1.0  # two distinct means
+    raw[:, 4] = torch.logit(torch.tensor([0.4, 0.6, 0.8]))  # alpha per pixel
+    out = method.predict(raw, (1, 3))
+    mu = out["mu"][0, :, 0]
+    # paper rule (0.5) would take component 2 at the last two pixels; 0.7 only at the last
+    torch.testing.assert_close(out["disp"][0, 0, 0], torch.stack([mu[0, 0], mu[0, 1], mu[1, 2]]))
+    assert out["second"][0, 0, 0].tolist() == [False, False, True]
+    paper = MixtureMethod().predict(raw, (1, 3))
+    assert paper["second"][0, 0, 0].tolist() == [False, True, True]
+    torch.testing.assert_close(out["depth"], 1.0 / out["disp"])
+
+
+@pytest.mark.parametrize("bad", [0, -0.5, "high", True])
+def test_alpha_threshold_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match="alpha_threshold"):
+        MixtureMethod(alpha_threshold=bad)

@@ -33,3 +33,6 @@ automask_stereo: false
 compile: false
 # Recompute each per-source comparison in the backward pass instead of keeping it (less memory; faster at large batch on CPU).
 recompute_errors: false
+# Inference selects component 2 where alpha >= alpha_threshold (paper eq. 14: 0.5). Choose another on the validation
+# split only (experiments/selection_threshold.py); training does not use it.
+alpha_threshold: 0.5

@@ -281,19 +281,21 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
 
 
-def select_component(mu: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """Paper eq. 14: ``d* = mu1 if alpha < 0.5 else mu2``.
+def select_component(mu: torch.Tensor, alpha: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
+    """Paper eq. 14: ``d* = mu1 if alpha < 0.5 else mu2``; ``threshold`` replaces the 0.5 (an option of this project:
+    component 2 only where alpha is at least that confident).
 
     Args:
         mu: ``(B, 2, H, W)`` component means.
         alpha: ``(B, 1, H, W)`` weight of component 2.
+        threshold: alpha from which component 2 is selected, in ``(0, 1]``; above 1 never.
 
     Returns:
         ``(B, 1, H, W)`` selected disparity.
     """
     if mu.ndim != 4 or mu.shape[1] != 2 or alpha.shape != mu[:, :1].shape:
         raise ValueError(f"need mu (B, 2, H, W) and alpha (B, 1, H, W), got {tuple(mu.shape)}, {tuple(alpha.shape)}")
-    return torch.where(alpha < 0.5, mu[:, 0:1], mu[:, 1:2])
+    return torch.where(alpha < threshold, mu[:, 0:1], mu[:, 1:2])
 
 
 def mixture_mean(mu: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -308,17 +310,18 @@ def mixture_variance(mu: torch.Tensor, var: torch.Tensor, alpha: torch.Tensor) -
     return (second_moment - mixture_mean(mu, alpha).square()).clamp(min=0)
 
 
-def predict_mixture(params: MixtureParams, size: tuple[int, int]) -> dict[str, torch.Tensor]:
+def predict_mixture(params: MixtureParams, size: tuple[int, int], threshold: float = 0.5) -> dict[str, torch.Tensor]:
     """Inference outputs at ``size``: upsample ``mu, sigma, alpha`` first, then select (selecting first and then
-    upsampling would blur the edge again).
+    upsampling would blur the edge again); ``threshold``: see :func:`select_component`.
 
     Returns:
         dict with ``disp`` ``(B, 1, H, W)`` selected disparity, ``depth`` its inverse, ``mu``/``sigma`` ``(B, 2, H,
         W)``, ``alpha`` ``(B, 1, H, W)``, ``mixture_mean_disp`` ``(B, 1, H, W)``, ``uncertainty`` ``(B, 1, H, W)``
-        (standard deviation of the whole mixture) and ``selected_sigma`` ``(B, 1, H, W)``.
+        (standard deviation of the whole mixture), ``selected_sigma`` ``(B, 1, H, W)`` and ``second`` ``(B, 1, H, W)``
+        bool (where component 2 is selected).
     """
     params = params.resized(size)
-    disp = select_component(params.mu, params.alpha)
+    disp = select_component(params.mu, params.alpha, threshold)
     sigma = params.var.sqrt()
     return {
         "disp": disp,
@@ -328,5 +331,6 @@ def predict_mixture(params: MixtureParams, size: tuple[int, int]) -> dict[str, t
         "alpha": params.alpha,
         "mixture_mean_disp": mixture_mean(params.mu, params.alpha),
         "uncertainty": mixture_variance(params.mu, params.var, params.alpha).sqrt(),
-        "selected_sigma": select_component(sigma, params.alpha),
+        "selected_sigma": select_component(sigma, params.alpha, threshold),
+        "second": params.alpha >= threshold,
     }

@@ -89,6 +89,9 @@ class MixtureMethod(nn.Module):
             the rest there (activation checkpointing): the same gradients, 1/13 of the memory kept for backward,
             and faster where memory is the bottleneck (two CPU cores, 192x640: about 1.3x faster at batch 8,
             1.25x slower at batch 2; ``docs/benchmarks.md``).
+        alpha_threshold: inference selects component 2 where ``alpha >= alpha_threshold`` (paper eq. 14: 0.5; an
+            option of this project, to be chosen on the validation split: ``experiments/selection_threshold.py``).
+            Training is unchanged (the gate follows ``w`` or ``alpha >= 0.5``).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -115,12 +118,16 @@ class MixtureMethod(nn.Module):
         automask_stereo: bool = False,
         compile: bool = False,
         recompute_errors: bool = False,
+        alpha_threshold: float = 0.5,
     ) -> None:
         super().__init__()
         if sigma_loss not in ("paper", "variance_only"):
             raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
         if alpha_automasked not in ("include", "exclude"):
             raise ValueError(f"alpha_automasked must be 'include' or 'exclude', got {alpha_automasked!r}")
+        if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
+            raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
+        self.alpha_threshold = float(alpha_threshold)
         if ssim_context not in ("component", "selected"):
             raise ValueError(f"ssim_context must be 'component' or 'selected', got {ssim_context!r}")
         if error_variance not in ("window", "center"):
@@ -153,7 +160,7 @@ class MixtureMethod(nn.Module):
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
         """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
-        return predict_mixture(self.decode(raw), size)
+        return predict_mixture(self.decode(raw), size, self.alpha_threshold)
 
     def _component_errors(
         self,
