@@ -155,3 +155,32 @@ def test_alpha_threshold_selects_component_two_only_where_alpha_reaches_it():
 def test_alpha_threshold_rejects_bad_values(bad):
     with pytest.raises(ValueError, match="alpha_threshold"):
         MixtureMethod(alpha_threshold=bad)
+
+
+def test_alpha_target_gate_trains_alpha_towards_the_gate_decision():
+    # With alpha_target="gate", L_alpha is the cross-entropy against the one-hot gate, so its value is
+    # -log(alpha_k) of the gated component at every pixel; with "w" it is the soft cross-entropy (larger here).
+    height, width = 10, 12
+    target, source, K = _textured_pair(height, width, seed=3)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    out = {}
+    for rule in ("w", "gate"):
+        method = MixtureMethod(automask=False, alpha_target=rule).double()
+        out[rule] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
+        params = method.decode(raw)
+        targets = target.repeat(2, 1, 1, 1)
+        mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
+        weights = selection_weights(mean, var, params.alpha, method.selection)
+        gate = component_gate(weights, params.alpha, method.gate)
+        gate = torch.where(valid.all(dim=1, keepdim=True), gate, valid.to(gate.dtype))
+        probabilities = torch.cat([1 - params.alpha, params.alpha], dim=1)
+        chosen = gate if rule == "gate" else weights
+        pixels = valid.any(dim=1)  # the loss averages over pixels with a usable warp
+        expected = -(chosen * probabilities.log()).sum(1)[pixels].mean()
+        torch.testing.assert_close(out[rule]["loss/alpha"], expected)
+    assert not torch.isclose(out["w"]["loss/alpha"], out["gate"]["loss/alpha"])
+    # L_mu and L_sigma do not depend on what alpha is taught
+    for key in ("loss/mu", "loss/sigma"):
+        torch.testing.assert_close(out["w"][key], out["gate"][key])
+    with pytest.raises(ValueError, match="alpha_target"):
+        MixtureMethod(alpha_target="posterior")

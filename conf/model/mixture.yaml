@@ -36,3 +36,5 @@ recompute_errors: false
 # Inference selects component 2 where alpha >= alpha_threshold (paper eq. 14: 0.5). Choose another on the validation
 # split only (experiments/selection_threshold.py); training does not use it.
 alpha_threshold: 0.5
+# What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).
+alpha_target: w

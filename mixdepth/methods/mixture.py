@@ -92,6 +92,9 @@ class MixtureMethod(nn.Module):
         alpha_threshold: inference selects component 2 where ``alpha >= alpha_threshold`` (paper eq. 14: 0.5; an
             option of this project, to be chosen on the validation split: ``experiments/selection_threshold.py``).
             Training is unchanged (the gate follows ``w`` or ``alpha >= 0.5``).
+        alpha_target: what ``L_alpha`` teaches alpha: ``"w"`` (paper eq. 13, the soft weights, near 0.5 wherever
+            the error distributions overlap) or ``"gate"`` (the one-hot choice that ``L_mu`` trains, so that alpha
+            learns the decision inference makes).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -119,6 +122,7 @@ class MixtureMethod(nn.Module):
         compile: bool = False,
         recompute_errors: bool = False,
         alpha_threshold: float = 0.5,
+        alpha_target: str = "w",
     ) -> None:
         super().__init__()
         if sigma_loss not in ("paper", "variance_only"):
@@ -128,6 +132,9 @@ class MixtureMethod(nn.Module):
         if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
             raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
         self.alpha_threshold = float(alpha_threshold)
+        if alpha_target not in ("w", "gate"):
+            raise ValueError(f"alpha_target must be 'w' (paper eq. 13) or 'gate', got {alpha_target!r}")
+        self.alpha_target = alpha_target
         if ssim_context not in ("component", "selected"):
             raise ValueError(f"ssim_context must be 'component' or 'selected', got {ssim_context!r}")
         if error_variance not in ("window", "center"):
@@ -254,7 +261,9 @@ class MixtureMethod(nn.Module):
             gate = component_gate(weights, full.alpha, self.gate)
             # A component whose every candidate warp is invalid must not be trained; use the other one there.
             gate = torch.where(usable.all(dim=1, keepdim=True), gate, usable.to(gate.dtype))
-            maps = mixture_loss_maps(mean, var, full.alpha, weights, gate, self.sigma_loss == "variance_only")
+            # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
+            alpha_targets = gate if self.alpha_target == "gate" else weights
+            maps = mixture_loss_maps(mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only")
             pixels = usable.any(dim=1, keepdim=True)
             terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
             if self.alpha_automasked == "exclude":
