@@ -168,6 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--mode", default="S", choices=sorted(MODE_SOURCES), help="sources of the training step")
     parser.add_argument("--precision", default="32", choices=PRECISIONS, help="training-step precision")
     parser.add_argument("--compile", default="none", choices=COMPILE_CHOICES, help="torch.compile the loss / all")
+    parser.add_argument("--recompute", action="store_true", help="training step: mixture with recompute_errors")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2, help="DataLoader workers of the data benchmark")
     parser.add_argument(
@@ -217,6 +218,7 @@ def main(argv: list[str] | None = None) -> dict:
             args.mode,
             args.precision,
             args.compile,
+            args.recompute,
         )
         report["step"]["target_ratio"] = STEP_RATIO_TARGET.get(device.type, STEP_RATIO_TARGET["cuda"])
         print(json.dumps(report["step"], indent=2))

@@ -84,6 +84,7 @@ def bench_step(
     mode: str = "S",
     precision: str = "32",
     compile_mode: str = "none",
+    recompute: bool = False,
 ) -> dict:
     """Full training step of the mixture and the baseline with the same networks (see the module docstring).
 
@@ -91,6 +92,7 @@ def bench_step(
         mode: ``"S"`` (stereo source), ``"M"`` (frames -1, +1 with the pose network) or ``"MS"``.
         precision: ``"32"`` or ``"bf16-mixed"`` (autocast; the sampling grid stays float32 inside the warp).
         compile_mode: ``"none"``, ``"loss"`` (``model.compile=true``) or ``"all"`` (also the networks).
+        recompute: the mixture with ``model.recompute_errors=true``.
     """
     _check_step_options(mode, precision, compile_mode)
     source_ids = MODE_SOURCES[mode]
@@ -108,10 +110,12 @@ def bench_step(
         "size": [height, width],
         "precision": precision,
         "compile": compile_mode,
+        "recompute_errors": recompute,
     }
     for name, method_class in (("baseline", BaselineMethod), ("mixture", MixtureMethod)):
         torch.manual_seed(0)
-        method = method_class(depth_range=(1.0, 80.0), compile=compile_mode != "none").to(device)
+        options = {"recompute_errors": True} if recompute and method_class is MixtureMethod else {}
+        method = method_class(depth_range=(1.0, 80.0), compile=compile_mode != "none", **options).to(device)
         encoder = TimmEncoder(encoder_name)
         net = DepthNet(encoder, build_decoder(decoder, encoder, method.out_channels)).to(device)
         pose_net = PoseNet(translation_scale=0.05 * method.output_range.init_depth).to(device) if mode != "S" else None
