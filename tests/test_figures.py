@@ -84,6 +84,20 @@ def _line_of(figure, color):
     return [line for line in found if tuple(line.get_color()) == _rgb(color)]
 
 
+def test_figure4_profile_follows_the_models_alpha_threshold():
+    h, w, row = 4, 12, 1
+    mu = torch.empty(2, h, w)
+    mu[0], mu[1] = 0.1, 0.05
+    alpha = torch.full((h, w), 0.6)
+    alpha[:, 8:] = 0.9
+    # at the paper's 0.5 every column selects component 2; at 0.7 only columns 8-11 do
+    paper = figure4_row_profile(mu, alpha, row, step=1)
+    strict = figure4_row_profile(mu, alpha, row, step=1, threshold=0.7)
+    np.testing.assert_array_equal(_marker_points(paper, COMPONENT_COLORS[1], filled=True)[0], np.arange(12))
+    np.testing.assert_array_equal(_marker_points(strict, COMPONENT_COLORS[1], filled=True)[0], np.arange(8, 12))
+    np.testing.assert_array_equal(_marker_points(strict, COMPONENT_COLORS[0], filled=True)[0], np.arange(8))
+
+
 def test_figure4_profile_marks_the_selected_component_in_bold(tmp_path):
     h, w, row = 8, 16, 3
     mu = torch.empty(2, h, w)

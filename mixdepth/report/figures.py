@@ -116,10 +116,11 @@ def figure4_row_profile(
     step: int | None = None,
     width: int = 900,
     height: int = 420,
+    threshold: float = 0.5,
 ) -> Figure:
     """The paper's Figure 4: depth of both mixture components along image row ``row``; the component selected by
-    the mixture weight (component 1 where ``alpha < 0.5``) is drawn with bold filled markers, the other with thin
-    open ones; ground truth (if given, 0 = invalid) as a black line.
+    the mixture weight (component 1 where ``alpha < threshold``, the model's ``alpha_threshold``) is drawn with
+    bold filled markers, the other with thin open ones; ground truth (if given, 0 = invalid) as a black line.
 
     Args:
         mu: ``(2, H, W)`` component disparity means (1/m).
@@ -129,6 +130,7 @@ def figure4_row_profile(
         columns: ``(start, stop)`` column range to show (default the whole row).
         step: plot every ``step``-th column (default: markers at least 12 px apart).
         width, height: size in pixels of the PNG.
+        threshold: alpha from which component 2 is the selected one (0.5: paper eq. 14).
 
     Returns:
         the matplotlib figure (:func:`mixdepth.report.plots.save_plot` writes PNG and PDF).
@@ -150,7 +152,7 @@ def figure4_row_profile(
         raise ValueError(f"step must be positive, got {step}")
     cols = np.arange(start, stop, step)
     depth_components = 1.0 / np.clip(mu_np[:, row, cols].astype(np.float64), 1e-9, None)
-    selected_second = alpha_np[row, cols] >= 0.5
+    selected_second = alpha_np[row, cols] >= threshold
     series = []
     if depth_gt is not None:
         gt = np.squeeze(_numpy(depth_gt)).astype(np.float64)
@@ -354,7 +356,10 @@ def save_eval_figures(
                 collected["alpha"].append(pred["alpha"][i].cpu())
                 collected["mu"].append(pred["mu"][i].cpu())
                 gt_i = gt[i, 0] if gt is not None else None
-                profile = figure4_row_profile(pred["mu"][i], pred["alpha"][i], int(row * (size[0] - 1)), gt_i)
+                threshold = getattr(system.method, "alpha_threshold", 0.5)
+                profile = figure4_row_profile(
+                    pred["mu"][i], pred["alpha"][i], int(row * (size[0] - 1)), gt_i, threshold=threshold
+                )
                 written.extend(save_plot(profile, output_dir / f"{index:03d}_profile.png"))
             if ply:
                 points, colors = depth_to_pointcloud(pred["depth"][i], K[i], shown[i])
