@@ -212,7 +212,7 @@ class DepthSystem(L.LightningModule):
             truth = gt[i, 0][valid]
             errors = (components[:, valid] - truth).abs() / truth
             first_nearer = errors[0] <= errors[1]
-            chosen_first = ~pred["second"][i, 0][valid] if "second" in pred else pred["alpha"][i, 0][valid] < 0.5
+            chosen_first = ~pred["second"][i, 0][valid]
             values = {
                 "AbsRel_component1": errors[0].mean(),
                 "AbsRel_component2": errors[1].mean(),

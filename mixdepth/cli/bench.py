@@ -93,15 +93,15 @@ def bench_loss(
     # Memory kept for backward (CPU, at half the size): it must scale with B x H x W only, so doubling B doubles it.
     args = (height // 2, width // 2, sources, scales)
     baseline_kept = saved_bytes_for_backward(BaselineMethod(), 1, *args)
-    for name, factory in (
-        ("mixture", MixtureMethod),
-        ("mixture_recompute", lambda: MixtureMethod(recompute_errors=True)),
-    ):
-        kept = saved_bytes_for_backward(factory(), 1, *args)
-        result[f"{name}_saved_bytes_per_pixel"] = kept / (height // 2 * width // 2)
-        result[f"{name}_saved_bytes_vs_baseline"] = kept / baseline_kept
-    result["saved_bytes_ratio_when_batch_doubles"] = saved_bytes_for_backward(MixtureMethod(), 2, *args) / (
-        result["mixture_saved_bytes_per_pixel"] * (height // 2 * width // 2)
+    kept = {
+        "mixture": saved_bytes_for_backward(MixtureMethod(), 1, *args),
+        "mixture_recompute": saved_bytes_for_backward(MixtureMethod(recompute_errors=True), 1, *args),
+    }
+    for name, count in kept.items():
+        result[f"{name}_saved_bytes_per_pixel"] = count / (height // 2 * width // 2)
+        result[f"{name}_saved_bytes_vs_baseline"] = count / baseline_kept
+    result["saved_bytes_ratio_when_batch_doubles"] = (
+        saved_bytes_for_backward(MixtureMethod(), 2, *args) / kept["mixture"]
     )
     return result
 

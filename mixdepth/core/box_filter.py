@@ -1,11 +1,11 @@
 """The reflect-padded 3x3 box mean of the SSIM window, as shifted-slice sums with a hand-written adjoint.
 
 Kornia's ``box_blur(x, (3, 3), border_type="reflect")`` gives the same values (to float rounding) through
-``avg_pool2d``; on CPU that took 384 ms for a ``(4, 15, 192, 640)`` tensor on one thread against 128 ms for two
-passes of three shifted slices, and the photometric loss filters such tensors for every scale, source and
-component. Autograd through the slices would allocate a zero-filled padded tensor per slice in the backward pass;
-the filter is linear, so its backward is its adjoint written out: the same box sum over the zero-padded gradient,
-folded back through the reflection.
+``avg_pool2d``; for a ``(4, 15, 192, 640)`` tensor on one CPU thread that took 85 ms forward and 98 ms backward,
+against 19 ms and 41 ms for two passes of three shifted slices here, and the photometric loss filters such tensors
+for every scale, source and component. Autograd through the slices would allocate a zero-filled padded tensor per
+slice in the backward pass; the filter is linear, so its backward is its adjoint written out: the same box sum over
+the zero-padded gradient, folded back through the reflection.
 """
 
 from __future__ import annotations

@@ -123,8 +123,6 @@ def _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity) -> to
     padded_var = F.pad(disp_var, _PAD, mode="reflect")
     var = torch.zeros_like(l1_term)
     for index, (dy, dx) in enumerate(OFFSETS):
-        g = (coefs * _slice(padded_fields, dy, dx, height, width)).sum(1, keepdim=True) * multiplicity[index]
-        if dy == 0 and dx == 0:
-            g = g + l1_term
+        g = _offset_slope(coefs, padded_fields, multiplicity[index], l1_term, dy, dx)
         var = var + g.square() * _slice(padded_var, dy, dx, height, width)
     return var

@@ -231,13 +231,13 @@ class MixtureMethod(nn.Module):
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         size = tuple(target.shape[-2:])
         # Every scale is compared at full resolution against the same target: its window statistics are shared.
-        targets = target.repeat(2, 1, 1, 1)
-        target_stats = target_window_stats(targets)
+        stats = target_window_stats(target)
+        twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
+        targets = target.repeat(twice)
+        target_stats = (stats[0].repeat(twice), stats[1].repeat(twice))
         identity = None
         if self.automask:
-            identity = automask_errors(
-                target, sources, self.ssim_weight, self.automask_stereo, target_window_stats(target)
-            )
+            identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo, stats)
         totals: dict[str, torch.Tensor] = {}
 
         def accumulate(key: str, value: torch.Tensor) -> None:

@@ -105,17 +105,21 @@ def local_patch_entropy(depth: ArrayLike) -> torch.Tensor:
     padded = F.pad(work, (1, 1, 1, 1), mode="replicate")
     patch_max = F.max_pool2d(padded, kernel_size=3, stride=1)
     patch_min = -F.max_pool2d(-padded, kernel_size=3, stride=1)
-    span = patch_max - patch_min
-    flat = span <= 0
-    safe_span = torch.where(flat, 1.0, span)
     total = torch.zeros_like(work)
     # nine shifted views instead of unfold: keeps memory at a few full-size maps for large batches
     for dy in range(3):
         for dx in range(3):
-            neighbour = padded[..., dy : dy + height, dx : dx + width]
-            p = torch.where(flat, 0.0, (neighbour - patch_min) / safe_span).clamp(0.0, 1.0)
-            total = total - torch.xlogy(p, p) - torch.xlogy(1.0 - p, 1.0 - p)
-    return total / (9.0 * math.log(2.0))
+            total += _entropy_bits(padded[..., dy : dy + height, dx : dx + width], patch_min, patch_max)
+    return total / 9.0
+
+
+def _entropy_bits(value: torch.Tensor, lowest: torch.Tensor, highest: torch.Tensor) -> torch.Tensor:
+    """Bernoulli entropy (bits) of ``value`` min-max normalised to its patch's ``[lowest, highest]`` (0 for a flat
+    patch, ``0 log 0 = 0``)."""
+    span = highest - lowest
+    flat = span <= 0
+    p = torch.where(flat, 0.0, (value - lowest) / torch.where(flat, 1.0, span)).clamp(0.0, 1.0)
+    return -(torch.xlogy(p, p) + torch.xlogy(1.0 - p, 1.0 - p)) / math.log(2.0)
 
 
 @torch.no_grad()
@@ -146,10 +150,7 @@ def _patch_entropy_at(depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         [padded[batch_index, channel_index, rows + dy, cols + dx] for dy in range(3) for dx in range(3)], dim=1
     )  # (N, 9)
     lowest, highest = patch.min(dim=1, keepdim=True).values, patch.max(dim=1, keepdim=True).values
-    span = highest - lowest
-    flat = span <= 0
-    p = torch.where(flat, 0.0, (patch - lowest) / torch.where(flat, 1.0, span)).clamp(0.0, 1.0)
-    entropy = -(torch.xlogy(p, p) + torch.xlogy(1.0 - p, 1.0 - p)).sum(dim=1) / (9.0 * math.log(2.0))
+    entropy = _entropy_bits(patch, lowest, highest).sum(dim=1) / 9.0
     out = torch.zeros_like(work)
     out[batch_index, channel_index, rows, cols] = entropy
     return out
