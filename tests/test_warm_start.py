@@ -80,7 +80,8 @@ def test_component_diagnostics_by_hand():
     alpha = torch.zeros(1, 1, 4, 5)
     alpha[..., 2:] = 1.0  # alpha picks component 2 from column 2 on: one column too early
     owner = SimpleNamespace(eval_min_depth=1e-3, eval_max_depth=80.0, median_scaling=False, dense_gt=True)
-    pred = {"depth": torch.where(alpha < 0.5, 1 / mu[:, :1], 1 / mu[:, 1:]), "mu": mu, "alpha": alpha}
+    second = alpha >= 0.5  # as predict_mixture returns it, at the paper's threshold
+    pred = {"depth": torch.where(second, 1 / mu[:, 1:], 1 / mu[:, :1]), "mu": mu, "alpha": alpha, "second": second}
     values = DepthSystem.component_diagnostics(owner, pred, gt)
     # component 1: 0 on the 12 foreground pixels, |10 - 40| / 40 on the 8 background ones
     assert values["AbsRel_component1"].item() == pytest.approx(8 * 0.75 / 20)
