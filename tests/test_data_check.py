@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from data_trees import KITTI_FOLDER, write_folder_tree, write_kitti_tree
 
@@ -115,6 +116,22 @@ def test_stereo_sweep_recovers_the_depth_of_a_known_pair():
     gt_median = float(sample["depth_gt"].median())
     estimate = stereo_sweep_depth(sample, 0.5, 500.0)
     assert abs(math.log(estimate / gt_median)) < math.log(1.5), (estimate, gt_median)
+
+
+def test_synth_folder_near_scene_lies_in_its_declared_range(tmp_path, capsys):
+    from mixdepth.data.calibration import read_folder_calibration
+    from mixdepth.data.synthetic_folder import write_synthetic_folder
+
+    root = write_synthetic_folder(tmp_path / "near", samples=4, width=320, scene="near", baseline=0.1)
+    calibration = read_folder_calibration(root / "calib.yaml")
+    assert calibration.depth_range == (1.0, 5.0) and calibration.baseline == pytest.approx(0.1)
+    depth = np.concatenate([np.load(path).ravel() for path in sorted((root / "synthetic" / "depth").glob("*.npy"))])
+    assert depth.min() >= 1.0 - 1e-6 and depth.max() <= 5.0 and 1.5 < np.median(depth) < 3.0
+    assert main(_check(root)) == 0
+    out = capsys.readouterr().out
+    assert "expected scene depths [1, 5] m" in out and "OUTSIDE" not in out
+    with pytest.raises(ValueError, match="scene"):
+        write_synthetic_folder(tmp_path / "other", samples=1, scene="indoor")
 
 
 def test_synth_folder_refuses_to_overwrite(near_scene):

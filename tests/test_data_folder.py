@@ -4,6 +4,7 @@ ground truth, clear errors for what is missing, skipping unreadable samples, and
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -61,6 +62,38 @@ def test_stereo_pair_warped_with_true_depth_lines_up(tree):
     for sample in (ds[1], hflip_sample(ds[1])):
         error, wrong_error, _ = stereo_alignment_errors(sample, tree.depth)
         assert error < 0.03 and wrong_error > 4 * error, (error, wrong_error)
+
+
+def _stored(path, height, width) -> torch.Tensor:
+    image = cv2.resize(cv2.imread(str(path))[:, :, ::-1], (width, height), interpolation=cv2.INTER_AREA)
+    return torch.from_numpy(image.transpose(2, 0, 1) / 255.0).float()
+
+
+def test_right_targets_pair_with_the_left_image(tree, tmp_path):
+    both = FolderDataset(tree.root, 48, 128, ["-1", "1", "s"], sides=["left", "right"])
+    assert len(both) == 2 * 5  # each side's targets, first and last frame only neighbours
+    index = next(i for i, t in enumerate(both.targets) if t.side == "right" and t.position == 2)
+    sample = both[index]
+    sequence = tree.root / both.targets[index].sequence
+    torch.testing.assert_close(sample["frames"]["0"], _stored(sequence / "right" / "frame_0002.png", 48, 128))
+    torch.testing.assert_close(sample["frames"]["s"], _stored(sequence / "left" / "frame_0002.png", 48, 128))
+    torch.testing.assert_close(sample["frames"]["-1"], _stored(sequence / "right" / "frame_0001.png", 48, 128))
+    assert sample["T_stereo"][0, 3].item() == pytest.approx(tree.baseline)  # the left camera sits to the left
+    assert sequence / "left" / "frame_0002.png" in both.sample_files(index)
+    for candidate in (sample, hflip_sample(sample)):
+        error, wrong_error, _ = stereo_alignment_errors(candidate, tree.depth)
+        assert error < 0.03 and wrong_error > 4 * error, (error, wrong_error)
+    # Ground truth belongs to the left images: evaluation keeps the left targets only.
+    assert len(FolderDataset(tree.root, 32, 96, [], sides=["left", "right"], ground_truth="filter")) == 9
+    assert FolderDataset(tree.root, 32, 96, ["s"], sides="auto").sides == ("left", "right")
+    monocular = tmp_path / "monocular"
+    write_folder_tree(monocular, sequences={"seq": 3}, with_depth=False)
+    shutil.rmtree(monocular / "seq" / "right")
+    assert FolderDataset(monocular, 32, 96, ["-1", "1"], sides="auto").sides == ("left",)
+    with pytest.raises(FileNotFoundError, match="right targets"):
+        FolderDataset(monocular, 32, 96, ["-1", "1"], sides=["right"])
+    with pytest.raises(ValueError, match="sides"):
+        FolderDataset(tree.root, 32, 96, ["s"], sides=["centre"])
 
 
 def test_ground_truth_from_npy_and_png(tree):

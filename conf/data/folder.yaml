@@ -17,6 +17,9 @@ sequences: null
 test_sequences: ${data.sequences}
 crop: null
 val_stride: 10
+# Target cameras of the training split: auto = left and right where every sequence has right/ (Monodepth2 trains on
+# both KITTI cameras; in mode S the right targets supervise the left border that has no match), or [left].
+train_sides: auto
 skip_unreadable: false
 
 datamodule:
@@ -33,6 +36,7 @@ datamodule:
     crop: ${data.crop}
     augment: true
     skip_unreadable: ${data.skip_unreadable}
+    sides: ${data.train_sides}
   val:
     _target_: mixdepth.data.folder.FolderDataset
     root: ${data.root}

@@ -10,9 +10,15 @@ Layout::
         right/              # optional: rectified stereo partner, same file names as left/
         depth/              # optional ground truth, same stem: .npy (float metres) or 16-bit .png (value / 256)
 
-The target is always the left image. Mode M ("-1", "1") needs at least three frames per sequence (the first and
-last frame only serve as neighbours), S ("s") needs ``right/`` with every left file name and a ``baseline``, MS both.
-``T_stereo`` translates by ``-baseline`` along x (the right camera sits to the right). An optional ``crop``
+The target is the left image; with ``sides=["left", "right"]`` the right images are targets too (their stereo
+partner the left image, their temporal neighbours in ``right/``), as Monodepth2 trains on both KITTI cameras: in
+mode S a left target's leftmost columns have no match in the right image and get no photometric signal, and the
+right targets supply it (the two cameras see the strip on opposite sides). ``sides="auto"`` uses both where every
+sequence has a complete ``right/``. Both cameras share ``calib.yaml``'s intrinsics (a rectified pair); ground truth in
+``depth/`` belongs to the left images, so right targets carry none. Mode M ("-1", "1") needs at least three frames
+per sequence (the first and last frame only serve as neighbours), S ("s") needs ``right/`` with every left file name
+and a ``baseline``, MS both. ``T_stereo`` translates by ``-baseline`` along x for a left target (the right camera
+sits to the right) and ``+baseline`` for a right one. An optional ``crop``
 ``[top, bottom, left, right]`` in stored pixels (e.g. to drop a car bonnet) is applied to images and depth, and
 shifts the principal point by ``(-left, -top)`` before the resize.
 """
@@ -41,9 +47,11 @@ from mixdepth.data.images import (
     stereo_transform,
 )
 
-__all__ = ["FolderDataset", "FOLDER_GROUND_TRUTH_MODES", "find_depth"]
+__all__ = ["FolderDataset", "FOLDER_GROUND_TRUTH_MODES", "FOLDER_SIDES", "find_depth"]
 
 FOLDER_GROUND_TRUTH_MODES = ("none", "filter", "auto")
+FOLDER_SIDES = ("left", "right")
+_OTHER_SIDE = {"left": "right", "right": "left"}
 DEPTH_SUFFIXES = (".npy", ".png")
 PNG_DEPTH_SCALE = 256.0
 
@@ -52,6 +60,7 @@ PNG_DEPTH_SCALE = 256.0
 class _Target:
     sequence: str
     position: int  # index into the sequence's sorted left frames
+    side: str = "left"  # the camera whose image is the target
 
 
 def find_depth(sequence_dir: Path, stem: str) -> Path | None:
@@ -81,6 +90,8 @@ class FolderDataset(OnDiskDataset):
         stride: keep every ``stride``-th target.
         crop: ``[top, bottom, left, right]`` in stored pixels, or None.
         skip_unreadable: replace unreadable samples by the next readable one and count them (``skipped``).
+        sides: target cameras, a list among "left", "right", or "auto" (both where every sequence has ``right/``
+            with all the ``left/`` file names, else left only). Right targets never carry ground truth.
 
     Sample: "frames"/"inputs" (3, H, W), "K" (3, 3) at (H, W), "T_stereo" (4, 4) when "s" is requested,
     "depth_gt" (1, Hg, Wg) metres at the depth file's resolution (0 = invalid), "index".
@@ -98,6 +109,7 @@ class FolderDataset(OnDiskDataset):
         stride: int = 1,
         crop: Sequence[int] | None = None,
         skip_unreadable: bool = False,
+        sides: Sequence[str] | str = ("left",),
     ):
         super().__init__()
         if ground_truth not in FOLDER_GROUND_TRUTH_MODES:
@@ -105,6 +117,7 @@ class FolderDataset(OnDiskDataset):
         self._set_common("folder dataset", root, height, width, frame_ids, augment, skip_unreadable, stride)
         self.crop = check_crop(crop)
         names = self._sequence_names(sequences)
+        self.sides = self._resolve_sides(sides, names)
         self.frames: dict[str, list[str]] = {}
         self.calibrations: dict[str, FolderCalibration] = {}
         targets: list[_Target] = []
@@ -113,7 +126,10 @@ class FolderDataset(OnDiskDataset):
         self.depth_paths: list[Path | None] = [None] * len(targets)
         if ground_truth != "none":
             found = [
-                find_depth(self.root / t.sequence, Path(self.frames[t.sequence][t.position]).stem) for t in targets
+                find_depth(self.root / t.sequence, Path(self.frames[t.sequence][t.position]).stem)
+                if t.side == "left"
+                else None
+                for t in targets
             ]
             if ground_truth == "filter" and not any(found):
                 raise DatasetError(
@@ -142,6 +158,18 @@ class FolderDataset(OnDiskDataset):
             raise FileNotFoundError(f"sequences without a left/ folder under {self.root}: {missing}")
         return list(sequences)
 
+    def _resolve_sides(self, sides: Sequence[str] | str, names: list[str]) -> tuple[str, ...]:
+        if sides == "auto":
+            both = all(
+                (self.root / name / "right").is_dir()
+                and set(_list_frames(self.root / name / "left")) <= set(_list_frames(self.root / name / "right"))
+                for name in names
+            )
+            return FOLDER_SIDES if both else ("left",)
+        if isinstance(sides, str) or not sides or any(side not in FOLDER_SIDES for side in sides):
+            raise ValueError(f"sides must be 'auto' or a non-empty list among {list(FOLDER_SIDES)}, got {sides!r}")
+        return tuple(dict.fromkeys(sides))
+
     def _scan_sequence(self, name: str) -> list[_Target]:
         folder = self.root / name
         frames = _list_frames(folder / "left")
@@ -153,21 +181,22 @@ class FolderDataset(OnDiskDataset):
         if not frames:
             raise DatasetError(f"sequence {folder} has no .png/.jpg frames in left/")
         calibration = self._calibration(folder)
-        if "s" in self.frame_ids:
+        if "s" in self.frame_ids or "right" in self.sides:
+            need = "stereo (mode S/MS)" if "s" in self.frame_ids else "right targets (sides)"
             if not (folder / "right").is_dir():
-                raise FileNotFoundError(f"stereo (mode S/MS) needs {folder / 'right'}/ with the left/ file names")
+                raise FileNotFoundError(f"{need} needs {folder / 'right'}/ with the left/ file names")
             missing = sorted(set(frames) - set(_list_frames(folder / "right")))
             if missing:
                 raise FileNotFoundError(
                     f"{folder / 'right'} lacks {len(missing)} of the left/ frames, "
                     f"first: {folder / 'right' / missing[0]}"
                 )
-            if calibration.baseline is None:
+            if "s" in self.frame_ids and calibration.baseline is None:
                 raise DatasetError(f"stereo (mode S/MS) needs 'baseline: <metres>' in {calibration.path}")
         self.frames[name] = frames
         self.calibrations[name] = calibration
         positions = range(1, len(frames) - 1) if temporal else range(len(frames))
-        return [_Target(name, position) for position in positions]
+        return [_Target(name, position, side) for side in self.sides for position in positions]
 
     def _calibration(self, folder: Path) -> FolderCalibration:
         for path in (folder / "calib.yaml", self.root / "calib.yaml"):
@@ -183,9 +212,9 @@ class FolderDataset(OnDiskDataset):
     def _frame_path(self, target: _Target, fid: str) -> Path:
         names = self.frames[target.sequence]
         if fid == "s":
-            return self.root / target.sequence / "right" / names[target.position]
+            return self.root / target.sequence / _OTHER_SIDE[target.side] / names[target.position]
         offset = int(fid) if fid in ("-1", "1") else 0
-        return self.root / target.sequence / "left" / names[target.position + offset]
+        return self.root / target.sequence / target.side / names[target.position + offset]
 
     def sample_files(self, index: int) -> list[Path]:
         """Every file sample ``index`` reads."""
@@ -217,7 +246,10 @@ class FolderDataset(OnDiskDataset):
         if self.crop is not None:
             top, bottom, left, right = self.crop
             K, size = crop_intrinsics(torch.as_tensor(K), top, left).numpy(), (bottom - top, right - left)
-        T_stereo = stereo_transform(-calibration.baseline) if "s" in self.frame_ids else None
+        T_stereo = None
+        if "s" in self.frame_ids:
+            # The source camera sits to the right of a left target and to the left of a right one.
+            T_stereo = stereo_transform(-calibration.baseline if target.side == "left" else calibration.baseline)
         depth = None
         path = self.depth_paths[index]
         if path is not None:
@@ -232,5 +264,6 @@ class FolderDataset(OnDiskDataset):
     def __repr__(self) -> str:
         return (
             f"FolderDataset(root={str(self.root)!r}, sequences={list(self.frames)}, samples={len(self)}, "
-            f"size={self.height}x{self.width}, frame_ids={list(self.frame_ids)}, crop={self.crop})"
+            f"size={self.height}x{self.width}, frame_ids={list(self.frame_ids)}, sides={list(self.sides)}, "
+            f"crop={self.crop})"
         )

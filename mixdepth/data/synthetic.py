@@ -30,7 +30,9 @@ from mixdepth.data.synthetic_render import render_view
 from mixdepth.data.synthetic_scene import (
     MAX_SAMPLES_PER_SPLIT,
     SPLIT_OFFSETS,
+    STREET,
     YAW_RATE_DEG,
+    SceneLayout,
     SyntheticScene,
     generate_scene,
     kitti_intrinsics,
@@ -66,6 +68,7 @@ class SyntheticDataset(Dataset):
         cache: keep rendered samples in memory.
         stereo_baseline: distance of the right camera in metres (``None``: the KITTI-like 0.54 m).
         yaw_rate_deg: range of the camera's heading change per frame, degrees (random sign).
+        layout: the geometry's ranges (:data:`~mixdepth.data.synthetic_scene.STREET` by default).
 
     A sample is a dict (see the project's data sample format):
         "frames": {fid: (3, H, W) float32 in [0, 1]} for "0" and ``frame_ids``,
@@ -88,6 +91,7 @@ class SyntheticDataset(Dataset):
         cache: bool = True,
         stereo_baseline: float | None = None,
         yaw_rate_deg: tuple[float, float] | list[float] = YAW_RATE_DEG,
+        layout: SceneLayout = STREET,
     ):
         if split not in SPLIT_OFFSETS:
             raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
@@ -116,6 +120,9 @@ class SyntheticDataset(Dataset):
         if len(yaw) != 2 or not 0 <= yaw[0] <= yaw[1]:
             raise ValueError(f"yaw_rate_deg must be [low, high] degrees with 0 <= low <= high, got {yaw_rate_deg!r}")
         self.yaw_rate_deg = yaw
+        if not isinstance(layout, SceneLayout):
+            raise TypeError(f"layout must be a SceneLayout, got {type(layout).__name__}")
+        self.layout = layout
         self._K = kitti_intrinsics(height, width)
         self.K = torch.from_numpy(self._K.astype(np.float32))
         self._cache: dict[int, dict] = {}
@@ -133,7 +140,7 @@ class SyntheticDataset(Dataset):
     def scene(self, index: int) -> SyntheticScene:
         """The scene (geometry, materials, camera poses) of sample ``index``."""
         index = self._check_index(index)
-        scene = generate_scene(scene_rng(self.seed, self.split, index), self.yaw_rate_deg)
+        scene = generate_scene(scene_rng(self.seed, self.split, index), self.yaw_rate_deg, self.layout)
         if self.stereo_baseline is not None:
             right = np.eye(4)
             right[0, 3] = self.stereo_baseline

@@ -43,6 +43,28 @@ FRAME_OFFSETS = {"-1": -1, "1": 1}
 
 
 @dataclass(frozen=True)
+class SceneLayout:
+    """Ranges (metres, before any world scaling) from which a scene's street geometry is drawn.
+
+    Attributes:
+        facade_x: range of each facade's distance from the camera axis.
+        background_z: range of the far background plane's depth.
+        object_z: range of the boxes' near faces.
+    """
+
+    facade_x: tuple[float, float] = (6.0, 10.0)
+    background_z: tuple[float, float] = (60.0, 72.0)
+    object_z: tuple[float, float] = (NEAREST_OBJECT_Z, FARTHEST_OBJECT_Z)
+
+
+# The street scenes of the synthetic dataset (KITTI-like, 3-72 m).
+STREET = SceneLayout()
+# A narrow, short street with the background wall at 16-20 m: scaled by a quarter (synth-folder --scene near) it is a
+# close-range scene of about 1-5 m, the depth span of an indoor stereo rig (NYU: 0.5-10 m, most of it 1-5 m).
+NEAR = SceneLayout(facade_x=(5.0, 7.0), background_z=(16.0, 20.0), object_z=(4.0, 12.0))
+
+
+@dataclass(frozen=True)
 class Materials:
     """Procedural materials, one row per material id.
 
@@ -217,8 +239,15 @@ def _facades(rng: np.random.Generator, materials: _MaterialTable, background_z: 
 class _BoxPlacer:
     """Places boxes on the ground without 3-D overlap and inside the street and the target field of view."""
 
-    def __init__(self, rng: np.random.Generator, facade_x: tuple[float, float], half_fov_tan: float):
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        facade_x: tuple[float, float],
+        half_fov_tan: float,
+        object_z: tuple[float, float] = (NEAREST_OBJECT_Z, FARTHEST_OBJECT_Z),
+    ):
         self.rng = rng
+        self.object_z = object_z
         self.x_range = (-facade_x[0] + 0.3, facade_x[1] - 0.3)
         self.half_fov_tan = half_fov_tan
         self.footprints: list[tuple[float, float, float, float]] = []
@@ -236,7 +265,7 @@ class _BoxPlacer:
         """Returns (x_min, z_min) of a free footprint, or None; optional fixed centre x / near z are jittered."""
         rng = self.rng
         for _ in range(40):
-            z0 = rng.uniform(NEAREST_OBJECT_Z, FARTHEST_OBJECT_Z) if near_z is None else near_z
+            z0 = rng.uniform(*self.object_z) if near_z is None else near_z
             # Keep the object at least partly inside the target view: |x| < tan(half fov) * z.
             reach = self.half_fov_tan * z0
             lo, hi = max(self.x_range[0], -reach), min(self.x_range[1], reach)
@@ -255,16 +284,19 @@ class _BoxPlacer:
         return None
 
 
-def generate_scene(rng: np.random.Generator, yaw_rate_deg: tuple[float, float] = YAW_RATE_DEG) -> SyntheticScene:
+def generate_scene(
+    rng: np.random.Generator, yaw_rate_deg: tuple[float, float] = YAW_RATE_DEG, layout: SceneLayout = STREET
+) -> SyntheticScene:
     """Draws one street-like scene (geometry, materials, camera poses) from ``rng``; see the module docstring.
 
     ``yaw_rate_deg``: range of the heading change per frame in degrees (its sign is random). The same ``rng`` gives
-    the same scene whatever the range: only the temporal frames' poses change with it.
+    the same scene whatever the range: only the temporal frames' poses change with it. ``layout``: the ranges the
+    geometry is drawn from (the same draws in the same order, so :data:`STREET` gives the original scenes).
     """
     materials = _MaterialTable(rng)
     ground_y = CAMERA_HEIGHT
-    facade_x = (float(rng.uniform(6.0, 10.0)), float(rng.uniform(6.0, 10.0)))
-    background_z = float(rng.uniform(60.0, 72.0))
+    facade_x = (float(rng.uniform(*layout.facade_x)), float(rng.uniform(*layout.facade_x)))
+    background_z = float(rng.uniform(*layout.background_z))
 
     ground_colour = _hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 0.2), rng.uniform(0.3, 0.5))
     ground_material = materials.add(ground_colour, (0.3, 4.0))
@@ -274,7 +306,7 @@ def generate_scene(rng: np.random.Generator, yaw_rate_deg: tuple[float, float] =
     avoid = [ground_colour, sky_colour] + [materials.rows[m][0] for side in facade_material for m in side]
 
     half_fov_tan = KITTI_PRINCIPAL[0] / KITTI_FOCAL[0]
-    placer = _BoxPlacer(rng, facade_x, half_fov_tan)
+    placer = _BoxPlacer(rng, facade_x, half_fov_tan, layout.object_z)
     boxes: list[tuple[list[float], list[float], int, str]] = []
 
     def add_box(x0, y0, z0, x1, y1, z1, material, kind):
@@ -318,7 +350,7 @@ def generate_scene(rng: np.random.Generator, yaw_rate_deg: tuple[float, float] =
     # Guaranteed occlusion: a pole or pedestrian on the line of sight from the target camera to a car.
     if cars:
         car_x, car_z = cars[int(rng.integers(len(cars)))]
-        near_z = max(NEAREST_OBJECT_Z, car_z * rng.uniform(0.35, 0.7))
+        near_z = max(layout.object_z[0], car_z * rng.uniform(0.35, 0.7))
         if rng.uniform() < 0.5:
             thickness = rng.uniform(0.12, 0.25)
             spot = placer.place(thickness, thickness, centre_x=car_x * near_z / car_z, near_z=near_z)
