@@ -184,3 +184,32 @@ def test_alpha_target_gate_trains_alpha_towards_the_gate_decision():
         torch.testing.assert_close(out["w"][key], out["gate"][key])
     with pytest.raises(ValueError, match="alpha_target"):
         MixtureMethod(alpha_target="posterior")
+
+
+@pytest.mark.parametrize("choice", ["include", "exclude"])
+def test_alpha_where_only_one_component_lands_in_view(choice):
+    # Component 2 is near (a large disparity): at the left columns its warp leaves the right image, component 1's
+    # (10 m, a fraction of a pixel) never does. There w = 1 for component 1 whatever the colours say.
+    target, source, K = _textured_pair(12, 16, seed=5)
+    raw = torch.zeros(1, 5, 12, 16, dtype=torch.float64)
+    raw[:, 1] = 6.0
+    raw.requires_grad_()
+    method = MixtureMethod(alpha_out_of_view=choice, automask=False, smoothness_weight=0.0).double()
+    out = method([raw], target, {"s": source}, {"s": _stereo(0.1)}, K)
+    (grad,) = torch.autograd.grad(out["loss"], raw)
+    alpha_grad = grad[0, 4]
+    # Which warps stay in view, from the decoded disparities: u - fx * baseline * disparity >= 0 (right camera).
+    disparity_px = K[0, 0, 0] * 0.1 * method.decode(raw.detach()).mu[0]
+    columns = torch.arange(16, dtype=torch.float64).expand(12, 16)
+    in_view = columns - disparity_px >= 0
+    only_first = in_view[0] & ~in_view[1]
+    both = in_view[0] & in_view[1]
+    assert only_first.sum() >= 12 and both.sum() >= 12  # the case exists on both sides of the border
+    assert torch.count_nonzero(alpha_grad[both]) == both.sum()
+    if choice == "include":
+        # w = 1 for the in-view component 1: the cross-entropy pushes alpha (the chance of component 2) down.
+        assert (alpha_grad[only_first] > 0).all()
+    else:
+        assert torch.count_nonzero(alpha_grad[only_first]) == 0
+    with pytest.raises(ValueError, match="alpha_out_of_view"):
+        MixtureMethod(alpha_out_of_view="sometimes")

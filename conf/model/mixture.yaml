@@ -27,6 +27,9 @@ ssim_context: component
 sigma_loss: paper
 # include: automasked pixels enter L_alpha (w = 0.5 there); exclude: static pixels filtered out of L_alpha.
 alpha_automasked: include
+# include: pixels where only one component's warp stays in view enter L_alpha (w = 1 for it, so alpha learns to pick
+# the hypothesis that lands in view); exclude: L_alpha only where both components have a valid warp.
+alpha_out_of_view: exclude
 # Let the unwarped stereo partner join the automask candidates (Monodepth2, released code).
 automask_stereo: false
 # Run the per-source warp, SSIM and error variance through torch.compile (the first step compiles: minutes on CPU).

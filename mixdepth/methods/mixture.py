@@ -81,6 +81,10 @@ class MixtureMethod(nn.Module):
             ``mu_E`` and the sensitivities are detached, so ``L_sigma`` trains only the variances).
         alpha_automasked: ``"include"`` (automasked pixels enter ``L_alpha``, where ``w = 0.5`` pulls alpha to 0.5)
             or ``"exclude"`` (the paper's "static pixels are filtered out"; the released code drops them too).
+        alpha_out_of_view: ``"include"`` (pixels where only one component's warp stays inside a source enter
+            ``L_alpha``: there ``w`` is 1 for that component, so alpha learns to pick whichever hypothesis lands in
+            view, the farther one at the left border of a left target in mode S) or ``"exclude"`` (``L_alpha`` only
+            where both components have a valid warp; a missing match is no evidence for either).
         automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2 and the released
             code do; off keeps mode S free of automasking).
         compile: run the per-source warp, SSIM and error variance through ``torch.compile`` (same values and
@@ -118,6 +122,7 @@ class MixtureMethod(nn.Module):
         ssim_context: str = "component",
         sigma_loss: str = "paper",
         alpha_automasked: str = "include",
+        alpha_out_of_view: str = "exclude",
         automask_stereo: bool = False,
         compile: bool = False,
         recompute_errors: bool = False,
@@ -129,6 +134,9 @@ class MixtureMethod(nn.Module):
             raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
         if alpha_automasked not in ("include", "exclude"):
             raise ValueError(f"alpha_automasked must be 'include' or 'exclude', got {alpha_automasked!r}")
+        if alpha_out_of_view not in ("include", "exclude"):
+            raise ValueError(f"alpha_out_of_view must be 'include' or 'exclude', got {alpha_out_of_view!r}")
+        self.alpha_out_of_view = alpha_out_of_view
         if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
             raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
         self.alpha_threshold = float(alpha_threshold)
@@ -266,8 +274,13 @@ class MixtureMethod(nn.Module):
             maps = mixture_loss_maps(mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only")
             pixels = usable.any(dim=1, keepdim=True)
             terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
+            alpha_pixels = pixels
             if self.alpha_automasked == "exclude":
-                terms["alpha"] = masked_mean(maps["alpha"], pixels & ~automasked.any(dim=1, keepdim=True))
+                alpha_pixels = alpha_pixels & ~automasked.any(dim=1, keepdim=True)
+            if self.alpha_out_of_view == "exclude":
+                alpha_pixels = alpha_pixels & usable.all(dim=1, keepdim=True)
+            if alpha_pixels is not pixels:
+                terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
             scale_factor = 2.0**scale
             scale_loss = (
                 terms["mu"]
