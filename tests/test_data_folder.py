@@ -24,14 +24,19 @@ def tree(tmp_path_factory):
     return write_folder_tree(tmp_path_factory.mktemp("folder"))
 
 
+def _stored(path, height, width) -> torch.Tensor:
+    """A stored image resized to the network size as the loader does, (3, H, W) in [0, 1]."""
+    image = cv2.resize(cv2.imread(str(path))[:, :, ::-1], (width, height), interpolation=cv2.INTER_AREA)
+    return torch.from_numpy(image.transpose(2, 0, 1) / 255.0).float()
+
+
 def test_targets_per_mode(tree):
     monocular = FolderDataset(tree.root, 32, 96, ["-1", "1"])
     assert len(monocular) == 3 + 2  # first and last frame of each sequence only serve as neighbours
     sample = monocular[0]
     assert set(sample["frames"]) == {"0", "-1", "1"} and "T_stereo" not in sample
-    stored = cv2.imread(str(tree.root / "seq_a" / "left" / "frame_0000.png"))[:, :, ::-1]
-    expected = cv2.resize(stored, (96, 32), interpolation=cv2.INTER_AREA).transpose(2, 0, 1) / 255.0
-    torch.testing.assert_close(sample["frames"]["-1"], torch.from_numpy(expected).float(), atol=1e-6, rtol=0)
+    expected = _stored(tree.root / "seq_a" / "left" / "frame_0000.png", 32, 96)
+    torch.testing.assert_close(sample["frames"]["-1"], expected, atol=1e-6, rtol=0)
     stereo = FolderDataset(tree.root, 32, 96, ["s"])
     assert len(stereo) == 9 and stereo[0]["T_stereo"][0, 3].item() == pytest.approx(-tree.baseline)
     assert FolderDataset(tree.root, 32, 96, ["-1", "1", "s"], sequences=["seq_b"]).__len__() == 2
@@ -62,11 +67,6 @@ def test_stereo_pair_warped_with_true_depth_lines_up(tree):
     for sample in (ds[1], hflip_sample(ds[1])):
         error, wrong_error, _ = stereo_alignment_errors(sample, tree.depth)
         assert error < 0.03 and wrong_error > 4 * error, (error, wrong_error)
-
-
-def _stored(path, height, width) -> torch.Tensor:
-    image = cv2.resize(cv2.imread(str(path))[:, :, ::-1], (width, height), interpolation=cv2.INTER_AREA)
-    return torch.from_numpy(image.transpose(2, 0, 1) / 255.0).float()
 
 
 def test_right_targets_pair_with_the_left_image(tree, tmp_path):

@@ -72,6 +72,12 @@ def find_depth(sequence_dir: Path, stem: str) -> Path | None:
     return None
 
 
+def _missing_right_frames(sequence_dir: Path, frames: list[str]) -> list[str] | None:
+    """The ``left/`` file names that ``right/`` lacks, sorted; None when there is no ``right/`` at all."""
+    right = sequence_dir / "right"
+    return sorted(set(frames) - set(_list_frames(right))) if right.is_dir() else None
+
+
 def _list_frames(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
 
@@ -161,9 +167,7 @@ class FolderDataset(OnDiskDataset):
     def _resolve_sides(self, sides: Sequence[str] | str, names: list[str]) -> tuple[str, ...]:
         if sides == "auto":
             both = all(
-                (self.root / name / "right").is_dir()
-                and set(_list_frames(self.root / name / "left")) <= set(_list_frames(self.root / name / "right"))
-                for name in names
+                _missing_right_frames(self.root / name, _list_frames(self.root / name / "left")) == [] for name in names
             )
             return FOLDER_SIDES if both else ("left",)
         if isinstance(sides, str) or not sides or any(side not in FOLDER_SIDES for side in sides):
@@ -183,9 +187,9 @@ class FolderDataset(OnDiskDataset):
         calibration = self._calibration(folder)
         if "s" in self.frame_ids or "right" in self.sides:
             need = "stereo (mode S/MS)" if "s" in self.frame_ids else "right targets (sides)"
-            if not (folder / "right").is_dir():
+            missing = _missing_right_frames(folder, frames)
+            if missing is None:
                 raise FileNotFoundError(f"{need} needs {folder / 'right'}/ with the left/ file names")
-            missing = sorted(set(frames) - set(_list_frames(folder / "right")))
             if missing:
                 raise FileNotFoundError(
                     f"{folder / 'right'} lacks {len(missing)} of the left/ frames, "

@@ -6,7 +6,7 @@
 Scaling the whole world by ``s`` leaves every image unchanged and multiplies every depth and the stereo baseline by
 ``s``. With ``s = 0.2`` the street scenes (3-72 m) become a near-range scene (0.6-14 m, median about 2.5 m), but one
 whose depths still span a factor of 25. ``--scene near`` draws narrow short streets (background wall at 16-20 m)
-and scales them by a quarter: about 1-5 m, median about 2.5 m, the span an indoor or close-range stereo rig sees.
+and scales them by a quarter: about 1-5 m, median about 2.1 m, the span an indoor or close-range stereo rig sees.
 Everything is rendered by the project's own renderer with exact ground truth. The tree is stereo only: one sequence
 whose frames are the target views of successive scenes, each with ``right/`` and ``depth/``; ``calib.yaml``
 declares the camera, the baseline and the scene's ``depth_range``.
