@@ -110,6 +110,35 @@ def test_gradients_reach_encoder_stem_from_every_scale(encoder_name, kind):
         assert grad.abs().sum() > 0, (first_name, s)
 
 
+@pytest.mark.parametrize("kind", list(DECODERS))
+def test_stem_skip_gives_convnext_a_stride2_map_that_the_decoders_use(encoders, kind):
+    torch.manual_seed(0)
+    plain = encoders["convnext_atto"]
+    encoder = TimmEncoder("convnext_atto", stem_skip=True, stem_channels=24)
+    encoder.model.load_state_dict(plain.model.state_dict())
+    assert encoder.reductions == [2, 4, 8, 16, 32] and encoder.channels == [24, 40, 80, 160, 320]
+    image = torch.rand(1, 3, HEIGHT, WIDTH)
+    features = encoder(image)
+    assert features[0].shape == (1, 24, HEIGHT // 2, WIDTH // 2)
+    with torch.no_grad():
+        for ours, reference in zip(features[1:], plain(image), strict=True):
+            torch.testing.assert_close(ours, reference)  # the backbone's maps are untouched
+    # The finest output depends on the stem (the skip is wired into the decoder), the coarsest cannot.
+    outputs = DepthNet(encoder, build_decoder(kind, encoder, 5))(image)
+    stem_weight = encoder.stem[0].weight
+    (finest_grad,) = torch.autograd.grad(outputs[0].sum(), stem_weight, retain_graph=True)
+    assert finest_grad.abs().sum() > 0
+    coarsest_grad = torch.autograd.grad(outputs[-1].sum(), stem_weight, allow_unused=True)[0]
+    assert coarsest_grad is None or coarsest_grad.abs().sum() == 0
+
+
+def test_stem_skip_is_ignored_where_the_backbone_has_a_stride2_map(encoders):
+    encoder = TimmEncoder("resnet18", stem_skip=True)
+    assert encoder.stem is None and encoder.reductions == encoders["resnet18"].reductions
+    with pytest.raises(ValueError, match="stem_channels"):
+        TimmEncoder("convnext_atto", stem_skip=True, stem_channels=0)
+
+
 @pytest.mark.parametrize("encoder_name", ENCODERS)
 def test_imagenet_normalisation_applied(encoders, encoder_name):
     encoder = encoders[encoder_name]

@@ -213,3 +213,33 @@ def test_alpha_where_only_one_component_lands_in_view(choice):
         assert torch.count_nonzero(alpha_grad[only_first]) == 0
     with pytest.raises(ValueError, match="alpha_out_of_view"):
         MixtureMethod(alpha_out_of_view="sometimes")
+
+
+def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_valid():
+    # Component 2 is near enough that its warp leaves the right image at the left columns: there only component 1
+    # is usable and the loser term must not count the invalid error.
+    height, width = 12, 16
+    target, source, K = _textured_pair(height, width, seed=6)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
+    raw[:, 1] += 6.0
+    out = {}
+    for epsilon in (0.0, 0.2):
+        method = MixtureMethod(automask=False, loser_weight=epsilon).double()
+        out[epsilon] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
+    params = method.decode(raw)
+    targets = target.repeat(2, 1, 1, 1)
+    mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
+    gate = component_gate(selection_weights(mean, var, params.alpha, method.selection), params.alpha, method.gate)
+    both = valid.all(dim=1, keepdim=True)
+    assert (~both).sum() >= height and both.sum() >= height  # both cases exist
+    gate = torch.where(both, gate, valid.to(gate.dtype))
+    pixels = valid.any(dim=1)
+    winner = (gate * mean).sum(1)[pixels].mean()
+    loser = ((1 - gate) * mean * both).sum(1)[pixels].mean()
+    torch.testing.assert_close(out[0.0]["loss/mu"], winner)
+    torch.testing.assert_close(out[0.2]["loss/mu"], winner + 0.2 * loser)
+    for key in ("loss/sigma", "loss/alpha"):
+        torch.testing.assert_close(out[0.0][key], out[0.2][key])
+    for bad in (-0.1, 1.0, True):
+        with pytest.raises(ValueError, match="loser_weight"):
+            MixtureMethod(loser_weight=bad)

@@ -18,7 +18,7 @@ from mixdepth.data.augment import (
 )
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.data.synthetic_render import render_view
-from mixdepth.data.synthetic_scene import YAW_RATE_DEG, kitti_intrinsics
+from mixdepth.data.synthetic_scene import STREET, YAW_RATE_DEG, SceneLayout, generate_scene, kitti_intrinsics, scene_rng
 
 H, W = 96, 320
 ALL_SOURCES = ["-1", "1", "s"]
@@ -423,3 +423,20 @@ def test_frame_ids_as_plain_string_and_bad_index_raise():
     dataset = SyntheticDataset("train", 2, 64, 192, ["s"])
     with pytest.raises(IndexError, match="5"):
         dataset[5]
+
+
+def test_object_texture_scale_changes_only_the_boxes_texture_frequencies():
+    plain = generate_scene(scene_rng(0, "train", 3), layout=STREET)
+    coarse = generate_scene(scene_rng(0, "train", 3), layout=SceneLayout(object_texture_scale=0.3))
+    boxes = np.isin(np.arange(len(plain.materials.freq)), plain.box_material)
+    assert boxes.any() and (~boxes).any()
+    np.testing.assert_allclose(coarse.materials.freq[boxes], 0.3 * plain.materials.freq[boxes], rtol=1e-6)
+    np.testing.assert_array_equal(coarse.materials.freq[~boxes], plain.materials.freq[~boxes])
+    for field in ("base", "phase", "amp"):
+        np.testing.assert_array_equal(getattr(coarse.materials, field), getattr(plain.materials, field))
+    np.testing.assert_array_equal(coarse.box_min, plain.box_min)
+    np.testing.assert_array_equal(coarse.cam_to_world["-1"], plain.cam_to_world["-1"])
+    with pytest.raises(ValueError, match="object_texture_scale"):
+        SceneLayout(object_texture_scale=0.0)
+    with pytest.raises(ValueError, match="object_z"):
+        SceneLayout(object_z=(12.0, 4.0))

@@ -4,3 +4,6 @@ _target_: mixdepth.networks.TimmEncoder
 name: convnext_base
 pretrained: false
 weights_path: null
+# A stride-2 map from a small convolution of the image, for the decoders' stride-2 skip (ConvNeXt starts at
+# stride 4; a ResNet has one). See mixdepth.networks.TimmEncoder.
+stem_skip: false

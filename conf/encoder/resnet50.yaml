@@ -4,3 +4,5 @@ _target_: mixdepth.networks.TimmEncoder
 name: resnet50
 pretrained: false
 weights_path: null
+# No effect here: a ResNet already has a stride-2 map (kept so that a sweep can set it for every encoder).
+stem_skip: false

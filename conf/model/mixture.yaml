@@ -41,3 +41,6 @@ recompute_errors: false
 alpha_threshold: 0.5
 # What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).
 alpha_target: w
+# Weight of the component the gate does not pick in L_mu (paper: 0, winner-take-all); above 0 the other component
+# stays anchored to its own photometric minimum wherever both warps are valid.
+loser_weight: 0.0

@@ -94,12 +94,13 @@ def mixture_loss_maps(
     weights: torch.Tensor,
     gate: torch.Tensor,
     detach_sigma_target: bool = False,
+    mu_gate: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """Per-pixel ``L_mu``, ``L_sigma`` and ``L_alpha`` (paper eqs. 11-13).
 
-    ``L_mu = sum_k g_k mu_Ek``, ``L_sigma = sum_k g_k (sigma_Ek - mu_Ek)^2`` and ``L_alpha = -sum_k w_k log
-    alpha_k`` (cross-entropy; the paper prints it without the minus sign) with ``alpha_1 = 1 - alpha``,
-    ``alpha_2 = alpha``.
+    ``L_mu = sum_k g_k mu_Ek`` (``g = mu_gate`` when given), ``L_sigma = sum_k g_k (sigma_Ek - mu_Ek)^2`` and
+    ``L_alpha = -sum_k w_k log alpha_k`` (cross-entropy; the paper prints it without the minus sign) with
+    ``alpha_1 = 1 - alpha``, ``alpha_2 = alpha``.
 
     Args:
         error_mean, error_var: ``(B, 2, H, W)``.
@@ -108,6 +109,7 @@ def mixture_loss_maps(
         gate: ``(B, 2, H, W)`` one-hot gate.
         detach_sigma_target: stop the gradient of ``mu_Ek`` inside ``L_sigma`` (released code), so that ``L_sigma``
             aligns the error spread with the error without pulling the error towards the spread.
+        mu_gate: ``(B, 2, H, W)`` weights of the components in ``L_mu`` instead of ``gate`` (``model.loser_weight``).
 
     Returns:
         dict of ``(B, 1, H, W)`` maps ``mu``, ``sigma``, ``alpha``.
@@ -116,8 +118,12 @@ def mixture_loss_maps(
     error_std = (error_var + _VARIANCE_FLOOR).sqrt()
     probabilities = torch.cat([1 - alpha, alpha], dim=1).clamp(min=_LOG_FLOOR)
     sigma_target = error_mean.detach() if detach_sigma_target else error_mean
+    if mu_gate is None:
+        mu_gate = gate
+    elif mu_gate.shape != gate.shape:
+        raise ValueError(f"mu_gate must have the gate's shape {tuple(gate.shape)}, got {tuple(mu_gate.shape)}")
     return {
-        "mu": (gate * error_mean).sum(1, keepdim=True),
+        "mu": (mu_gate * error_mean).sum(1, keepdim=True),
         "sigma": (gate * (error_std - sigma_target).square()).sum(1, keepdim=True),
         "alpha": -(weights.detach() * probabilities.log()).sum(1, keepdim=True),
     }

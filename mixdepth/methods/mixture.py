@@ -99,6 +99,11 @@ class MixtureMethod(nn.Module):
         alpha_target: what ``L_alpha`` teaches alpha: ``"w"`` (paper eq. 13, the soft weights, near 0.5 wherever
             the error distributions overlap) or ``"gate"`` (the one-hot choice that ``L_mu`` trains, so that alpha
             learns the decision inference makes).
+        loser_weight: weight ``epsilon`` of the component that the gate does *not* pick in ``L_mu`` (paper: 0, a
+            hard winner-take-all). With ``epsilon > 0`` the other component is still pulled, weakly, towards its
+            own photometric minimum wherever both warps are valid, so it cannot drift to a depth that no pixel
+            supports (the "far everywhere" component 2 of ``docs/results/synthetic.md``) and stays a nearby second
+            hypothesis where the winner is decided. ``L_sigma`` and ``L_alpha`` are unchanged.
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -128,8 +133,12 @@ class MixtureMethod(nn.Module):
         recompute_errors: bool = False,
         alpha_threshold: float = 0.5,
         alpha_target: str = "w",
+        loser_weight: float = 0.0,
     ) -> None:
         super().__init__()
+        if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
+            raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
+        self.loser_weight = float(loser_weight)
         if sigma_loss not in ("paper", "variance_only"):
             raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
         if alpha_automasked not in ("include", "exclude"):
@@ -271,7 +280,13 @@ class MixtureMethod(nn.Module):
             gate = torch.where(usable.all(dim=1, keepdim=True), gate, usable.to(gate.dtype))
             # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
             alpha_targets = gate if self.alpha_target == "gate" else weights
-            maps = mixture_loss_maps(mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only")
+            mu_gate = None
+            if self.loser_weight > 0:
+                # The loser's error is only trusted where both components' warps are valid.
+                mu_gate = gate + self.loser_weight * (1 - gate) * usable.all(dim=1, keepdim=True).to(gate.dtype)
+            maps = mixture_loss_maps(
+                mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only", mu_gate
+            )
             pixels = usable.any(dim=1, keepdim=True)
             terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
             alpha_pixels = pixels

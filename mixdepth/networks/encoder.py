@@ -64,6 +64,12 @@ class TimmEncoder(nn.Module):
             (5 maps, strides 2, 4, 8, 16, 32).
         pretrained: load ImageNet weights (see :func:`create_feature_model`).
         weights_path: local weights file for ``pretrained=True``; ``None`` downloads from the hub.
+        stem_skip: for a backbone whose shallowest map has stride 4 (ConvNeXt), add a stride-2 map from a small
+            convolution of the image (``stem_channels``, trained from scratch even with pretrained weights), so that
+            the decoders get the stride-2 skip a ResNet provides. Without it the decoders' two finest levels see
+            nothing finer than stride 4, and depth and alpha cannot follow an image edge to the pixel. Ignored
+            (no extra map) for a backbone that has a stride-2 map.
+        stem_channels: width of that map.
 
     Attributes:
         channels: channel count of each returned feature map, shallowest first.
@@ -74,7 +80,14 @@ class TimmEncoder(nn.Module):
         - Output: list, item i of shape (B, channels[i], H / reductions[i], W / reductions[i]).
     """
 
-    def __init__(self, name: str, pretrained: bool = False, weights_path: str | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        pretrained: bool = False,
+        weights_path: str | None = None,
+        stem_skip: bool = False,
+        stem_channels: int = 32,
+    ) -> None:
         super().__init__()
         self.name = name
         self.model = create_feature_model(name, pretrained=pretrained, weights_path=weights_path)
@@ -85,7 +98,23 @@ class TimmEncoder(nn.Module):
                 f"encoder {name!r} has feature strides {self.reductions}; the decoders need the deepest at "
                 f"{DEEPEST_REDUCTION}"
             )
+        if not isinstance(stem_channels, int) or stem_channels <= 0:
+            raise ValueError(f"stem_channels must be a positive integer, got {stem_channels!r}")
+        self.stem: nn.Module | None = None
+        if stem_skip and self.reductions[0] == 4:
+            self.stem = nn.Sequential(
+                nn.Conv2d(3, stem_channels, kernel_size=3, stride=2, padding=1, padding_mode="reflect"),
+                nn.ELU(inplace=True),
+                nn.Conv2d(stem_channels, stem_channels, kernel_size=3, padding=1, padding_mode="reflect"),
+                nn.ELU(inplace=True),
+            )
+            self.channels.insert(0, stem_channels)
+            self.reductions.insert(0, 2)
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         check_image(image, "image")
-        return list(self.model(imagenet_normalize(image)))
+        normalized = imagenet_normalize(image)
+        features = list(self.model(normalized))
+        if self.stem is not None:
+            features.insert(0, self.stem(normalized))
+        return features

@@ -1,0 +1,139 @@
+"""Where do the flying points lie? FlyingPoints split by the kind of ground-truth discontinuity (synthetic data).
+
+The synthetic renderer knows which surface every pixel shows. A GT discontinuity pixel is an *object* boundary when
+its 3x3 window touches a box (car, cabin, pole, sign, pedestrian) and a *structure* boundary otherwise (roof lines,
+facade ends, the far wall). For each run this prints, on the test split and with the evaluation protocol's scaling:
+
+* how many discontinuity pixels of each kind there are;
+* FlyingPoints at each kind, for the selected depth and (mixtures) the per-pixel oracle component;
+* AbsRel inside the objects (object pixels whose 3x3 window is all object) against the rest: whether the model
+  resolves the objects at all. If it does not, no selection can remove their flying points.
+
+No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
+
+    python experiments/boundary_breakdown.py logs/research/RUN [...] [--checkpoint best|last] [--output FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from mixdepth.checkpoint import load_system
+from mixdepth.data.synthetic_render import render_view
+from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
+from mixdepth.evaluation.protocol import protocol_depth
+
+# GT depth bins of the object-interior AbsRel: does resolving an object depend on its distance (i.e. its size)?
+DEPTH_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 1000.0))
+
+
+def object_mask(dataset, index: int) -> torch.Tensor:
+    """``(H, W)`` bool: the target view's pixel-centre ray hits a box."""
+    scene = dataset.scene(index)
+    view = render_view(
+        scene, dataset._K, scene.cam_to_world["0"], dataset.height, dataset.width, with_image=False, with_depth=True
+    )
+    return torch.from_numpy(np.isin(view.material, scene.box_material))
+
+
+def _window_any(mask: torch.Tensor) -> torch.Tensor:
+    return F.max_pool2d(mask[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+
+
+def _flying(depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Tensor:
+    margin = 0.1 * (bg - fg)
+    return mask & (depth.double() > fg + margin) & (depth.double() < bg - margin)
+
+
+@torch.no_grad()
+def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
+    system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt")
+    system.eval()
+    data = OmegaConf.create(train_cfg["data"])
+    dataset = instantiate(data.datamodule["test"])
+    median_scaling = bool(train_cfg["mode"]["median_scaling"])
+    low, high = float(data.eval_min_depth), float(data.eval_max_depth)
+    counts: dict[str, float] = {}
+
+    def add(key: str, value: float) -> None:
+        counts[key] = counts.get(key, 0.0) + float(value)
+
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        gt = sample["depth_gt"][0]
+        prediction = system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
+        if "mu" in prediction:
+            components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
+            pred, valid, components = protocol_depth(
+                prediction["depth"][0, 0], gt, low, high, median_scaling, components
+            )
+            reference = gt.double()
+            nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
+            oracle = torch.where(nearer_first, components[0], components[1])
+        else:
+            pred, valid = protocol_depth(prediction["depth"][0, 0], gt, low, high, median_scaling)
+            oracle = None
+        disc, fg, bg = depth_discontinuities(gt, valid)
+        objects = object_mask(dataset, index)
+        near_object = _window_any(objects)
+        interior = ~_window_any(~objects) & valid
+        rest = ~near_object & valid
+        relative = (pred - gt).abs() / gt
+        for kind, where in (("object", disc & near_object), ("structure", disc & ~near_object)):
+            add(f"{kind}_disc", where.sum())
+            add(f"{kind}_flying", _flying(pred, where, fg, bg).sum())
+            if oracle is not None:
+                add(f"{kind}_oracle_flying", _flying(oracle, where, fg, bg).sum())
+        add("interior_pixels", interior.sum())
+        add("interior_abs_rel", relative[interior].sum())
+        for low_m, high_m in DEPTH_BINS:
+            in_bin = interior & (gt >= low_m) & (gt < high_m)
+            add(f"interior_pixels_{low_m:g}-{high_m:g}m", in_bin.sum())
+            add(f"interior_abs_rel_{low_m:g}-{high_m:g}m", relative[in_bin].sum())
+        add("rest_pixels", rest.sum())
+        add("rest_abs_rel", relative[rest].sum())
+
+    result = {}
+    total = counts["object_disc"] + counts["structure_disc"]
+    for kind in ("object", "structure"):
+        n = counts[f"{kind}_disc"]
+        result[f"{kind}_share_of_discontinuities"] = 100.0 * n / total
+        result[f"{kind}_FlyingPoints"] = 100.0 * counts[f"{kind}_flying"] / n
+        if f"{kind}_oracle_flying" in counts:
+            result[f"{kind}_OracleFlyingPoints"] = 100.0 * counts[f"{kind}_oracle_flying"] / n
+    result["AbsRel_object_interior"] = 100.0 * counts["interior_abs_rel"] / counts["interior_pixels"]
+    for low_m, high_m in DEPTH_BINS:
+        name = f"{low_m:g}-{high_m:g}m"
+        pixels = counts[f"interior_pixels_{name}"]
+        result[f"share_of_object_interior_{name}"] = 100.0 * pixels / counts["interior_pixels"]
+        result[f"AbsRel_object_interior_{name}"] = 100.0 * counts[f"interior_abs_rel_{name}"] / max(pixels, 1.0)
+    result["AbsRel_away_from_objects"] = 100.0 * counts["rest_abs_rel"] / counts["rest_pixels"]
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--checkpoint", default="best", choices=["best", "last"])
+    parser.add_argument("--output", type=Path, default=None, help="JSON file for the results (must not exist)")
+    args = parser.parse_args()
+    if args.output is not None and args.output.exists():
+        raise SystemExit(f"{args.output} exists; not overwriting")
+    results = {}
+    for run in args.runs:
+        results[run.name] = breakdown(run, args.checkpoint)
+        print(run.name, json.dumps({k: round(v, 2) for k, v in results[run.name].items()}), flush=True)
+    if args.output is not None:
+        args.output.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
