@@ -27,6 +27,9 @@ ckpt_path: null
 # A run directory that already holds checkpoints is refused unless this is a resume of it or overwrite=true
 # (which deletes that run's checkpoints, TensorBoard logs and metrics first).
 overwrite: false
+# A resume is refused when a setting differs from the checkpoint's, including settings added to mixdepth after the
+# checkpoint was written ('<absent>' there); true lets those new settings go on with their current values (printed).
+resume_accept_new_keys: false
 # Warm start: a new run initialised from a trained mixdepth checkpoint (e.g. a mixture from a baseline: both mean
 # heads copied from the baseline's disparity head; mixdepth.checkpoint.warm_start).
 init_from: null

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -243,3 +245,58 @@ def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_val
     for bad in (-0.1, 1.0, True):
         with pytest.raises(ValueError, match="loser_weight"):
             MixtureMethod(loser_weight=bad)
+
+
+def _shifted_stereo_pair(height: int, width: int, shift_px: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """A smooth texture and its right view at a constant disparity of ``shift_px`` px: right(x) = left(x + d)."""
+    generator = torch.Generator().manual_seed(8)
+    freq = torch.rand(3, 4, 2, generator=generator, dtype=torch.float64) * 0.25 + 0.05  # cycles per pixel
+    phase = torch.rand(3, 4, generator=generator, dtype=torch.float64) * 6.28
+    ys, xs = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
+                            indexing="ij")  # fmt: skip
+
+    def image(x_offset: float) -> torch.Tensor:
+        arg = freq[..., 0, None, None] * (xs + x_offset) + freq[..., 1, None, None] * ys
+        return (0.5 + 0.1 * torch.sin(6.2832 * arg + phase[..., None, None]).sum(1))[None]
+
+    return image(0.0), image(shift_px)
+
+
+@pytest.mark.parametrize("method_class", [BaselineMethod, MixtureMethod])
+def test_loss_resolution_scale_compares_at_the_output_size_with_rescaled_intrinsics(method_class):
+    # The right view is the left one shifted by 4 px at full resolution. A half-resolution output holding the true
+    # (metric) disparity matches it only if the comparison uses intrinsics rescaled to half size: with the
+    # full-resolution K the warp would shift by 4 half-resolution pixels, twice too far.
+    height, width, shift, baseline = 32, 96, 4.0, 0.1
+    left, right = _shifted_stereo_pair(height, width, shift)
+    K = torch.tensor(
+        [[[60.0, 0.0, width / 2 - 0.5], [0.0, 60.0, height / 2 - 0.5], [0.0, 0.0, 1.0]]], dtype=torch.float64
+    )
+    method = method_class(automask=False, smoothness_weight=0.0, loss_resolution="scale").double()
+
+    def photometric(disparity: float) -> float:
+        value = (disparity - 1.0 / method.max_depth) / (1.0 / method.min_depth - 1.0 / method.max_depth)
+        logit = math.log(value / (1.0 - value)) - method.logit_offset
+        raw = torch.full((1, method.out_channels, height // 2, width // 2), logit, dtype=torch.float64)
+        out = method([raw], left, {"s": right}, {"s": _stereo(baseline)}, K)
+        return float(out["loss/photometric" if method_class is BaselineMethod else "loss/mu"])
+
+    true_disparity = shift / (60.0 * baseline)
+    assert photometric(true_disparity) < 0.2 * photometric(2.0 * true_disparity)
+    assert photometric(true_disparity) < 0.2 * photometric(0.5 * true_disparity)
+    with pytest.raises(ValueError, match="loss_resolution"):
+        method_class(loss_resolution="half")
+
+
+def test_loss_resolution_full_is_the_default_and_scale_changes_only_coarse_scales():
+    target, source, K = _textured_pair(16, 32, seed=9)
+    raw = torch.randn(1, 1, 16, 32, dtype=torch.float64, generator=torch.Generator().manual_seed(10))
+    coarse = torch.randn(1, 1, 8, 16, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
+    full, scale = (BaselineMethod(automask=False, loss_resolution=r).double() for r in ("full", "scale"))
+    assert BaselineMethod().loss_resolution == "full"
+    # The finest output is at the input size: both resolutions compare it identically.
+    torch.testing.assert_close(full([raw], target, {"s": source}, {"s": _stereo()}, K)["loss"],
+                               scale([raw], target, {"s": source}, {"s": _stereo()}, K)["loss"])  # fmt: skip
+    two_full = full([raw, coarse], target, {"s": source}, {"s": _stereo()}, K)["loss"]
+    two_scale = scale([raw, coarse], target, {"s": source}, {"s": _stereo()}, K)["loss"]
+    assert not torch.isclose(two_full, two_scale)

@@ -75,3 +75,21 @@ def test_step_checkpoints_are_written_within_an_epoch(tmp_path):
     assert checkpoint["global_step"] == 2
     # The loader position travels with it, for an exact mid-epoch resume.
     assert checkpoint["loops"]["fit_loop"]["state_dict"]["combined_loader"] == [{"epoch": 0, "batches": 2}]
+
+
+def test_settings_newer_than_the_checkpoint_are_refused_unless_accepted(first_run, tmp_path, capsys):
+    # A checkpoint written before a setting existed: drop one key from its stored config.
+    _, out = first_run
+    stored = torch.load(out / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    del stored["mixdepth"]["config"]["model"]["alpha_weight"]
+    old = tmp_path / "old" / "checkpoints" / "last.ckpt"
+    old.parent.mkdir(parents=True)
+    torch.save(stored, old)
+    with pytest.raises(RunDirError, match=r"model.alpha_weight: '<absent>' -> 0.1.*resume_accept_new_keys=true"):
+        _train(tmp_path / "old", f"ckpt_path={old}", "trainer.max_epochs=2")
+    # Accepting new keys does not accept a changed old one.
+    with pytest.raises(RunDirError, match=r"optimizer.lr: 0.0001 -> 0.5"):
+        _train(tmp_path / "old", f"ckpt_path={old}", "trainer.max_epochs=2", "resume_accept_new_keys=true",
+               "optimizer.lr=0.5")  # fmt: skip
+    _train(tmp_path / "old", f"ckpt_path={old}", "trainer.max_epochs=2", "resume_accept_new_keys=true")
+    assert "model.alpha_weight: '<absent>' -> 0.1" in capsys.readouterr().out

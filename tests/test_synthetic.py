@@ -440,3 +440,13 @@ def test_object_texture_scale_changes_only_the_boxes_texture_frequencies():
         SceneLayout(object_texture_scale=0.0)
     with pytest.raises(ValueError, match="object_z"):
         SceneLayout(object_z=(12.0, 4.0))
+
+
+def test_layout_mapping_from_the_config_overrides_only_the_named_fields():
+    dataset = SyntheticDataset("test", 4, 64, 320, frame_ids=[], layout={"object_z": [10, 40]})
+    assert dataset.layout == SceneLayout(object_z=(10.0, 40.0))
+    near_faces = np.concatenate([dataset.scene(i).box_min[:, 2] for i in range(4)])
+    assert near_faces.size and near_faces.min() >= 10.0 - 0.05  # signs sit 2.5 cm in front of their pole's centre
+    assert SyntheticDataset("test", 1, 64, 320, frame_ids=[], layout=None).layout == STREET
+    with pytest.raises(ValueError, match="object_depth"):
+        SyntheticDataset("test", 1, 64, 320, frame_ids=[], layout={"object_depth": [10, 40]})

@@ -13,6 +13,9 @@ train_samples: 2000
 val_samples: 32
 test_samples: 64
 supersample: 2
+# Street geometry ranges that differ from the KITTI-like street (mixdepth.data.synthetic_scene.SceneLayout fields:
+# facade_x, background_z, object_z, object_texture_scale), e.g. data.layout={object_z:[10,40]}; null = the street.
+layout: null
 
 datamodule:
   _target_: mixdepth.data.datamodule.DepthDataModule
@@ -28,6 +31,7 @@ datamodule:
     seed: ${seed}
     augment: true
     supersample: ${data.supersample}
+    layout: ${data.layout}
   val:
     _target_: mixdepth.data.synthetic.SyntheticDataset
     split: val
@@ -37,6 +41,7 @@ datamodule:
     frame_ids: []
     seed: ${seed}
     supersample: ${data.supersample}
+    layout: ${data.layout}
   test:
     _target_: mixdepth.data.synthetic.SyntheticDataset
     split: test
@@ -46,3 +51,4 @@ datamodule:
     frame_ids: []
     seed: ${seed}
     supersample: ${data.supersample}
+    layout: ${data.layout}

@@ -14,3 +14,6 @@ automask: true
 automask_stereo: false
 # Run the per-source warp, SSIM and error variance through torch.compile (the first step compiles: minutes on CPU).
 compile: false
+# full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
+# resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
+loss_resolution: full

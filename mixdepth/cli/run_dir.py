@@ -29,6 +29,7 @@ MAY_CHANGE_ON_RESUME = (
     "paths.",
     "ckpt_path",
     "overwrite",
+    "resume_accept_new_keys",
     "init_from",
     "test_after_fit",
     "task_name",
@@ -79,14 +80,20 @@ def _may_change(key: str) -> bool:
     return any(key.startswith(p) if p.endswith(".") else key == p for p in MAY_CHANGE_ON_RESUME)
 
 
-def changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """``key: old -> new`` for every leaf that differs between two resolved configs and may not change."""
+ABSENT = "<absent>"
+
+
+def changed_keys(old: dict[str, Any], new: dict[str, Any], skip_new_keys: bool = False) -> list[str]:
+    """``key: old -> new`` for every leaf that differs between two resolved configs and may not change.
+
+    ``skip_new_keys``: leave out the keys that ``old`` does not have (settings added after it was written).
+    """
     before, after = _flatten(old), _flatten(new)
     lines = []
     for key in sorted(set(before) | set(after)):
-        if _may_change(key):
+        if _may_change(key) or (skip_new_keys and key not in before):
             continue
-        a, b = before.get(key, "<absent>"), after.get(key, "<absent>")
+        a, b = before.get(key, ABSENT), after.get(key, ABSENT)
         if a != b and not (isinstance(a, (int, float)) and isinstance(b, (int, float)) and float(a) == float(b)):
             lines.append(f"{key}: {a!r} -> {b!r}")
     return lines
@@ -157,11 +164,26 @@ def check_resume_config(ckpt: str, cfg: DictConfig) -> None:
         return  # Lightning's own names and errors
     saved = read_checkpoint(ckpt)["mixdepth"]["config"]
     current = OmegaConf.to_container(cfg, resolve=True)
-    changes = changed_keys(saved, current)
+    accept_new = bool(cfg.get("resume_accept_new_keys", False))
+    changes = changed_keys(saved, current, skip_new_keys=accept_new)
     if changes:
+        new_keys = [line for line in changes if line.split(": ", 1)[1].startswith(repr(ABSENT))]
+        hint = ""
+        if new_keys:
+            hint = (
+                f" {len(new_keys)} of these settings did not exist when the checkpoint was written ({ABSENT}): "
+                "its training ran with the behaviour of that version, which may differ from today's value. To go "
+                "on with today's values for them, add resume_accept_new_keys=true."
+            )
         raise RunDirError(
             f"resuming {ckpt} with other settings than it was trained with, which the checkpoint's optimiser "
             f"and schedule state would silently override or contradict: {'; '.join(changes[:10])}"
             + (f" (and {len(changes) - 10} more)" if len(changes) > 10 else "")
-            + ". Resume with the original values, or start a new run from these weights with init_from="
+            + ". Resume with the original values, or start a new run from these weights with init_from=."
+            + hint
         )
+    if accept_new:
+        added = [line for line in changed_keys(saved, current) if line.split(": ", 1)[1].startswith(repr(ABSENT))]
+        if added:
+            print(f"resume_accept_new_keys=true: settings the checkpoint predates go on with today's values: "
+                  f"{'; '.join(added)}")  # fmt: skip

@@ -19,7 +19,8 @@ at 192x640 (supersample=3: 70 ms and 350 ms; supersample=1: 8 ms and 27 ms). Ren
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -36,6 +37,7 @@ from mixdepth.data.synthetic_scene import (
     SyntheticScene,
     generate_scene,
     kitti_intrinsics,
+    scene_layout,
     scene_rng,
 )
 
@@ -68,7 +70,9 @@ class SyntheticDataset(Dataset):
         cache: keep rendered samples in memory.
         stereo_baseline: distance of the right camera in metres (``None``: the KITTI-like 0.54 m).
         yaw_rate_deg: range of the camera's heading change per frame, degrees (random sign).
-        layout: the geometry's ranges (:data:`~mixdepth.data.synthetic_scene.STREET` by default).
+        layout: the geometry's ranges (:data:`~mixdepth.data.synthetic_scene.STREET` by default), or a mapping of
+            :class:`~mixdepth.data.synthetic_scene.SceneLayout` fields that differ from the street's (``data.layout``
+            in the config, e.g. ``{object_z: [10, 40]}``); ``None`` is the street.
 
     A sample is a dict (see the project's data sample format):
         "frames": {fid: (3, H, W) float32 in [0, 1]} for "0" and ``frame_ids``,
@@ -91,7 +95,7 @@ class SyntheticDataset(Dataset):
         cache: bool = True,
         stereo_baseline: float | None = None,
         yaw_rate_deg: tuple[float, float] | list[float] = YAW_RATE_DEG,
-        layout: SceneLayout = STREET,
+        layout: SceneLayout | Mapping[str, Any] | None = STREET,
     ):
         if split not in SPLIT_OFFSETS:
             raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
@@ -120,9 +124,7 @@ class SyntheticDataset(Dataset):
         if len(yaw) != 2 or not 0 <= yaw[0] <= yaw[1]:
             raise ValueError(f"yaw_rate_deg must be [low, high] degrees with 0 <= low <= high, got {yaw_rate_deg!r}")
         self.yaw_rate_deg = yaw
-        if not isinstance(layout, SceneLayout):
-            raise TypeError(f"layout must be a SceneLayout, got {type(layout).__name__}")
-        self.layout = layout
+        self.layout = STREET if layout is None else scene_layout(layout)
         self._K = kitti_intrinsics(height, width)
         self.K = torch.from_numpy(self._K.astype(np.float32))
         self._cache: dict[int, dict] = {}

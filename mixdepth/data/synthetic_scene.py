@@ -17,7 +17,9 @@ all views see the same texture at the same 3-D point (brightness constancy holds
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -74,6 +76,23 @@ class SceneLayout:
 
 # The street scenes of the synthetic dataset (KITTI-like, 3-72 m).
 STREET = SceneLayout()
+
+
+def scene_layout(layout: SceneLayout | Mapping[str, Any]) -> SceneLayout:
+    """``layout`` itself, or the street layout with the fields a mapping names (lists become pairs)."""
+    if isinstance(layout, SceneLayout):
+        return layout
+    if not isinstance(layout, Mapping):
+        raise TypeError(f"layout must be a SceneLayout or a mapping of its fields, got {type(layout).__name__}")
+    known = {field.name for field in fields(SceneLayout)}
+    unknown = sorted(set(layout) - known)
+    if unknown:
+        raise ValueError(f"unknown scene layout key(s) {unknown}; valid keys: {sorted(known)}")
+    values = {key: tuple(float(v) for v in value) if key != "object_texture_scale" else float(value)
+              for key, value in layout.items()}  # fmt: skip
+    return replace(STREET, **values)
+
+
 # A narrow, short street with the background wall at 16-20 m: scaled by a quarter (synth-folder --scene near) it is a
 # close-range scene of about 1-5 m, the depth span of an indoor stereo rig (NYU: 0.5-10 m, most of it 1-5 m).
 NEAR = SceneLayout(facade_x=(5.0, 7.0), background_z=(16.0, 20.0), object_z=(4.0, 12.0))

@@ -6,13 +6,15 @@ import torch
 from torch import nn
 
 from mixdepth.core.distribution import disparity_from_logits, output_range, upsample
-from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
-    automask_errors,
+    ComparisonImages,
     check_loss_inputs,
+    check_loss_resolution,
+    comparison_images,
     compiled,
     image_at,
     masked_mean,
@@ -37,6 +39,11 @@ class BaselineMethod(nn.Module):
         ssim_weight: SSIM weight of the photometric error (0.85).
         automask_stereo: let the unwarped stereo partner join the identity candidates (Monodepth2).
         compile: run the per-source warp and photometric error through ``torch.compile``.
+        loss_resolution: ``"full"`` (Monodepth2: every scale's disparity upsampled and compared at the input
+            resolution) or ``"scale"`` (Monodepth, SfMLearner: each scale compared at its own resolution, against
+            area-downsampled images with rescaled intrinsics). The coarse comparisons see blurred images, whose
+            photometric basin spans more pixels of the input: a disparity or a rotation far from the truth still
+            gets a gradient towards it (``docs/results/synthetic.md``, sections 3 and 6).
     """
 
     out_channels = 1
@@ -53,8 +60,10 @@ class BaselineMethod(nn.Module):
         ssim_weight: float = SSIM_WEIGHT,
         automask_stereo: bool = False,
         compile: bool = False,
+        loss_resolution: str = "full",
     ) -> None:
         super().__init__()
+        self.loss_resolution = check_loss_resolution(loss_resolution)
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
         self.logit_offset = self.output_range.logit_offset
@@ -101,23 +110,26 @@ class BaselineMethod(nn.Module):
             ``loss``, ``loss/photometric``, ``loss/smooth``, ``stats/automasked`` and ``stats/out_of_view``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        size = tuple(target.shape[-2:])
-        # Every scale is compared at full resolution against the same target: its window statistics are shared.
-        target_stats = target_window_stats(target)
-        identity = None
-        if self.automask:
-            identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo, target_stats)
+        # The images, target statistics and identity errors of each comparison resolution, computed once (with
+        # loss_resolution="full" every scale shares the full-resolution ones).
+        images: dict[tuple[int, int], ComparisonImages] = {}
         totals: dict[str, torch.Tensor] = {}
         for scale, raw in enumerate(outputs):
             disp_native = self.decode(raw)
             smooth = edge_aware_smoothness(disp_native, image_at(target, tuple(raw.shape[-2:]))) / 2.0**scale
+            size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
+            if size not in images:
+                images[size] = comparison_images(
+                    target, sources, K, size, self.automask, self.ssim_weight, self.automask_stereo
+                )
+            at = images[size]
             disp = upsample(disp_native, size)
             errors, valids = [], []
-            for name, source in sources.items():
-                error, valid = self._error(source, disp, K, transforms[name], target, target_stats)
+            for name, source in at.sources.items():
+                error, valid = self._error(source, disp, at.K, transforms[name], at.target, at.target_stats)
                 errors.append(error)
                 valids.append(valid)
-            error, _, usable, automasked = min_over_sources(errors, None, valids, identity)
+            error, _, usable, automasked = min_over_sources(errors, None, valids, at.identity)
             photometric = masked_mean(error, usable)
             parts = {
                 "loss": photometric + self.smoothness_weight * smooth,

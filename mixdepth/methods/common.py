@@ -2,18 +2,27 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
-from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
+from mixdepth.core.geometry import scale_intrinsics
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
 from mixdepth.losses.reprojection import identity_errors
+
+LOSS_RESOLUTIONS = ("full", "scale")
 
 __all__ = [
     "check_loss_inputs",
     "automask_errors",
     "compiled",
     "image_at",
+    "LOSS_RESOLUTIONS",
+    "ComparisonImages",
+    "check_loss_resolution",
+    "comparison_images",
     "masked_mean",
     "out_of_view_fraction",
     "recomputed",
@@ -23,8 +32,9 @@ __all__ = [
 def compiled(fn):
     """``fn`` through ``torch.compile`` with static shapes.
 
-    The methods compile only the per-source comparison, whose inputs are at full resolution for every scale and
-    source: one graph per batch size (a smaller last batch compiles once more), never one per scale.
+    The methods compile only the per-source comparison. With ``loss_resolution="full"`` its inputs are at full
+    resolution for every scale and source: one graph per batch size (a smaller last batch compiles once more), never
+    one per scale; with ``"scale"`` each scale's size compiles its own graph once.
     """
     return torch.compile(fn, dynamic=False)
 
@@ -98,6 +108,54 @@ def image_at(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     if tuple(image.shape[-2:]) == tuple(size):
         return image
     return F.interpolate(image, size=tuple(size), mode="area")
+
+
+@dataclass(frozen=True)
+class ComparisonImages:
+    """What every comparison at one resolution shares: the images, intrinsics, target statistics, identity errors.
+
+    Attributes:
+        target: ``(B, 3, h, w)``.
+        sources: ``(B, 3, h, w)`` by frame id.
+        K: ``(B, 3, 3)`` intrinsics at ``(h, w)``.
+        target_stats: the target's window statistics (:func:`~mixdepth.core.photometric.target_window_stats`).
+        identity: the automask's identity errors ``(B, 1, h, w)`` per candidate, or ``None``.
+    """
+
+    target: torch.Tensor
+    sources: dict[str, torch.Tensor]
+    K: torch.Tensor
+    target_stats: TargetStats
+    identity: list[torch.Tensor] | None
+
+
+def comparison_images(
+    target: torch.Tensor,
+    sources: dict[str, torch.Tensor],
+    K: torch.Tensor,
+    size: tuple[int, int],
+    automask: bool,
+    ssim_weight: float = SSIM_WEIGHT,
+    automask_stereo: bool = False,
+) -> ComparisonImages:
+    """:class:`ComparisonImages` at ``size``: the images area-downsampled and ``K`` rescaled when ``size`` is
+    smaller than the target's (``loss_resolution="scale"``), the full-resolution inputs otherwise."""
+    full = tuple(target.shape[-2:])
+    size = tuple(size)
+    if size != full:
+        target = image_at(target, size)
+        sources = {name: image_at(image, size) for name, image in sources.items()}
+        K = scale_intrinsics(K, full, size)
+    stats = target_window_stats(target)
+    identity = automask_errors(target, sources, ssim_weight, automask_stereo, stats) if automask else None
+    return ComparisonImages(target, sources, K, stats, identity)
+
+
+def check_loss_resolution(value: str) -> str:
+    """``value`` if it names a loss resolution (``"full"``: Monodepth2, ``"scale"``: Monodepth / SfMLearner)."""
+    if value not in LOSS_RESOLUTIONS:
+        raise ValueError(f"loss_resolution must be one of {LOSS_RESOLUTIONS}, got {value!r}")
+    return value
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,6 @@ from mixdepth.core.photometric import (
     TargetStats,
     error_moments,
     photometric_error,
-    target_window_stats,
 )
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
@@ -27,8 +26,10 @@ from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
-    automask_errors,
+    ComparisonImages,
     check_loss_inputs,
+    check_loss_resolution,
+    comparison_images,
     compiled,
     image_at,
     masked_mean,
@@ -104,6 +105,9 @@ class MixtureMethod(nn.Module):
             own photometric minimum wherever both warps are valid, so it cannot drift to a depth that no pixel
             supports (the "far everywhere" component 2 of ``docs/results/synthetic.md``) and stays a nearby second
             hypothesis where the winner is decided. ``L_sigma`` and ``L_alpha`` are unchanged.
+        loss_resolution: ``"full"`` (Monodepth2, the paper: every scale's mixture upsampled and compared at the
+            input resolution) or ``"scale"`` (each scale compared at its own resolution against area-downsampled
+            images; see :class:`~mixdepth.methods.BaselineMethod`).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -134,8 +138,10 @@ class MixtureMethod(nn.Module):
         alpha_threshold: float = 0.5,
         alpha_target: str = "w",
         loser_weight: float = 0.0,
+        loss_resolution: str = "full",
     ) -> None:
         super().__init__()
+        self.loss_resolution = check_loss_resolution(loss_resolution)
         if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
             raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
         self.loser_weight = float(loser_weight)
@@ -246,15 +252,18 @@ class MixtureMethod(nn.Module):
             and detached diagnostics under ``stats/``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        size = tuple(target.shape[-2:])
-        # Every scale is compared at full resolution against the same target: its window statistics are shared.
-        stats = target_window_stats(target)
         twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
-        targets = target.repeat(twice)
-        target_stats = (stats[0].repeat(twice), stats[1].repeat(twice))
-        identity = None
-        if self.automask:
-            identity = automask_errors(target, sources, self.ssim_weight, self.automask_stereo, stats)
+        # Per comparison resolution (one with loss_resolution="full"): the images, the target's statistics and the
+        # identity errors, and the target and its statistics repeated once per component.
+        images: dict[tuple[int, int], tuple[ComparisonImages, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}
+
+        def comparison_at(size: tuple[int, int]):
+            if size not in images:
+                at = comparison_images(target, sources, K, size, self.automask, self.ssim_weight, self.automask_stereo)
+                stats = (at.target_stats[0].repeat(twice), at.target_stats[1].repeat(twice))
+                images[size] = (at, at.target.repeat(twice), stats)
+            return images[size]
+
         totals: dict[str, torch.Tensor] = {}
 
         def accumulate(key: str, value: torch.Tensor) -> None:
@@ -270,10 +279,14 @@ class MixtureMethod(nn.Module):
                 )
             else:
                 log_var_smooth = torch.zeros((), device=raw.device)
+            size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
+            at, targets, target_stats = comparison_at(size)
             full = params.resized(size)
-            per_source = [self._errors(full, targets, target_stats, sources[n], transforms[n], K) for n in sources]
+            per_source = [
+                self._errors(full, targets, target_stats, at.sources[n], transforms[n], at.K) for n in at.sources
+            ]
             means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
-            mean, var, usable, automasked = min_over_sources(means, variances, valids, identity)
+            mean, var, usable, automasked = min_over_sources(means, variances, valids, at.identity)
             weights = selection_weights(mean, var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
             # A component whose every candidate warp is invalid must not be trained; use the other one there.
