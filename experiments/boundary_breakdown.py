@@ -12,6 +12,7 @@ facade ends, the far wall). For each run this prints, on the test split and with
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
 
     python experiments/boundary_breakdown.py logs/research/RUN [...] [--checkpoint best|last] [--output FILE]
+    python experiments/boundary_breakdown.py RUN_A RUN_B --figure FILE.png [--images 0 1 2]
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import argparse
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -30,6 +32,7 @@ from mixdepth.checkpoint import load_system
 from mixdepth.data.synthetic_render import render_view
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 from mixdepth.evaluation.protocol import protocol_depth
+from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
 
 # GT depth bins of the object-interior AbsRel: does resolving an object depend on its distance (i.e. its size)?
 DEPTH_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 1000.0))
@@ -53,34 +56,46 @@ def _flying(depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch
     return mask & (depth.double() > fg + margin) & (depth.double() < bg - margin)
 
 
-@torch.no_grad()
+class ScoredRun:
+    """A run's best (or last) checkpoint with its test split, predicting as the evaluation protocol scores."""
+
+    def __init__(self, run: Path, checkpoint: str = "best"):
+        self.system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt")
+        self.system.eval()
+        data = OmegaConf.create(train_cfg["data"])
+        self.dataset = instantiate(data.datamodule["test"])
+        self.median_scaling = bool(train_cfg["mode"]["median_scaling"])
+        self.range = (float(data.eval_min_depth), float(data.eval_max_depth))
+
+    @torch.no_grad()
+    def predict(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """``(gt, scored prediction, valid, oracle component or None)`` for test sample ``index``, each ``(H, W)``."""
+        sample = self.dataset[index]
+        gt = sample["depth_gt"][0]
+        prediction = self.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
+        low, high = self.range
+        if "mu" not in prediction:
+            pred, valid = protocol_depth(prediction["depth"][0, 0], gt, low, high, self.median_scaling)
+            return gt, pred, valid, None
+        components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
+        pred, valid, components = protocol_depth(
+            prediction["depth"][0, 0], gt, low, high, self.median_scaling, components
+        )
+        reference = gt.double()
+        nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
+        return gt, pred, valid, torch.where(nearer_first, components[0], components[1])
+
+
 def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
-    system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt")
-    system.eval()
-    data = OmegaConf.create(train_cfg["data"])
-    dataset = instantiate(data.datamodule["test"])
-    median_scaling = bool(train_cfg["mode"]["median_scaling"])
-    low, high = float(data.eval_min_depth), float(data.eval_max_depth)
+    scored = ScoredRun(run, checkpoint)
+    dataset = scored.dataset
     counts: dict[str, float] = {}
 
     def add(key: str, value: float) -> None:
         counts[key] = counts.get(key, 0.0) + float(value)
 
     for index in range(len(dataset)):
-        sample = dataset[index]
-        gt = sample["depth_gt"][0]
-        prediction = system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
-        if "mu" in prediction:
-            components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
-            pred, valid, components = protocol_depth(
-                prediction["depth"][0, 0], gt, low, high, median_scaling, components
-            )
-            reference = gt.double()
-            nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
-            oracle = torch.where(nearer_first, components[0], components[1])
-        else:
-            pred, valid = protocol_depth(prediction["depth"][0, 0], gt, low, high, median_scaling)
-            oracle = None
+        gt, pred, valid, oracle = scored.predict(index)
         disc, fg, bg = depth_discontinuities(gt, valid)
         objects = object_mask(dataset, index)
         near_object = _window_any(objects)
@@ -119,14 +134,48 @@ def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
     return result
 
 
+def figure(runs: list[Path], path: Path, indices: list[int], checkpoint: str = "best", zoom: int = 2) -> None:
+    """Per test image a row: the input, the GT depth, then each run's depth with the GT discontinuity pixels marked:
+    red = flying at an object boundary, yellow = flying at a structure boundary, green = not flying."""
+    scored = [ScoredRun(run, checkpoint) for run in runs]
+    rows = []
+    for index in indices:
+        sample = scored[0].dataset[index]
+        gt, *_ = scored[0].predict(index)
+        disparities = [gt] + [s.predict(index)[1] for s in scored]
+        disp_range = disparity_range(disparities)
+        tiles = [to_uint8_image(sample["inputs"]["0"]), colorize_depth(gt, disp_range=disp_range)]
+        near_object = _window_any(object_mask(scored[0].dataset, index))
+        for run in scored:
+            gt_run, pred, valid, _ = run.predict(index)
+            disc, fg, bg = depth_discontinuities(gt_run, valid)
+            flying = _flying(pred, disc, fg, bg)
+            tile = colorize_depth(pred, disp_range=disp_range)
+            tile[(disc & ~flying).numpy()] = (0, 200, 0)
+            tile[(flying & near_object).numpy()] = (230, 0, 0)
+            tile[(flying & ~near_object).numpy()] = (255, 220, 0)
+            tiles.append(tile)
+        rows.append(np.concatenate(tiles, axis=1))
+    grid = np.concatenate(rows, axis=0).repeat(zoom, axis=0).repeat(zoom, axis=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--checkpoint", default="best", choices=["best", "last"])
     parser.add_argument("--output", type=Path, default=None, help="JSON file for the results (must not exist)")
+    parser.add_argument("--figure", type=Path, default=None, help="PNG of the marked discontinuities (must not exist)")
+    parser.add_argument("--images", type=int, nargs="+", default=[0, 1, 2], help="test images of the figure")
     args = parser.parse_args()
-    if args.output is not None and args.output.exists():
-        raise SystemExit(f"{args.output} exists; not overwriting")
+    for path in (args.output, args.figure):
+        if path is not None and path.exists():
+            raise SystemExit(f"{path} exists; not overwriting")
+    if args.figure is not None:
+        figure(args.runs, args.figure, args.images, args.checkpoint)
+        print(f"wrote {args.figure}")
+        return
     results = {}
     for run in args.runs:
         results[run.name] = breakdown(run, args.checkpoint)
