@@ -1,0 +1,55 @@
+"""The research diagnostics in experiments/ compute what their docstrings say (hand-worked cases)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from mixdepth.core.geometry import pose_vec_to_matrix
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_basin_half_width_stops_at_the_first_local_maximum_on_the_nearer_side():
+    basin = _script("stereo_cost_basin").basin_half_width
+    hypotheses = torch.arange(0.0, 10.5, 0.5)
+    bumped = (hypotheses - 5).abs()
+    bumped = torch.where(hypotheses > 7, 2 - (hypotheses - 7), bumped)  # a local maximum at 7: 2 px to the right
+    plain = (hypotheses - 3).abs()  # rises to both ends: 3 px to the left end, 7 to the right one
+    cost = torch.stack([bumped, plain], dim=1)
+    widths = basin(cost, hypotheses, torch.tensor([5.0, 3.0]))
+    torch.testing.assert_close(widths, torch.tensor([2.0, 3.0]))
+
+
+def test_shift_right_image_samples_at_x_minus_d():
+    shift = _script("stereo_cost_basin").shift_right_image
+    right = torch.arange(10.0).expand(1, 3, 4, 10).clone()  # value = column index
+    shifted = shift(right, 2.5)
+    torch.testing.assert_close(shifted[0, 0, 0, 3:], torch.arange(3.0, 10.0) - 2.5)
+
+
+@pytest.mark.parametrize("factor", [0.0, 0.5, 2.0])
+def test_with_yaw_scales_only_the_yaw(factor):
+    pose = _script("pose_signal")
+    yaw, pitch = math.radians(1.5), math.radians(0.3)
+    f64 = {"dtype": torch.float64}
+    rotation_y = pose_vec_to_matrix(torch.tensor([[0.0, yaw, 0.0]], **f64), torch.zeros(1, 3, **f64))[0]
+    rotation_x = pose_vec_to_matrix(torch.tensor([[pitch, 0.0, 0.0]], **f64), torch.tensor([[0.1, 0.0, 0.8]], **f64))[0]
+    T = rotation_y @ rotation_x
+    out = pose.with_yaw(T, factor, lateral=0.2)
+    assert math.isclose(pose.yaw_of(out[:3, :3]), factor * pose.yaw_of(T[:3, :3]), abs_tol=1e-9)
+    # What is left after removing the yaw is the pitch, unchanged.
+    unyawed = pose.with_yaw(out, 0.0)[:3, :3]
+    torch.testing.assert_close(unyawed, rotation_x[:3, :3], atol=1e-9, rtol=0)
+    torch.testing.assert_close(out[:3, 3], T[:3, 3] + torch.tensor([0.2, 0.0, 0.0], dtype=torch.float64))
