@@ -66,6 +66,9 @@ def bench_loss(
         "mixture_recompute": MixtureMethod(compile=compile_loss, recompute_errors=True),
         # the released code's centre-pixel error variance instead of the exact window (model.error_variance=center)
         "mixture_center": MixtureMethod(compile=compile_loss, error_variance="center"),
+        # each scale compared at its own resolution (model.loss_resolution=scale), both methods
+        "baseline_scale": BaselineMethod(compile=compile_loss, loss_resolution="scale"),
+        "mixture_scale": MixtureMethod(compile=compile_loss, loss_resolution="scale"),
     }
     for name, method in variants.items():
         method = method.to(device)
@@ -85,6 +88,7 @@ def bench_loss(
     for name in variants:
         if name != "baseline":
             result[f"{name}_ratio"] = result[f"{name}_s"] / result["baseline_s"]
+    result["mixture_scale_ratio_vs_baseline_scale"] = result["mixture_scale_s"] / result["baseline_scale_s"]
     result["ratio"] = result["mixture_ratio"]
     result["target_ratio"] = LOSS_RATIO_TARGET
     if device.type == "cuda":
