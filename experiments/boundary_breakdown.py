@@ -140,15 +140,17 @@ def figure(runs: list[Path], path: Path, indices: list[int], checkpoint: str = "
     scored = [ScoredRun(run, checkpoint) for run in runs]
     rows = []
     for index in indices:
+        predictions = [run.predict(index) for run in scored]  # each run predicts once per image
+        gt = predictions[0][0]
+        for run, (gt_run, *_) in zip(runs, predictions, strict=True):
+            if not torch.equal(gt_run, gt):
+                raise ValueError(f"{run} has another test split than {runs[0]}: the figure needs runs on the same data")
+        disp_range = disparity_range([gt] + [pred for _, pred, _, _ in predictions])
         sample = scored[0].dataset[index]
-        gt, *_ = scored[0].predict(index)
-        disparities = [gt] + [s.predict(index)[1] for s in scored]
-        disp_range = disparity_range(disparities)
         tiles = [to_uint8_image(sample["inputs"]["0"]), colorize_depth(gt, disp_range=disp_range)]
         near_object = _window_any(object_mask(scored[0].dataset, index))
-        for run in scored:
-            gt_run, pred, valid, _ = run.predict(index)
-            disc, fg, bg = depth_discontinuities(gt_run, valid)
+        for _, pred, valid, _ in predictions:
+            disc, fg, bg = depth_discontinuities(gt, valid)
             flying = _flying(pred, disc, fg, bg)
             tile = colorize_depth(pred, disp_range=disp_range)
             tile[(disc & ~flying).numpy()] = (0, 200, 0)

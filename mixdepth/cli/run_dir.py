@@ -21,7 +21,15 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import read_checkpoint
 
-__all__ = ["RunDirError", "MAY_CHANGE_ON_RESUME", "find_last_checkpoint", "prepare_run_dir", "changed_keys", "rank"]
+__all__ = [
+    "RunDirError",
+    "MAY_CHANGE_ON_RESUME",
+    "find_last_checkpoint",
+    "prepare_run_dir",
+    "changed_keys",
+    "new_setting_lines",
+    "rank",
+]
 
 # Keys (or key prefixes, ending in ".") a resumed run may change: where things are written, how long to train,
 # logging and hardware; not the model, the data or the optimisation.
@@ -83,20 +91,23 @@ def _may_change(key: str) -> bool:
 ABSENT = "<absent>"
 
 
-def changed_keys(old: dict[str, Any], new: dict[str, Any], skip_new_keys: bool = False) -> list[str]:
-    """``key: old -> new`` for every leaf that differs between two resolved configs and may not change.
-
-    ``skip_new_keys``: leave out the keys that ``old`` does not have (settings added after it was written).
-    """
+def changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """``key: old -> new`` for every leaf that differs between two resolved configs and may not change."""
     before, after = _flatten(old), _flatten(new)
     lines = []
     for key in sorted(set(before) | set(after)):
-        if _may_change(key) or (skip_new_keys and key not in before):
+        if _may_change(key):
             continue
         a, b = before.get(key, ABSENT), after.get(key, ABSENT)
         if a != b and not (isinstance(a, (int, float)) and isinstance(b, (int, float)) and float(a) == float(b)):
             lines.append(f"{key}: {a!r} -> {b!r}")
     return lines
+
+
+def new_setting_lines(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The lines of :func:`changed_keys` for settings that ``old`` does not have at all (added after it)."""
+    before, after = _flatten(old), _flatten(new)
+    return [f"{key}: {ABSENT!r} -> {after[key]!r}" for key in sorted(set(after) - set(before)) if not _may_change(key)]
 
 
 def _set_output_dir(cfg: DictConfig, run_dir: Path) -> None:
@@ -165,13 +176,15 @@ def check_resume_config(ckpt: str, cfg: DictConfig) -> None:
     saved = read_checkpoint(ckpt)["mixdepth"]["config"]
     current = OmegaConf.to_container(cfg, resolve=True)
     accept_new = bool(cfg.get("resume_accept_new_keys", False))
-    changes = changed_keys(saved, current, skip_new_keys=accept_new)
+    added = new_setting_lines(saved, current)
+    changes = changed_keys(saved, current)
+    if accept_new:
+        changes = [line for line in changes if line not in added]
     if changes:
-        new_keys = [line for line in changes if line.split(": ", 1)[1].startswith(repr(ABSENT))]
         hint = ""
-        if new_keys:
+        if added and not accept_new:
             hint = (
-                f" {len(new_keys)} of these settings did not exist when the checkpoint was written ({ABSENT}): "
+                f" {len(added)} of these settings did not exist when the checkpoint was written ({ABSENT}): "
                 "its training ran with the behaviour of that version, which may differ from today's value. To go "
                 "on with today's values for them, add resume_accept_new_keys=true."
             )
@@ -182,8 +195,6 @@ def check_resume_config(ckpt: str, cfg: DictConfig) -> None:
             + ". Resume with the original values, or start a new run from these weights with init_from=."
             + hint
         )
-    if accept_new:
-        added = [line for line in changed_keys(saved, current) if line.split(": ", 1)[1].startswith(repr(ABSENT))]
-        if added:
-            print(f"resume_accept_new_keys=true: settings the checkpoint predates go on with today's values: "
-                  f"{'; '.join(added)}")  # fmt: skip
+    if accept_new and added:
+        print(f"resume_accept_new_keys=true: settings the checkpoint predates go on with today's values: "
+              f"{'; '.join(added)}")  # fmt: skip

@@ -124,7 +124,7 @@ class SyntheticDataset(Dataset):
         if len(yaw) != 2 or not 0 <= yaw[0] <= yaw[1]:
             raise ValueError(f"yaw_rate_deg must be [low, high] degrees with 0 <= low <= high, got {yaw_rate_deg!r}")
         self.yaw_rate_deg = yaw
-        self.layout = STREET if layout is None else scene_layout(layout)
+        self.layout = scene_layout(layout)
         self._K = kitti_intrinsics(height, width)
         self.K = torch.from_numpy(self._K.astype(np.float32))
         self._cache: dict[int, dict] = {}

@@ -78,8 +78,11 @@ class SceneLayout:
 STREET = SceneLayout()
 
 
-def scene_layout(layout: SceneLayout | Mapping[str, Any]) -> SceneLayout:
-    """``layout`` itself, or the street layout with the fields a mapping names (lists become pairs)."""
+def scene_layout(layout: SceneLayout | Mapping[str, Any] | None) -> SceneLayout:
+    """``layout`` itself, or the street layout with the fields a mapping names (lists become pairs); ``None``: the
+    street."""
+    if layout is None:
+        return STREET
     if isinstance(layout, SceneLayout):
         return layout
     if not isinstance(layout, Mapping):

@@ -289,14 +289,15 @@ class MixtureMethod(nn.Module):
             mean, var, usable, automasked = min_over_sources(means, variances, valids, at.identity)
             weights = selection_weights(mean, var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
+            both_usable = usable.all(dim=1, keepdim=True)
             # A component whose every candidate warp is invalid must not be trained; use the other one there.
-            gate = torch.where(usable.all(dim=1, keepdim=True), gate, usable.to(gate.dtype))
+            gate = torch.where(both_usable, gate, usable.to(gate.dtype))
             # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
             alpha_targets = gate if self.alpha_target == "gate" else weights
             mu_gate = None
             if self.loser_weight > 0:
                 # The loser's error is only trusted where both components' warps are valid.
-                mu_gate = gate + self.loser_weight * (1 - gate) * usable.all(dim=1, keepdim=True).to(gate.dtype)
+                mu_gate = gate + self.loser_weight * (1 - gate) * both_usable.to(gate.dtype)
             maps = mixture_loss_maps(
                 mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only", mu_gate
             )
@@ -306,7 +307,7 @@ class MixtureMethod(nn.Module):
             if self.alpha_automasked == "exclude":
                 alpha_pixels = alpha_pixels & ~automasked.any(dim=1, keepdim=True)
             if self.alpha_out_of_view == "exclude":
-                alpha_pixels = alpha_pixels & usable.all(dim=1, keepdim=True)
+                alpha_pixels = alpha_pixels & both_usable
             if alpha_pixels is not pixels:
                 terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
             scale_factor = 2.0**scale
