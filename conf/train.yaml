@@ -59,7 +59,8 @@ system:
   eval_max_depth: ${data.eval_max_depth}
   num_logged_images: 2
   dense_gt: ${data.dense_gt}
-  # Diagnostic: ground-truth poses (synthetic data) instead of the pose network.
+  # Diagnostic: ground-truth poses (synthetic data) instead of the pose network: true (all), or only
+  # rotation | translation | speed (the network's translation rescaled to the true length).
   oracle_pose: false
   # The pose network's learning rate relative to optimizer.lr.
   pose_lr_scale: 1.0

@@ -120,6 +120,9 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError("mode.source_ids must name at least one source frame")
 
 
+# Keys whose presets show only one kind of the values they take (system.oracle_pose: false, true or a part name).
+_DECLARED_KINDS: dict[str, frozenset[str]] = {"system.oracle_pose": frozenset({"bool", "str"})}
+
 # key -> (test, what it must be); checked when the key is present.
 _RANGES: dict[str, tuple[Any, str]] = {
     "seed": (lambda v: isinstance(v, int) and v >= 0, "a non-negative integer"),
@@ -180,7 +183,7 @@ def _preset_kinds(config_dir: str) -> dict[str, frozenset[str]]:
             if value is None or (isinstance(value, str) and "${" in value):
                 continue
             kinds.setdefault(prefix + key, set()).add(_kind(value))
-    return {key: frozenset(value) for key, value in kinds.items()}
+    return {key: frozenset(value) for key, value in kinds.items()} | _DECLARED_KINDS
 
 
 def check_types(cfg: DictConfig) -> None:

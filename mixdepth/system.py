@@ -41,7 +41,10 @@ class DepthSystem(L.LightningModule):
         dense_gt: the validation ground truth is dense, so a mixture's ComponentSplit (components straddling each
             ground-truth edge) is logged with its other stability diagnostics.
         oracle_pose: a diagnostic: use the batch's ground-truth poses (synthetic data) instead of the pose network,
-            to tell a depth network that cannot learn from a pose network that cannot.
+            to tell a depth network that cannot learn from a pose network that cannot. ``true``: the whole pose;
+            ``"rotation"`` or ``"translation"``: that part from the ground truth, the other from the network;
+            ``"speed"``: the network's pose with its translation rescaled to the true length (the motion a
+            speedometer gives; the direction and the rotation stay the network's).
         pose_lr_scale: the pose network's learning rate relative to the optimiser's.
         depth_frozen_steps: train only the pose network for this many first steps (with a warm-started depth
             network, so that a pose network still at its initialisation cannot drag the depth away).
@@ -61,7 +64,7 @@ class DepthSystem(L.LightningModule):
         eval_max_depth: float = 80.0,
         num_logged_images: int = 2,
         dense_gt: bool = False,
-        oracle_pose: bool = False,
+        oracle_pose: bool | str = False,
         pose_lr_scale: float = 1.0,
         depth_frozen_steps: int = 0,
     ) -> None:
@@ -93,6 +96,8 @@ class DepthSystem(L.LightningModule):
         self.eval_min_depth, self.eval_max_depth = eval_min_depth, eval_max_depth
         self.num_logged_images = num_logged_images
         self.dense_gt = dense_gt
+        if oracle_pose not in ORACLE_POSE_CHOICES:
+            raise ValueError(f"oracle_pose must be one of {ORACLE_POSE_CHOICES}, got {oracle_pose!r}")
         self.oracle_pose = oracle_pose
         if not pose_lr_scale > 0:
             raise ValueError(f"pose_lr_scale must be positive, got {pose_lr_scale!r}")
@@ -125,17 +130,26 @@ class DepthSystem(L.LightningModule):
                 if "T_stereo" not in batch:
                     raise KeyError("mode uses the stereo source 's' but the batch has no 'T_stereo'")
                 transforms[source] = batch["T_stereo"]
-            elif self.oracle_pose:
-                if "poses_gt" not in batch:
-                    raise KeyError("system.oracle_pose=true needs ground-truth poses ('poses_gt'; synthetic data)")
-                transforms[source] = batch["poses_gt"][source]
+            elif self.oracle_pose is True:
+                transforms[source] = self._true_pose(batch, source)
             elif int(source) < 0:
                 axisangle, translation = self.pose_net(inputs[source], inputs["0"])
                 transforms[source] = pose_vec_to_matrix(axisangle, translation, invert=True)
             else:
                 axisangle, translation = self.pose_net(inputs["0"], inputs[source])
                 transforms[source] = pose_vec_to_matrix(axisangle, translation)
+            if source != "s" and isinstance(self.oracle_pose, str):
+                transforms[source] = with_true_part(
+                    transforms[source], self._true_pose(batch, source), self.oracle_pose
+                )
         return transforms
+
+    def _true_pose(self, batch: dict[str, Any], source: str) -> torch.Tensor:
+        if "poses_gt" not in batch:
+            raise KeyError(
+                f"system.oracle_pose={self.oracle_pose} needs ground-truth poses ('poses_gt'; synthetic data)"
+            )
+        return batch["poses_gt"][source]
 
     def compute_losses(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """All loss terms of one batch (see the method's ``forward``)."""
@@ -149,7 +163,7 @@ class DepthSystem(L.LightningModule):
         transforms = self.source_transforms(batch)
         losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
         temporal = [T for s, T in transforms.items() if s != "s"]
-        if temporal and "poses_gt" in batch and not self.oracle_pose:
+        if temporal and "poses_gt" in batch and self.oracle_pose is not True:
             losses.update(pose_errors(transforms, batch["poses_gt"]))
         if temporal:
             # Monocular scale: the depth the loss asks for is proportional to this translation (metres per frame
@@ -286,6 +300,31 @@ class DepthSystem(L.LightningModule):
         state = checkpoint.get("mixdepth_rng")
         if state is not None:
             torch.set_rng_state(state["torch"])
+
+
+ORACLE_POSE_CHOICES = (False, True, "rotation", "translation", "speed")
+
+
+def with_true_part(predicted: torch.Tensor, truth: torch.Tensor, part: str) -> torch.Tensor:
+    """``predicted`` ``(B, 4, 4)`` with one part taken from ``truth``: see ``DepthSystem(oracle_pose=...)``.
+
+    ``"rotation"``: the true rotation block, the predicted translation; ``"translation"``: the reverse; ``"speed"``:
+    the predicted transform with its translation scaled to the true translation's length (gradient still flows
+    into the predicted direction and rotation).
+    """
+    truth = truth.to(predicted.dtype)
+    out = predicted.clone()
+    if part == "rotation":
+        out[:, :3, :3] = truth[:, :3, :3]
+    elif part == "translation":
+        out[:, :3, 3] = truth[:, :3, 3]
+    elif part == "speed":
+        t = predicted[:, :3, 3]
+        length = t.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+        out[:, :3, 3] = t / length * truth[:, :3, 3].norm(dim=-1, keepdim=True)
+    else:
+        raise ValueError(f"part must be 'rotation', 'translation' or 'speed', got {part!r}")
+    return out
 
 
 @torch.no_grad()

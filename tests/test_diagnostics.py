@@ -53,3 +53,15 @@ def test_with_yaw_scales_only_the_yaw(factor):
     unyawed = pose.with_yaw(out, 0.0)[:3, :3]
     torch.testing.assert_close(unyawed, rotation_x[:3, :3], atol=1e-9, rtol=0)
     torch.testing.assert_close(out[:3, 3], T[:3, 3] + torch.tensor([0.2, 0.0, 0.0], dtype=torch.float64))
+
+
+def test_pose_only_fit_ignores_a_constant_offset():
+    """The slope of the predicted on the true yaw has an intercept: a constant prediction scores 0, not its sign."""
+    fit = _script("pose_only").fit_with_intercept
+    truth = torch.tensor([0.02, -0.01, 0.03, -0.02, 0.01])
+    slope, correlation = fit(torch.full_like(truth, 0.05) + 1e-12 * truth, truth)
+    assert abs(float(slope)) < 1e-6
+    slope, correlation = fit(0.5 * truth + 0.01, truth)
+    assert float(slope) == pytest.approx(0.5) and float(correlation) == pytest.approx(1.0)
+    slope, correlation = fit(-2.0 * truth, truth)
+    assert float(slope) == pytest.approx(-2.0) and float(correlation) == pytest.approx(-1.0)

@@ -11,7 +11,7 @@ from hydra.utils import instantiate
 from mixdepth.config import compose_config
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.networks.pose import PoseNet, relative_translation_scale
-from mixdepth.system import pose_errors
+from mixdepth.system import DepthSystem, pose_errors, with_true_part
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -55,6 +55,48 @@ def test_oracle_pose_uses_the_ground_truth_and_the_network_is_compared_with_it(t
     system.oracle_pose = True
     with pytest.raises(KeyError, match="oracle_pose"):
         system.source_transforms(batch)
+
+
+def test_partial_oracles_take_exactly_their_part_from_the_truth():
+    predicted = pose_vec_to_matrix(torch.tensor([[0.0, 0.02, 0.0]]), torch.tensor([[0.3, 0.0, 0.4]]))
+    truth = pose_vec_to_matrix(torch.tensor([[0.01, -0.03, 0.0]]), torch.tensor([[0.0, 0.0, -1.5]]))
+    rotation = with_true_part(predicted, truth, "rotation")
+    torch.testing.assert_close(rotation[:, :3, :3], truth[:, :3, :3])
+    torch.testing.assert_close(rotation[:, :3, 3], predicted[:, :3, 3])
+    translation = with_true_part(predicted, truth, "translation")
+    torch.testing.assert_close(translation[:, :3, :3], predicted[:, :3, :3])
+    torch.testing.assert_close(translation[:, :3, 3], truth[:, :3, 3])
+    # speed: the predicted direction (0.6, 0, 0.8) at the true length 1.5
+    speed = with_true_part(predicted, truth, "speed")
+    torch.testing.assert_close(speed[:, :3, 3], torch.tensor([[0.9, 0.0, 1.2]]))
+    torch.testing.assert_close(speed[:, :3, :3], predicted[:, :3, :3])
+    torch.testing.assert_close(speed[:, 3], predicted[:, 3])
+    with pytest.raises(ValueError, match="part must be"):
+        with_true_part(predicted, truth, "scale")
+
+
+def test_speed_oracle_trains_the_pose_network_and_bad_choices_are_named(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "system.oracle_pose=speed"], output_dir=tmp_path)
+    system = instantiate(cfg.system)
+    batch = _batch(cfg)
+    transforms = system.source_transforms(batch)
+    for source in ("-1", "1"):
+        torch.testing.assert_close(
+            transforms[source][:, :3, 3].norm(dim=-1), batch["poses_gt"][source][:, :3, 3].norm(dim=-1)
+        )
+    losses = system.compute_losses(batch)
+    assert "stats/pose_rotation_error_deg" in losses  # the network is still measured against the truth
+    losses["loss"].backward()
+    head = system.pose_net.head[-1].weight
+    assert head.grad is not None and head.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="oracle_pose must be one of"):
+        DepthSystem(
+            system.depth_net.encoder,
+            system.depth_net.decoder,
+            system.method,
+            pose_net=system.pose_net,
+            oracle_pose="yaw",
+        )
 
 
 def test_translation_scale_follows_the_depth_start(tmp_path):

@@ -7,6 +7,9 @@ pose_net:
   encoder_name: resnet18
   pretrained: false
   weights_path: null
+  # stacked: Monodepth2's encoder on the 6-channel pair; correlation: a cost-volume encoder that learns the yaw from
+  # scratch (mixdepth.networks.correlation; docs/results/synthetic.md, mode M). Pretrained weights need stacked.
+  architecture: stacked
   # Raw output -> radians / metres (Monodepth2: 0.01 both). The translation sets the monocular depth scale:
   # null = 5 % of the depth training starts from (mixdepth.networks.pose.relative_translation_scale), and a rotation
   # unit of 0.05 rad moves a point at that depth as far as a translation unit (docs/results/synthetic.md, mode M).

@@ -7,6 +7,7 @@ import os
 import torch
 from torch import nn
 
+from mixdepth.networks.correlation import CorrelationPoseEncoder
 from mixdepth.networks.encoder import create_feature_model
 from mixdepth.networks.layers import check_image, imagenet_normalize
 
@@ -14,6 +15,7 @@ from mixdepth.networks.layers import check_image, imagenet_normalize
 POSE_OUTPUT_SCALE = 0.01
 # Translation per unit raw output, as a share of the depth training starts from (translation_scale=None).
 MOTION_FRACTION = 0.05
+POSE_ARCHITECTURES = ("stacked", "correlation")
 
 
 def relative_translation_scale(start_depth: float, fraction: float = MOTION_FRACTION) -> float:
@@ -57,6 +59,11 @@ class PoseNet(nn.Module):
         pretrained: load ImageNet weights; timm adapts the 3-channel first convolution to 6 channels.
         weights_path: local weights file of the full 3-channel timm model (see
             :func:`~mixdepth.networks.encoder.create_feature_model`); ``None`` with ``pretrained`` uses the hub.
+        architecture: ``"stacked"`` (Monodepth2's: the timm encoder on the 6-channel pair) or ``"correlation"``
+            (:class:`~mixdepth.networks.correlation.CorrelationPoseEncoder`: shared per-frame features and their cost
+            volume; ``encoder_name``, ``pretrained`` and ``weights_path`` are then unused). From scratch the stacked
+            encoder learns no per-sample rotation within the synthetic budget, even on the true poses; the
+            correlation encoder is the from-scratch alternative (docs/results/synthetic.md, mode M).
         rotation_scale, translation_scale: factors of the raw output (positive). ``translation_scale=None``
             follows the depth model: :class:`~mixdepth.system.DepthSystem` sets it to
             :data:`MOTION_FRACTION` times the depth that training starts from (see
@@ -74,8 +81,13 @@ class PoseNet(nn.Module):
         weights_path: str | os.PathLike[str] | None = None,
         rotation_scale: float = POSE_OUTPUT_SCALE,
         translation_scale: float | None = POSE_OUTPUT_SCALE,
+        architecture: str = "stacked",
     ) -> None:
         super().__init__()
+        if architecture not in POSE_ARCHITECTURES:
+            raise ValueError(f"architecture must be one of {POSE_ARCHITECTURES}, got {architecture!r}")
+        if architecture == "correlation" and pretrained:
+            raise ValueError("pretrained=true needs architecture='stacked': the correlation encoder has no weights")
         for name, value in (("rotation_scale", rotation_scale), ("translation_scale", translation_scale)):
             if name == "translation_scale" and value is None:
                 continue
@@ -84,8 +96,15 @@ class PoseNet(nn.Module):
         self.rotation_scale = float(rotation_scale)
         # None: set by the owner from the depth model's range (DepthSystem, see relative_translation_scale).
         self.translation_scale = None if translation_scale is None else float(translation_scale)
-        self.encoder = create_feature_model(encoder_name, pretrained=pretrained, weights_path=weights_path, in_chans=6)
-        deepest_channels = self.encoder.feature_info.channels()[-1]
+        self.architecture = architecture
+        if architecture == "stacked":
+            self.encoder = create_feature_model(
+                encoder_name, pretrained=pretrained, weights_path=weights_path, in_chans=6
+            )
+            deepest_channels = self.encoder.feature_info.channels()[-1]
+        else:
+            self.encoder = CorrelationPoseEncoder()
+            deepest_channels = self.encoder.out_channels
         width = 256
         self.head = nn.Sequential(
             nn.Conv2d(deepest_channels, width, kernel_size=1),
@@ -108,9 +127,12 @@ class PoseNet(nn.Module):
             raise ValueError(
                 f"image_a and image_b must have the same shape, got {tuple(image_a.shape)} and {tuple(image_b.shape)}"
             )
-        pair = torch.cat([imagenet_normalize(image_a), imagenet_normalize(image_b)], dim=1)
-        deepest = self.encoder(pair)[-1]
         if self.translation_scale is None:
             raise RuntimeError("translation_scale is None: give a number, or build the pose net through DepthSystem")
+        if self.architecture == "stacked":
+            pair = torch.cat([imagenet_normalize(image_a), imagenet_normalize(image_b)], dim=1)
+            deepest = self.encoder(pair)[-1]
+        else:
+            deepest = self.encoder(imagenet_normalize(image_a), imagenet_normalize(image_b))
         pose = self.head(deepest).mean(dim=(2, 3))
         return self.rotation_scale * pose[:, :3], self.translation_scale * pose[:, 3:]
