@@ -86,3 +86,25 @@ def test_correlation_pose_net_starts_near_identity_sees_the_order_and_trains():
     first = net.encoder.features[0][0].weight
     assert first.grad is not None and first.grad.abs().sum() > 0
     assert net.encoder.sharpness.grad is not None and net.encoder.sharpness.grad != 0
+
+
+def test_vehicle_motion_matches_the_synthetic_cars_arc_and_ties_the_lateral_motion_to_the_yaw():
+    from mixdepth.data.synthetic import SyntheticDataset
+    from mixdepth.networks.pose import vehicle_translation
+
+    dataset = SyntheticDataset("val", 4, 64, 96, frame_ids=["-1", "1"], seed=3)
+    for index in range(4):
+        T = dataset[index]["poses_gt"]["1"]  # T_1_from_0: the motion the pose network predicts for (0, 1)
+        yaw = torch.atan2(T[0, 2], T[2, 2])
+        # The generator's pitch and roll (+-0.3 deg) and vertical jitter make it inexact by a few millimetres.
+        expected = vehicle_translation(torch.stack([torch.zeros(()), yaw, torch.zeros(())])[None], T[None, :3, 3])
+        assert abs(float(expected[0, 0] - T[0, 3])) < 3e-3 < abs(float(T[0, 3]))
+    torch.manual_seed(0)
+    net = PoseNet(motion_model="vehicle", rotation_scale=0.05, translation_scale=0.75)
+    net.head[-1].bias.data = torch.tensor([0.0, 0.4, 0.0, 0.3, 0.0, -1.0])  # a turning, forward-moving start
+    axisangle, translation = net(torch.rand(2, 3, 64, 96), torch.rand(2, 3, 64, 96))
+    torch.testing.assert_close(translation[:, 0], translation[:, 2] * torch.tan(axisangle[:, 1] / 2))
+    translation[:, 0].sum().backward()
+    assert net.head[-1].bias.grad[1] != 0 and net.head[-1].bias.grad[3] == 0  # the yaw, not the raw t_x, moves it
+    with pytest.raises(ValueError, match="motion_model must be one of"):
+        PoseNet(motion_model="ackermann")

@@ -16,6 +16,27 @@ POSE_OUTPUT_SCALE = 0.01
 # Translation per unit raw output, as a share of the depth training starts from (translation_scale=None).
 MOTION_FRACTION = 0.05
 POSE_ARCHITECTURES = ("stacked", "correlation")
+MOTION_MODELS = ("free", "vehicle")
+
+
+def vehicle_translation(axisangle: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
+    """Translation of a camera that moves along its own heading on a circular arc (a car, camera over the axle).
+
+    A camera that turns by yaw ``theta`` while driving along the arc's chord moves at ``theta / 2`` from its initial
+    heading; in the ``T_b_from_a`` convention that gives ``t_x = t_z tan(theta / 2)``. The lateral translation is
+    therefore no free output: a sideways shift of the image cannot be explained by a sideways motion, only by the
+    yaw (``docs/results/synthetic.md``, mode M: a free lateral translation stands in for the yaw at a flat depth).
+    ``theta`` is the rotation vector's y component (exact for a pure yaw).
+
+    Args:
+        axisangle: ``(B, 3)`` rotation vector (radians).
+        translation: ``(B, 3)`` translation; its x component is replaced.
+
+    Returns:
+        ``(B, 3)``: ``(t_z tan(theta / 2), t_y, t_z)``.
+    """
+    lateral = translation[:, 2] * torch.tan(axisangle[:, 1] / 2)
+    return torch.stack([lateral, translation[:, 1], translation[:, 2]], dim=1)
 
 
 def relative_translation_scale(start_depth: float, fraction: float = MOTION_FRACTION) -> float:
@@ -64,6 +85,8 @@ class PoseNet(nn.Module):
             volume; ``encoder_name``, ``pretrained`` and ``weights_path`` are then unused). From scratch the stacked
             encoder learns no per-sample rotation within the synthetic budget, even on the true poses; the
             correlation encoder is the from-scratch alternative (docs/results/synthetic.md, mode M).
+        motion_model: ``"free"`` (six independent outputs, Monodepth2) or ``"vehicle"``: the lateral translation
+            follows the yaw (:func:`vehicle_translation`), a prior for cameras on cars driving forward.
         rotation_scale, translation_scale: factors of the raw output (positive). ``translation_scale=None``
             follows the depth model: :class:`~mixdepth.system.DepthSystem` sets it to
             :data:`MOTION_FRACTION` times the depth that training starts from (see
@@ -82,8 +105,12 @@ class PoseNet(nn.Module):
         rotation_scale: float = POSE_OUTPUT_SCALE,
         translation_scale: float | None = POSE_OUTPUT_SCALE,
         architecture: str = "stacked",
+        motion_model: str = "free",
     ) -> None:
         super().__init__()
+        if motion_model not in MOTION_MODELS:
+            raise ValueError(f"motion_model must be one of {MOTION_MODELS}, got {motion_model!r}")
+        self.motion_model = motion_model
         if architecture not in POSE_ARCHITECTURES:
             raise ValueError(f"architecture must be one of {POSE_ARCHITECTURES}, got {architecture!r}")
         if architecture == "correlation" and pretrained:
@@ -135,4 +162,7 @@ class PoseNet(nn.Module):
         else:
             deepest = self.encoder(imagenet_normalize(image_a), imagenet_normalize(image_b))
         pose = self.head(deepest).mean(dim=(2, 3))
-        return self.rotation_scale * pose[:, :3], self.translation_scale * pose[:, 3:]
+        axisangle, translation = self.rotation_scale * pose[:, :3], self.translation_scale * pose[:, 3:]
+        if self.motion_model == "vehicle":
+            translation = vehicle_translation(axisangle, translation)
+        return axisangle, translation
