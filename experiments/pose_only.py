@@ -10,6 +10,7 @@ predicting no yaw, the slope of the predicted against the true yaw, the rotation
 direction error.
 
     python experiments/pose_only.py [--loss photometric|supervised] [--steps 400] [--lr 2e-4] [--seed 42]
+    python experiments/pose_only.py --untrained-flow    # the untrained cost volume's mean flow against the yaw
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import math
 import time
 
 import torch
+import torch.nn.functional as F
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
 from mixdepth.core.geometry import pose_vec_to_matrix
@@ -26,6 +28,13 @@ from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
+from mixdepth.networks.correlation import (
+    FEATURE_REDUCTION,
+    CorrelationPoseEncoder,
+    expected_displacement,
+    local_correlation,
+)
+from mixdepth.networks.layers import imagenet_normalize
 from mixdepth.networks.pose import PoseNet
 from mixdepth.system import pose_errors
 
@@ -118,6 +127,19 @@ def evaluate(net: PoseNet, batch: dict) -> dict[str, float]:
     return stats
 
 
+@torch.no_grad()
+def untrained_flow(batch: dict, sharpness: float) -> tuple[float, float]:
+    """Correlation and slope (feature pixels per radian) of an *untrained* correlation encoder's mean horizontal
+    flow (:func:`~mixdepth.networks.correlation.expected_displacement` of frames 0 and 1) against the true yaw."""
+    encoder = CorrelationPoseEncoder()
+    features = [encoder.features(imagenet_normalize(batch["inputs"][k])) for k in ("0", "1")]
+    cost = local_correlation(*(F.normalize(f, dim=1) for f in features), *encoder.max_displacement)
+    flow = expected_displacement(cost * features[0].shape[1], *encoder.max_displacement, sharpness)
+    slope, correlation = fit_with_intercept(yaw(batch["poses_gt"]["1"]), flow[:, 0].mean(dim=(1, 2)))
+    # fit_with_intercept(x, y) regresses x on y: invert to feature pixels per radian of yaw.
+    return float(correlation), float(1.0 / slope) * float(correlation) ** 2
+
+
 def describe(name: str, stats: dict[str, float]) -> str:
     """One line of :func:`evaluate`'s numbers."""
     return (
@@ -143,9 +165,19 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--eval-every", type=int, default=50)
     parser.add_argument("--seed", type=int, default=42)
+    parser.add_argument("--untrained-flow", action="store_true", help="only score the untrained cost volume's flow")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     size = (args.height, args.width)
+    if args.untrained_flow:
+        val = SyntheticDataset("val", 32, *size, frame_ids=list(SOURCES), seed=args.seed)
+        batch = collate([val[i] for i in range(len(val))])
+        focal = float(batch["K"][0, 0, 0]) / FEATURE_REDUCTION
+        for sharpness in (10.0, 30.0):
+            correlation, gain = untrained_flow(batch, sharpness)
+            print(f"sharpness {sharpness:g}: mean flow vs yaw correlation {correlation:+.2f}, gain {gain:.1f} feature"
+                  f" px per rad (the focal length gives {focal:.1f})")  # fmt: skip
+        return
     train = SyntheticDataset("train", args.train_samples, *size, frame_ids=list(SOURCES), seed=args.seed)
     val = SyntheticDataset("val", 32, *size, frame_ids=list(SOURCES), seed=args.seed)
     val_batch = collate([val[i] for i in range(len(val))])
