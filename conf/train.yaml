@@ -62,6 +62,9 @@ system:
   # Diagnostic: ground-truth poses (synthetic data) instead of the pose network: true (all), or only
   # rotation | translation | speed (the network's translation rescaled to the true length).
   oracle_pose: false
+  # Correct each temporal pose by the best yaw of a photometric grid search before the loss (mode M; off:
+  # Monodepth2). mixdepth.losses.yaw_search, docs/results/synthetic.md section 3.
+  yaw_search: false
   # The pose network's learning rate relative to optimizer.lr.
   pose_lr_scale: 1.0
   # Train only the pose network for the first N steps (for a warm-started depth network in mode M).

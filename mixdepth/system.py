@@ -14,6 +14,7 @@ from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.evaluation import protocol_depth
 from mixdepth.evaluation.metrics import edge_entropy, image_metrics_batch
 from mixdepth.evaluation.metrics.mixture_edges import component_edge_counts
+from mixdepth.losses.yaw_search import search_yaw, with_yaw_offset
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
 from mixdepth.networks.pose import relative_translation_scale
 from mixdepth.viz.colormaps import colorize_alpha, colorize_depth, colorize_relative_difference, to_uint8_image
@@ -46,6 +47,8 @@ class DepthSystem(L.LightningModule):
             ``"speed"``: the network's pose with its translation rescaled to the true length (the motion a
             speedometer gives; the direction and the rotation stay the network's).
         pose_lr_scale: the pose network's learning rate relative to the optimiser's.
+        yaw_search: correct each temporal pose by the best yaw offset of a photometric grid search
+            (:func:`~mixdepth.losses.yaw_search.search_yaw`, with the current depth, detached) before the loss.
         depth_frozen_steps: train only the pose network for this many first steps (with a warm-started depth
             network, so that a pose network still at its initialisation cannot drag the depth away).
     """
@@ -67,6 +70,7 @@ class DepthSystem(L.LightningModule):
         oracle_pose: bool | str = False,
         pose_lr_scale: float = 1.0,
         depth_frozen_steps: int = 0,
+        yaw_search: bool = False,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -105,6 +109,7 @@ class DepthSystem(L.LightningModule):
         if not isinstance(depth_frozen_steps, int) or depth_frozen_steps < 0:
             raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
         self.depth_frozen_steps = depth_frozen_steps
+        self.yaw_search = bool(yaw_search)
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -161,7 +166,18 @@ class DepthSystem(L.LightningModule):
         outputs = self.depth_net(batch["inputs"]["0"])
         sources = {s: batch["frames"][s] for s in self.source_ids}
         transforms = self.source_transforms(batch)
+        offsets = []
+        if self.yaw_search and any(s != "s" for s in transforms):
+            target = batch["frames"]["0"]
+            with torch.no_grad():
+                depth = self.method.predict(outputs[0].detach(), tuple(target.shape[-2:]))["depth"]
+            for source in [s for s in transforms if s != "s"]:
+                offset = search_yaw(sources[source], target, depth, batch["K"], transforms[source].detach())
+                transforms[source] = with_yaw_offset(transforms[source], offset)
+                offsets.append(offset.abs())
         losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
+        if offsets:
+            losses["stats/yaw_search_offset_deg"] = torch.rad2deg(torch.cat(offsets)).mean()
         temporal = [T for s, T in transforms.items() if s != "s"]
         if temporal and "poses_gt" in batch and self.oracle_pose is not True:
             losses.update(pose_errors(transforms, batch["poses_gt"]))
