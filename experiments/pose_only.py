@@ -11,6 +11,7 @@ direction error.
 
     python experiments/pose_only.py [--loss photometric|supervised] [--steps 400] [--lr 2e-4] [--seed 42]
     python experiments/pose_only.py --untrained-flow    # the untrained cost volume's mean flow against the yaw
+    python experiments/pose_only.py --raw-shift         # the best global shift of the raw frames against the yaw
 """
 
 from __future__ import annotations
@@ -140,6 +141,24 @@ def untrained_flow(batch: dict, sharpness: float) -> tuple[float, float]:
     return float(correlation), float(1.0 / slope) * float(correlation) ** 2
 
 
+@torch.no_grad()
+def raw_shift(batch: dict, max_shift: float = 12.0, step: float = 0.5, margin: int = 40) -> torch.Tensor:
+    """Per sample, the horizontal shift (pixels) of frame 1's grey values that best matches frame 0 (mean L1 away
+    from ``margin`` columns at each side, linear interpolation): how visible the yaw is without any network."""
+    grey = {k: batch["frames"][k].mean(dim=1) for k in ("0", "1")}
+    width = grey["0"].shape[-1]
+    shifts = torch.arange(-max_shift, max_shift + step / 2, step)
+    errors = []
+    for shift in shifts:
+        x = torch.arange(width, dtype=torch.float32) + shift
+        left = x.floor().long().clamp(0, width - 1)
+        right = (left + 1).clamp(0, width - 1)
+        w = x - x.floor()
+        moved = grey["1"][..., left] * (1 - w) + grey["1"][..., right] * w
+        errors.append((moved - grey["0"])[..., margin : width - margin].abs().mean(dim=(1, 2)))
+    return shifts[torch.stack(errors, dim=1).argmin(dim=1)]
+
+
 def describe(name: str, stats: dict[str, float]) -> str:
     """One line of :func:`evaluate`'s numbers."""
     return (
@@ -165,10 +184,17 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--eval-every", type=int, default=50)
     parser.add_argument("--seed", type=int, default=42)
+    parser.add_argument("--raw-shift", action="store_true", help="only score the raw frames' best global shift")
     parser.add_argument("--untrained-flow", action="store_true", help="only score the untrained cost volume's flow")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     size = (args.height, args.width)
+    if args.raw_shift:
+        val = SyntheticDataset("val", 32, *size, frame_ids=list(SOURCES), seed=args.seed)
+        batch = collate([val[i] for i in range(len(val))])
+        _, correlation = fit_with_intercept(raw_shift(batch), yaw(batch["poses_gt"]["1"]))
+        print(f"best raw global shift vs yaw on {len(val)} validation samples: correlation {float(correlation):+.3f}")
+        return
     if args.untrained_flow:
         val = SyntheticDataset("val", 32, *size, frame_ids=list(SOURCES), seed=args.seed)
         batch = collate([val[i] for i in range(len(val))])
