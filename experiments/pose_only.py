@@ -21,7 +21,6 @@ import math
 import time
 
 import torch
-import torch.nn.functional as F
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
 from mixdepth.core.geometry import pose_vec_to_matrix
@@ -29,12 +28,7 @@ from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
-from mixdepth.networks.correlation import (
-    FEATURE_REDUCTION,
-    CorrelationPoseEncoder,
-    expected_displacement,
-    local_correlation,
-)
+from mixdepth.networks.correlation import FEATURE_REDUCTION, CorrelationPoseEncoder, expected_displacement
 from mixdepth.networks.layers import imagenet_normalize
 from mixdepth.networks.pose import PoseNet
 from mixdepth.system import pose_errors
@@ -133,9 +127,8 @@ def untrained_flow(batch: dict, sharpness: float) -> tuple[float, float]:
     """Correlation and slope (feature pixels per radian) of an *untrained* correlation encoder's mean horizontal
     flow (:func:`~mixdepth.networks.correlation.expected_displacement` of frames 0 and 1) against the true yaw."""
     encoder = CorrelationPoseEncoder()
-    features = [encoder.features(imagenet_normalize(batch["inputs"][k])) for k in ("0", "1")]
-    cost = local_correlation(*(F.normalize(f, dim=1) for f in features), *encoder.max_displacement)
-    flow = expected_displacement(cost * features[0].shape[1], *encoder.max_displacement, sharpness)
+    _, cost = encoder.correlate(*(imagenet_normalize(batch["inputs"][k]) for k in ("0", "1")))
+    flow = expected_displacement(cost, *encoder.max_displacement, sharpness)
     slope, correlation = fit_with_intercept(yaw(batch["poses_gt"]["1"]), flow[:, 0].mean(dim=(1, 2)))
     # fit_with_intercept(x, y) regresses x on y: invert to feature pixels per radian of yaw.
     return float(correlation), float(1.0 / slope) * float(correlation) ** 2

@@ -21,6 +21,7 @@ from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
+from mixdepth.losses.yaw_search import with_yaw_offset
 
 YAW_FACTORS = (-1.0, 0.0, 0.5, 1.0, 1.5, 2.0)
 LATERAL_OFFSETS_M = tuple(0.02 * k for k in range(-15, 16))
@@ -33,12 +34,8 @@ def yaw_of(rotation: torch.Tensor) -> float:
 
 def with_yaw(T: torch.Tensor, factor: float, lateral: float = 0.0) -> torch.Tensor:
     """``T`` with its yaw scaled by ``factor`` (pitch and roll kept) and ``lateral`` metres added to t_x."""
-    yaw = yaw_of(T[:3, :3])
-    delta = (factor - 1.0) * yaw
-    c, s = math.cos(delta), math.sin(delta)
-    correction = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=T.dtype)
-    out = T.clone()
-    out[:3, :3] = correction @ T[:3, :3]
+    delta = torch.tensor([(factor - 1.0) * yaw_of(T[:3, :3])], dtype=T.dtype)
+    out = with_yaw_offset(T[None], delta)[0]
     out[0, 3] += lateral
     return out
 

@@ -166,19 +166,20 @@ class DepthSystem(L.LightningModule):
         outputs = self.depth_net(batch["inputs"]["0"])
         sources = {s: batch["frames"][s] for s in self.source_ids}
         transforms = self.source_transforms(batch)
+        temporal_sources = [s for s in transforms if s != "s"]
         offsets = []
-        if self.yaw_search and any(s != "s" for s in transforms):
+        if self.yaw_search and temporal_sources:
             target = batch["frames"]["0"]
             with torch.no_grad():
                 depth = self.method.predict(outputs[0].detach(), tuple(target.shape[-2:]))["depth"]
-            for source in [s for s in transforms if s != "s"]:
+            for source in temporal_sources:
                 offset = search_yaw(sources[source], target, depth, batch["K"], transforms[source].detach())
                 transforms[source] = with_yaw_offset(transforms[source], offset)
                 offsets.append(offset.abs())
         losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
         if offsets:
             losses["stats/yaw_search_offset_deg"] = torch.rad2deg(torch.cat(offsets)).mean()
-        temporal = [T for s, T in transforms.items() if s != "s"]
+        temporal = [transforms[s] for s in temporal_sources]
         if temporal and "poses_gt" in batch and self.oracle_pose is not True:
             losses.update(pose_errors(transforms, batch["poses_gt"]))
         if temporal:

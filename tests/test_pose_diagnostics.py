@@ -40,10 +40,13 @@ def _batch(cfg):
     return next(iter(datamodule.train_dataloader()))
 
 
+def _mode_m_system_and_batch(tmp_path, *overrides: str):
+    cfg = compose_config("train", [*TINY, "mode=M", *overrides], output_dir=tmp_path)
+    return instantiate(cfg.system), _batch(cfg)
+
+
 def test_oracle_pose_uses_the_ground_truth_and_the_network_is_compared_with_it(tmp_path):
-    cfg = compose_config("train", [*TINY, "mode=M", "system.oracle_pose=true"], output_dir=tmp_path)
-    system = instantiate(cfg.system)
-    batch = _batch(cfg)
+    system, batch = _mode_m_system_and_batch(tmp_path, "system.oracle_pose=true")
     transforms = system.source_transforms(batch)
     for source in ("-1", "1"):
         torch.testing.assert_close(transforms[source], batch["poses_gt"][source])
@@ -76,9 +79,7 @@ def test_partial_oracles_take_exactly_their_part_from_the_truth():
 
 
 def test_speed_oracle_trains_the_pose_network_and_bad_choices_are_named(tmp_path):
-    cfg = compose_config("train", [*TINY, "mode=M", "system.oracle_pose=speed"], output_dir=tmp_path)
-    system = instantiate(cfg.system)
-    batch = _batch(cfg)
+    system, batch = _mode_m_system_and_batch(tmp_path, "system.oracle_pose=speed")
     transforms = system.source_transforms(batch)
     for source in ("-1", "1"):
         torch.testing.assert_close(
@@ -97,6 +98,17 @@ def test_speed_oracle_trains_the_pose_network_and_bad_choices_are_named(tmp_path
             pose_net=system.pose_net,
             oracle_pose="yaw",
         )
+
+
+def test_system_applies_the_searched_yaw_and_still_trains_the_pose_network(tmp_path):
+    system, batch = _mode_m_system_and_batch(tmp_path, "system.yaw_search=true")
+    losses = system.compute_losses(batch)
+    assert 0 <= float(losses["stats/yaw_search_offset_deg"]) <= 3.0
+    losses["loss"].backward()
+    head = system.pose_net.head[-1].weight
+    assert head.grad is not None and head.grad.abs().sum() > 0
+    system.yaw_search = False
+    assert "stats/yaw_search_offset_deg" not in system.compute_losses(batch)
 
 
 def test_translation_scale_follows_the_depth_start(tmp_path):

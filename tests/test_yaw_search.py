@@ -1,4 +1,5 @@
-"""The photometric yaw search: it recovers a removed yaw, even at a flat depth, and the system applies it."""
+"""The photometric yaw search: it recovers a removed yaw, even at a flat depth (the system-level test is in
+``test_pose_diagnostics.py``)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,7 @@ import math
 
 import pytest
 import torch
-from hydra.utils import instantiate
 
-from mixdepth.config import compose_config
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.losses.yaw_search import search_yaw, with_yaw_offset
@@ -22,6 +21,9 @@ def test_yaw_offset_is_the_rotation_vector_about_y_and_keeps_the_translation():
     by_hand = pose_vec_to_matrix(torch.tensor([[0.0, 0.03, 0.0]]), torch.zeros(1, 3))[:, :3, :3] @ T[:, :3, :3]
     torch.testing.assert_close(turned[:, :3, :3], by_hand)
     torch.testing.assert_close(turned[:, :, 3], T[:, :, 3])
+    # A quarter turn of the identity, by hand: x goes to -z, z to x.
+    quarter = with_yaw_offset(torch.eye(4)[None], torch.tensor([math.pi / 2]))[0, :3, :3]
+    torch.testing.assert_close(quarter, torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]))
 
 
 @pytest.mark.parametrize("flat", [False, True])
@@ -46,21 +48,3 @@ def test_search_names_bad_inputs():
         search_yaw(image, torch.rand(1, 3, 32, 32), torch.ones(1, 1, 32, 64), K, T)
     with pytest.raises(ValueError, match="positive"):
         search_yaw(image, image, torch.zeros(1, 1, 32, 64), K, T)
-
-
-TINY = ["encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "data.train_samples=2"]
-
-
-def test_system_applies_the_searched_yaw_and_still_trains_the_pose_network(tmp_path):
-    cfg = compose_config("train", [*TINY, "mode=M", "system.yaw_search=true"], output_dir=tmp_path)
-    system = instantiate(cfg.system)
-    datamodule = instantiate(cfg.data.datamodule)
-    datamodule.setup("fit")
-    batch = next(iter(datamodule.train_dataloader()))
-    losses = system.compute_losses(batch)
-    assert 0 <= float(losses["stats/yaw_search_offset_deg"]) <= 3.0
-    losses["loss"].backward()
-    head = system.pose_net.head[-1].weight
-    assert head.grad is not None and head.grad.abs().sum() > 0
-    system.yaw_search = False
-    assert "stats/yaw_search_offset_deg" not in system.compute_losses(batch)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from mixdepth.core.geometry import scale_intrinsics
+from mixdepth.core.geometry import pose_vec_to_matrix, scale_intrinsics
 from mixdepth.core.propagation import warp
 
 # Offsets searched, degrees: +-3 in quarter-degree steps (the synthetic yaw is 0.5-2.4 deg per frame; KITTI's
@@ -24,11 +24,10 @@ SEARCH_REDUCTION = 4
 def with_yaw_offset(T: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
     """``T`` ``(B, 4, 4)`` with its rotation turned by ``offset`` ``(B,)`` radians about the y axis, left-multiplied
     (the rotation vector ``(0, offset, 0)``); the translation is unchanged."""
-    c, s = torch.cos(offset), torch.sin(offset)
-    zero, one = torch.zeros_like(offset), torch.ones_like(offset)
-    turn = torch.stack([c, zero, s, zero, one, zero, -s, zero, c], dim=-1).reshape(-1, 3, 3).to(T.dtype)
+    zero = torch.zeros_like(offset)
+    turn = pose_vec_to_matrix(torch.stack([zero, offset, zero], dim=-1), torch.stack([zero] * 3, dim=-1))
     out = T.clone()
-    out[:, :3, :3] = turn @ T[:, :3, :3]
+    out[:, :3, :3] = turn[:, :3, :3].to(T.dtype) @ T[:, :3, :3]
     return out
 
 

@@ -119,7 +119,9 @@ class CorrelationPoseEncoder(nn.Module):
         # Cosines differ by a few tenths between neighbouring displacements: sharpen before the soft-argmax.
         self.sharpness = nn.Parameter(torch.tensor(10.0))
 
-    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor) -> torch.Tensor:
+    def correlate(self, image_a: torch.Tensor, image_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first frame's features ``(B, width, H / 4, W / 4)`` and the cosine cost volume of the two frames
+        ``(B, (2 max_dy + 1) (2 max_dx + 1), H / 4, W / 4)``."""
         features_a = self.features(image_a)
         features_b = self.features(image_b)
         # Unit-length features: the correlation is a cosine in [-1, 1] whatever the image contrast.
@@ -127,6 +129,10 @@ class CorrelationPoseEncoder(nn.Module):
             local_correlation(F.normalize(features_a, dim=1), F.normalize(features_b, dim=1), *self.max_displacement)
             * features_a.shape[1]
         )
+        return features_a, cost
+
+    def forward(self, image_a: torch.Tensor, image_b: torch.Tensor) -> torch.Tensor:
+        features_a, cost = self.correlate(image_a, image_b)
         batch, _, height, width = features_a.shape
         ys = torch.linspace(-1.0, 1.0, height, device=image_a.device, dtype=image_a.dtype)
         xs = torch.linspace(-1.0, 1.0, width, device=image_a.device, dtype=image_a.dtype)
