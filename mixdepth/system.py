@@ -215,12 +215,13 @@ class DepthSystem(L.LightningModule):
 
     # ---------------------------------------------------------------------------------------------- validation
     def evaluate_batch(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """Per-image AbsRel, RMSE and the batch edge entropy against ``batch["depth_gt"]``, plus the predictions."""
+        """Per-image AbsRel, RMSE, Delta1 and the batch edge entropy against ``batch["depth_gt"]``, plus the
+        predictions."""
         gt = batch["depth_gt"]
         pred = self.predict_depth(batch["inputs"]["0"], size=tuple(gt.shape[-2:]))
         depth, valid = protocol_depth(pred["depth"], gt, self.eval_min_depth, self.eval_max_depth, self.median_scaling)
         metrics = image_metrics_batch(depth, gt, valid)
-        metrics = {"AbsRel": metrics["AbsRel"], "RMSE": metrics["RMSE"]}
+        metrics = {key: metrics[key] for key in ("AbsRel", "RMSE", "Delta1")}
         metrics["EdgeEntropy"] = torch.tensor(edge_entropy(depth))
         if "mu" in pred:
             metrics.update(self.component_diagnostics(pred, gt))

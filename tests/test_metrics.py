@@ -460,3 +460,43 @@ def test_bad_inputs_raise():
         flying_points(good, good, rel_margin=0.6)
     with pytest.raises(ValueError, match="gt"):
         edge_accuracy_completeness(good, torch.ones(5, 5))
+
+
+def test_monodepth2_metrics_hand_worked():
+    # gt 1 everywhere; ratios max(p/g, g/p) = 1.2, 1.5, 1.9, 2.0 -> below 1.25: 1, below 1.5625: 2, below 1.953: 3
+    pred = torch.tensor([[1.2, 1.5], [1.9, 0.5]])
+    gt = torch.ones(2, 2)
+    metrics = image_metrics(pred, gt)
+    assert metrics["Delta1"] == pytest.approx(0.25)
+    assert metrics["Delta2"] == pytest.approx(0.50)
+    assert metrics["Delta3"] == pytest.approx(0.75)
+    assert metrics["SqRel"] == pytest.approx((0.2**2 + 0.5**2 + 0.9**2 + 0.5**2) / 4)
+    logs = [math.log(1.2), math.log(1.5), math.log(1.9), math.log(0.5)]
+    assert metrics["RMSElog"] == pytest.approx(math.sqrt(sum(v * v for v in logs) / 4))
+
+
+def _monodepth2_compute_errors(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    """Monodepth2's compute_errors written out from its definitions, in numpy (the independent reference)."""
+    thresh = np.maximum(gt / pred, pred / gt)
+    return {
+        "AbsRel": 100.0 * np.mean(np.abs(gt - pred) / gt),
+        "SqRel": np.mean((gt - pred) ** 2 / gt),
+        "RMSE": np.sqrt(np.mean((gt - pred) ** 2)),
+        "RMSElog": np.sqrt(np.mean((np.log(gt) - np.log(pred)) ** 2)),
+        "Delta1": np.mean(thresh < 1.25),
+        "Delta2": np.mean(thresh < 1.25**2),
+        "Delta3": np.mean(thresh < 1.25**3),
+    }
+
+
+def test_monodepth2_metrics_match_its_definitions_on_masked_random_depths():
+    generator = np.random.default_rng(3)
+    gt = generator.uniform(1.0, 80.0, size=(24, 40))
+    pred = gt * np.exp(generator.normal(0.0, 0.3, size=gt.shape))
+    valid = generator.random(gt.shape) > 0.3
+    ours = image_metrics(torch.from_numpy(pred), torch.from_numpy(gt), torch.from_numpy(valid))
+    reference = _monodepth2_compute_errors(gt[valid], pred[valid])
+    for key, value in reference.items():
+        assert ours[key] == pytest.approx(value, rel=1e-9), key
+    # not degenerate: the accuracies lie strictly between 0 and 1 and increase with the threshold
+    assert 0.0 < ours["Delta1"] < ours["Delta2"] < ours["Delta3"] < 1.0

@@ -1,4 +1,5 @@
-"""mixdepth-tables: run discovery and classification, the golden layout of Tables 1-4, and a real run directory."""
+"""mixdepth-tables: run discovery and classification, the golden layout of Tables 1-4, Table 5, and a real
+run directory."""
 
 from __future__ import annotations
 
@@ -253,3 +254,24 @@ def test_ablation_mode_auto_is_the_mode_with_the_variants(tmp_path):
     assert "training data S" in table4
     rows = _markdown_rows(table4)
     assert rows[("Ours MD2",)][0].strip("*") == "1.50" and rows[("1 Constant",)][0].strip("*<u>/") == "2.00"
+
+
+def test_monodepth2_table_averages_its_metrics_and_ranks_accuracies_higher_is_better(tmp_path):
+    extra = {"SqRel": 1.0, "RMSElog": 0.2, "Delta1": 0.8, "Delta2": 0.9, "Delta3": 0.95}
+    _write_run(tmp_path, "a", "baseline", "md2", "M", {**_metrics((1.0,) * 7), **extra})
+    _write_run(tmp_path, "b", "baseline", "md2", "M", {**_metrics((1.0,) * 7), **extra, "SqRel": 2.0}, seed=1)
+    better = {**extra, "SqRel": 0.5, "Delta1": 0.85}
+    _write_run(tmp_path, "c", "mixture", "md2", "M", {**_metrics((1.0,) * 7), **better})
+    _write_run(tmp_path, "d", "baseline", "hrdepth", "M", _metrics((1.0,) * 7))  # an older run: empty cells
+    generate_tables(tmp_path, tmp_path / "tables")
+    text = (tmp_path / "tables" / "table5.md").read_text()
+    assert "Monodepth2" in text and "δ < 1.25² ↑" in text
+    # LaTeX gets the header as mathematics (a bare ^ or < would not compile in text mode)
+    latex = (tmp_path / "tables" / "table5.tex").read_text()
+    assert r"$\delta < 1.25^2$" in latex and "1.25²" not in latex
+    rows = _markdown_rows(text)
+    # columns: AbsRel, SqRel, RMSE, RMSElog, Delta1, Delta2, Delta3
+    assert rows[("MD2", "M")][1] == "1.50 (n=2)" and rows[("Ours MD2", "M")][1] == "**0.50**"
+    assert rows[("Ours MD2", "M")][4] == "**0.850**" and rows[("MD2", "M")][4] == "0.800 (n=2)"
+    old_run = rows[("HR-Depth", "M")]  # has AbsRel and RMSE only
+    assert old_run[0] != "" and old_run[2] != "" and [old_run[i] for i in (1, 3, 4, 5, 6)] == [""] * 5

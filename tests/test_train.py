@@ -52,6 +52,7 @@ def test_tensorboard_has_losses_and_images(tiny_run):
         "val/AbsRel",
         "val/RMSE",
         "val/EdgeEntropy",
+        "val/Delta1",
         # stability diagnostics of the mixture and the reachability of the matches
         "val/AbsRel_component1",
         "val/AbsRel_component2",

@@ -6,8 +6,8 @@ defaults:
   - override /decoder: md2
 
 data:
-  # 64x320 keeps the seven runs (M and S pairs, three ablation variants) inside 60 min on two CPU cores while
-  # keeping the 320-pixel width, i.e. the stereo disparities in pixels, of the CPU preset.
+  # 64x320 keeps the nine runs (M and S pairs, three ablation variants, the warm M pair) inside 60 min on two
+  # CPU cores while keeping the 320-pixel width, i.e. the stereo disparities in pixels, of the CPU preset.
   height: 64
   width: 320
   batch_size: 4

@@ -1,4 +1,5 @@
-"""``mixdepth-tables RUNS_DIR [-o tables] [--paper-reference]``: the paper's Tables 1-4 from a directory of runs."""
+"""``mixdepth-tables RUNS_DIR [-o tables] [--paper-reference]``: the paper's Tables 1-4 from a directory of runs,
+and Table 5, Monodepth2's metric set."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface of ``mixdepth-tables``."""
     parser = argparse.ArgumentParser(
         prog="mixdepth-tables",
-        description="Regenerate the paper's Tables 1-4 (Markdown and LaTeX) from training/evaluation runs: every "
+        description="Regenerate the paper's Tables 1-4 and Table 5 (Monodepth2's metric set), Markdown and LaTeX, "
+        "from training/evaluation runs: every "
         "metrics.json next to a config.yaml or eval_config.json under RUNS_DIR, searched recursively.",
     )
     parser.add_argument("runs_dir", help="a run directory, a directory of runs, or a multirun directory")

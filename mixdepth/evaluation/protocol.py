@@ -37,6 +37,7 @@ __all__ = [
     "protocol_depth",
     "evaluate",
     "evaluate_with_data_config",
+    "constant_prediction_summary",
     "write_results",
 ]
 
@@ -52,6 +53,12 @@ METRIC_KEYS = (
     "EdgeAcc",
     "EdgeComp",
     "FlyingPoints",
+    # Monodepth2's set besides AbsRel and RMSE (mixdepth.evaluation.metrics.image_metrics_batch)
+    "SqRel",
+    "RMSElog",
+    "Delta1",
+    "Delta2",
+    "Delta3",
 )
 # Mixture models with dense ground truth only (percentages of the GT discontinuity pixels, pooled over the set).
 MIXTURE_DIAGNOSTIC_KEYS = ("ComponentSplit", "OracleFlyingPoints")
@@ -198,6 +205,40 @@ def evaluate_with_data_config(
         total=len(loader.dataset),
         **kwargs,
     )
+
+
+def constant_prediction_summary(
+    batches: Iterable[dict[str, Any]], min_depth: float = 1e-3, max_depth: float = 80.0
+) -> dict[str, float]:
+    """Image metrics of a constant depth, median-scaled per image, averaged over images like :func:`evaluate`.
+
+    The level a model reaches that has learned nothing about the layout of a scene: after median scaling every
+    constant scores the same (each image's ground-truth median). Monocular and stereo runs are compared with it
+    alike.
+
+    Args:
+        batches: dicts with ``depth_gt`` ``(B, 1, H, W)`` and ``index`` ``(B,)``, as :func:`evaluate` takes them.
+
+    Returns:
+        every key of :func:`~mixdepth.evaluation.metrics.image_metrics` and ``num_images``.
+    """
+    rows, evaluated = [], set()
+    for batch in batches:
+        if "depth_gt" not in batch:
+            raise KeyError("evaluation batches need 'depth_gt'; this split has no ground truth")
+        for i, gt in enumerate(batch["depth_gt"][:, 0]):
+            if int(batch["index"][i]) in evaluated:
+                continue  # the stand-in of an unreadable image, as in evaluate
+            evaluated.add(int(batch["index"][i]))
+            pred, valid = protocol_depth(torch.ones_like(gt), gt, min_depth, max_depth, median_scaling=True)
+            if not bool(valid.any()):
+                raise ValueError(f"dataset index {int(batch['index'][i])} has no valid ground truth")
+            rows.append(image_metrics(pred, gt, valid))
+    if not rows:
+        raise ValueError("the evaluation split is empty")
+    summary = {key: sum(row[key] for row in rows) / len(rows) for key in rows[0]}
+    summary["num_images"] = len(rows)
+    return summary
 
 
 def write_results(

@@ -1,6 +1,6 @@
-"""Evaluation metrics: image (MAE, RMSE, AbsRel, LogSI), point cloud (Chamfer, F-Score, IoU), edge entropy,
-edge accuracy / completeness, FlyingPoints and the mixture-edge diagnostics. Plain functions on tensors (numpy
-arrays are accepted too)."""
+"""Evaluation metrics: image (MAE, RMSE, AbsRel, LogSI and Monodepth2's SqRel, RMSElog, Delta1-3), point cloud
+(Chamfer, F-Score, IoU), edge entropy, edge accuracy / completeness, FlyingPoints and the mixture-edge diagnostics.
+Plain functions on tensors (numpy arrays are accepted too)."""
 
 from mixdepth.evaluation.metrics.edges import (
     depth_edges,

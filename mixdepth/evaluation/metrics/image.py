@@ -1,5 +1,5 @@
-"""Per-pixel depth metrics (MAE, RMSE, AbsRel, LogSI), median scaling, and the input checks shared by the
-metrics package.
+"""Per-pixel depth metrics (MAE, RMSE, AbsRel, LogSI; Monodepth2's SqRel, RMSElog, Delta1-3), median scaling,
+and the input checks shared by the metrics package.
 
 Every metric is computed per image over its valid pixels; averaging over a data set is left to the caller (the
 evaluation protocol takes the mean of the per-image values).
@@ -90,12 +90,19 @@ def _check_positive_at(x: torch.Tensor, valid: torch.Tensor, name: str) -> None:
 # metrics
 
 
+# Monodepth2's accuracy thresholds are powers of 1.25.
+ACCURACY_BASE = 1.25
+
+
 def image_metrics_batch(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None) -> dict[str, torch.Tensor]:
-    """Per-image MAE, RMSE, AbsRel and LogSI of a batch of depth maps.
+    """Per-image image metrics of a batch of depth maps: the paper's and Monodepth2's sets.
 
     With ``e = 100 * (log pred - log gt)`` over the valid pixels of one image:
     MAE = mean |pred - gt| (metres), RMSE = sqrt(mean (pred - gt)^2) (metres), AbsRel = 100 * mean |pred - gt| / gt
-    (percent) and LogSI = sqrt(mean e^2 - (mean e)^2). No median scaling is applied (see :func:`median_scale`).
+    (percent) and LogSI = sqrt(mean e^2 - (mean e)^2). Monodepth2's remaining ones (its ``compute_errors``, in its
+    units): SqRel = mean (pred - gt)^2 / gt (metres), RMSElog = sqrt(mean (log gt - log pred)^2) and the accuracies
+    Delta1, Delta2, Delta3 = the fraction (0-1) of pixels with max(pred / gt, gt / pred) < 1.25, 1.25^2, 1.25^3.
+    No median scaling is applied (see :func:`median_scale`).
 
     Args:
         pred: predicted depth ``(B, 1, H, W)`` (also ``(B, H, W)`` or ``(H, W)``), metres.
@@ -104,7 +111,8 @@ def image_metrics_batch(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None 
             positive at every valid pixel, and every image needs at least one valid pixel.
 
     Returns:
-        dict with keys ``MAE``, ``RMSE``, ``AbsRel``, ``LogSI``, each a float64 tensor of shape ``(B,)``.
+        dict with keys ``MAE``, ``RMSE``, ``AbsRel``, ``LogSI``, ``SqRel``, ``RMSElog``, ``Delta1``, ``Delta2``,
+        ``Delta3``, each a float64 tensor of shape ``(B,)``.
     """
     pred = _as_depth_batch(pred, "pred")
     gt = _as_depth_batch(gt, "gt")
@@ -131,16 +139,22 @@ def image_metrics_batch(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None 
     abs_err = (pred64 - gt64).abs()
     log_err = 100.0 * (pred64.log() - gt64.log())
     log_var = masked_mean(log_err**2) - masked_mean(log_err) ** 2
-    return {
+    ratio = torch.maximum(pred64 / gt64, gt64 / pred64)
+    metrics = {
         "MAE": masked_mean(abs_err),
         "RMSE": masked_mean(abs_err**2).sqrt(),
         "AbsRel": 100.0 * masked_mean(abs_err / gt64),
         "LogSI": log_var.clamp_min(0.0).sqrt(),
+        "SqRel": masked_mean(abs_err**2 / gt64),
+        "RMSElog": masked_mean((log_err / 100.0) ** 2).sqrt(),
     }
+    for power in (1, 2, 3):
+        metrics[f"Delta{power}"] = masked_mean((ratio < ACCURACY_BASE**power).double())
+    return metrics
 
 
 def image_metrics(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None) -> dict[str, float]:
-    """MAE, RMSE, AbsRel and LogSI of one depth map; see :func:`image_metrics_batch` for the definitions.
+    """The image metrics of one depth map; see :func:`image_metrics_batch` for the keys and definitions.
 
     Args:
         pred: predicted depth ``(H, W)``, ``(1, H, W)`` or ``(1, 1, H, W)``, metres.
@@ -148,7 +162,8 @@ def image_metrics(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None
         valid: boolean mask of the same size; default ``gt > 0`` and finite.
 
     Returns:
-        dict with float values for ``MAE`` (m), ``RMSE`` (m), ``AbsRel`` (%), ``LogSI``.
+        dict with float values for ``MAE`` (m), ``RMSE`` (m), ``AbsRel`` (%), ``LogSI``, ``SqRel`` (m),
+        ``RMSElog``, ``Delta1``, ``Delta2``, ``Delta3`` (fractions).
     """
     pred = _as_depth_image(pred, "pred")
     gt = _as_depth_image(gt, "gt")

@@ -1,4 +1,5 @@
-"""Regenerate the paper's Tables 1-4 from a directory of runs (``mixdepth-tables``).
+"""Regenerate the paper's Tables 1-4, and Table 5 (Monodepth2's metric set), from a directory of runs
+(``mixdepth-tables``).
 
 A *run* is a directory holding ``metrics.json`` next to either ``config.yaml`` (a training run, evaluated on its
 test split) or ``eval_config.json`` (a ``mixdepth-eval`` run: the model from its ``train`` part, the evaluation

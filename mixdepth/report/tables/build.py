@@ -1,5 +1,6 @@
-"""Computation of the paper's Tables 1-4 from classified runs (:mod:`.runs`) by their spec (:mod:`.spec`), and the
-files ``mixdepth-tables`` writes: Markdown and LaTeX per table (:mod:`.render`) and an index of the runs used."""
+"""Computation of the paper's Tables 1-4 and Table 5 from classified runs (:mod:`.runs`) by their spec
+(:mod:`.spec`), and the files ``mixdepth-tables`` writes: Markdown and LaTeX per table (:mod:`.render`) and an
+index of the runs used."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from mixdepth.report.tables.spec import (
     METHODS,
     METRIC_GROUPS,
     MODES,
+    MONODEPTH2_COLUMNS,
     PAPER_TABLE1,
     PAPER_TABLE4,
     POINT_COLUMNS,
@@ -62,15 +64,21 @@ def _common_notes(paper_reference: bool, dataset_title: str) -> list[str]:
     return notes
 
 
-def _table1(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+def _method_blocks(runs: list[RunRecord], keys: list[str], paper: dict | None) -> list[Block]:
+    """Per mode, a block of the measured methods (and, given ``paper``, its rows by mode)."""
     blocks = []
-    keys = [c.key for c in IMAGE_COLUMNS + POINT_COLUMNS]
     for mode in MODES:
         measured = [_metric_row([label, mode], _method_runs(runs, m, d, mode), keys) for m, d, label in METHODS]
         sections = [measured]
-        if paper_reference:
-            sections.append([_paper_row([f"{name} (paper)", mode], v, keys) for name, v in PAPER_TABLE1[mode]])
+        if paper is not None:
+            sections.append([_paper_row([f"{name} (paper)", mode], v, keys) for name, v in paper[mode]])
         blocks.append(Block(sections))
+    return blocks
+
+
+def _table1(runs: list[RunRecord], dataset_title: str, paper_reference: bool) -> Table:
+    keys = [c.key for c in IMAGE_COLUMNS + POINT_COLUMNS]
+    blocks = _method_blocks(runs, keys, PAPER_TABLE1 if paper_reference else None)
     return Table(
         number=1,
         label="tab:KEB",
@@ -81,6 +89,21 @@ def _table1(runs: list[RunRecord], dataset_title: str, paper_reference: bool) ->
         column_groups=METRIC_GROUPS,
         blocks=blocks,
         notes=_common_notes(paper_reference, dataset_title),
+    )
+
+
+def _table5(runs: list[RunRecord], dataset_title: str) -> Table:
+    """Monodepth2's metric set by method and training data (no paper rows: the paper does not report it)."""
+    blocks = _method_blocks(runs, [c.key for c in MONODEPTH2_COLUMNS], None)
+    return Table(
+        number=5,
+        label="tab:monodepth2_metrics",
+        caption=f"Monodepth2's metric set on {dataset_title} by method and training data (not a table of the paper; "
+        "AbsRel in %, SqRel and RMSE in metres, accuracies as fractions).",
+        label_headers=["Method", "Train Data"],
+        columns=MONODEPTH2_COLUMNS,
+        blocks=blocks,
+        notes=_common_notes(False, dataset_title),
     )
 
 
@@ -170,7 +193,8 @@ def _table4(runs: list[RunRecord], dataset_title: str, paper_reference: bool, ab
 def build_tables(
     runs: list[RunRecord], dataset: str, paper_reference: bool = False, ablation_mode: str = "auto"
 ) -> dict[str, Table]:
-    """Tables 1-4 (keys ``table1`` ... ``table4``) from ``runs`` evaluated on ``dataset``.
+    """Tables 1-4 (keys ``table1`` ... ``table4``) from ``runs`` evaluated on ``dataset``, and ``table5``:
+    Monodepth2's metric set (AbsRel, SqRel, RMSE, RMSElog, the three accuracies), which the paper does not report.
 
     Args:
         runs: runs of one dataset and encoder (see :func:`find_runs`); others are ignored by the caller's choice.
@@ -184,6 +208,7 @@ def build_tables(
         "table2": _table2(runs, title, paper_reference),
         "table3": _table3(runs, title, paper_reference),
         "table4": _table4(runs, title, paper_reference, ablation_mode),
+        "table5": _table5(runs, title),
     }
 
 
@@ -249,7 +274,7 @@ def generate_tables(
     encoder: str | None = None,
     ablation_mode: str = "auto",
 ) -> dict[str, list[Path]]:
-    """Find the runs under ``runs_dir`` and write Tables 1-4 (Markdown and LaTeX) plus ``runs.md`` under
+    """Find the runs under ``runs_dir`` and write Tables 1-5 (Markdown and LaTeX) plus ``runs.md`` under
     ``output_dir``.
 
     Runs are grouped by (evaluation dataset, encoder). One group is written to ``output_dir`` itself; several go to

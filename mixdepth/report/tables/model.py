@@ -27,7 +27,7 @@ class Column:
     """A numeric column: the header text, the direction that is better and the decimals shown.
 
     ``arrow`` adds the direction arrow to the header (the paper does so for metric columns, not for the training
-    data columns of Tables 2 and 3).
+    data columns of Tables 2 and 3). ``latex_header`` replaces the escaped ``header`` in LaTeX (for mathematics).
     """
 
     key: str
@@ -35,6 +35,7 @@ class Column:
     higher_is_better: bool = False
     decimals: int = 2
     arrow: bool = True
+    latex_header: str | None = None
 
 
 @dataclass

@@ -108,7 +108,7 @@ def _latex_escape(text: str) -> str:
 
 
 def _latex_header(column: Column) -> str:
-    text = _latex_escape(column.header)
+    text = column.latex_header if column.latex_header is not None else _latex_escape(column.header)
     if column.arrow:
         text += r"$\uparrow$" if column.higher_is_better else r"$\downarrow$"
     return text

@@ -1,5 +1,6 @@
-"""What the paper's Tables 1-4 hold: block and column order, the methods and ablation variants compared, metric
-columns, captions of the edge tables, and the paper's published figures shown as "(paper)" reference rows."""
+"""What the paper's Tables 1-4 (and this project's Table 5, Monodepth2's metric set) hold: block and column
+order, the methods and ablation variants compared, metric columns, captions of the edge tables, and the paper's
+published figures shown as "(paper)" reference rows."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ __all__ = [
     "IMAGE_COLUMNS",
     "POINT_COLUMNS",
     "METRIC_GROUPS",
+    "MONODEPTH2_COLUMNS",
     "DATASET_TITLES",
     "EDGE_TABLES",
     "PAPER_TABLE1",
@@ -31,6 +33,12 @@ ABLATION += (("const_color", "Const. colour var."),)
 IMAGE_COLUMNS = [Column(k, k) for k in ("MAE", "RMSE", "AbsRel", "LogSI")]
 POINT_COLUMNS = [Column("Chamfer", "Chamfer"), Column("F-Score", "F-Score", True), Column("IoU", "IoU", True)]
 METRIC_GROUPS = [("Image-based", 4), ("Pointcloud-based", 3)]
+# Not a table of the paper: the metric set Monodepth2's users compare against, in its units and column order.
+MONODEPTH2_COLUMNS = [Column(k, k) for k in ("AbsRel", "SqRel", "RMSE", "RMSElog")]
+MONODEPTH2_COLUMNS += [
+    Column(f"Delta{k}", f"δ < 1.25{power}", True, 3, latex_header=f"$\\delta < 1.25^{k}$")
+    for k, power in ((1, ""), (2, "²"), (3, "³"))
+]
 
 DATASET_TITLES = {
     "kitti": "KITTI",
