@@ -4,6 +4,8 @@ otherwise, and the constant-prediction level."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -94,6 +96,12 @@ def test_a_run_trained_with_other_settings_is_not_reused(tmp_path):
     warm = PlannedRun("mixture_M_warm", [], "M", "runs_warm", warm_from="baseline_M")
     with pytest.raises(ValueError, match="trained again"):
         check_reusable(warm, tmp_path, same, retrained={"baseline_M"})
+    # a warm start recorded as a relative path is the same checkpoint as its absolute form
+    checkpoint = tmp_path / "runs" / "baseline_M" / "best.ckpt"
+    (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml({**saved, "init_from": os.path.relpath(checkpoint)}))
+    check_reusable(warm, tmp_path, OmegaConf.create({**saved, "init_from": str(checkpoint)}), retrained=set())
+    with pytest.raises(ValueError, match="init_from"):
+        check_reusable(warm, tmp_path, OmegaConf.create({**saved, "init_from": str(tmp_path / "other.ckpt")}), set())
 
 
 def test_training_checks_judge_learning_against_the_constant_level_and_skip_untested_runs(tmp_path):

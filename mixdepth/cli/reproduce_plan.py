@@ -203,6 +203,9 @@ def check_reusable(run: PlannedRun, run_dir: Path, planned: DictConfig, retraine
     saved = OmegaConf.load(run_dir / "config.yaml")
     for key in REUSE_KEYS:
         before, now = OmegaConf.select(saved, key, default=None), OmegaConf.select(planned, key, default=None)
+        if key == "init_from" and before and now:
+            # the same checkpoint, written relative to where that reproduction ran or absolute
+            before, now = str(Path(before).resolve()), str(Path(now).resolve())
         if before != now:
             raise ValueError(
                 f"{run.name} under {run_dir} was trained with {key}={before!r}, the plan asks for {now!r}; "
