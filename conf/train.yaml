@@ -69,3 +69,6 @@ system:
   pose_lr_scale: 1.0
   # Train only the pose network for the first N steps (for a warm-started depth network in mode M).
   depth_frozen_steps: 0
+  # Mixture only: the released code's selection rule (posterior, gate=alpha) for the first N steps, then the
+  # configured one (DepthSystem.apply_rule_schedule). 0: the configured rule throughout.
+  released_rule_steps: 0

@@ -71,6 +71,7 @@ class DepthSystem(L.LightningModule):
         pose_lr_scale: float = 1.0,
         depth_frozen_steps: int = 0,
         yaw_search: bool = False,
+        released_rule_steps: int = 0,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -110,6 +111,12 @@ class DepthSystem(L.LightningModule):
             raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
         self.depth_frozen_steps = depth_frozen_steps
         self.yaw_search = bool(yaw_search)
+        if not isinstance(released_rule_steps, int) or released_rule_steps < 0:
+            raise ValueError(f"released_rule_steps must be a non-negative integer, got {released_rule_steps!r}")
+        if released_rule_steps and not (hasattr(method, "selection") and hasattr(method, "gate")):
+            raise ValueError("system.released_rule_steps schedules the mixture's selection rule; use model=mixture")
+        self.released_rule_steps = released_rule_steps
+        self._configured_rule = (getattr(method, "selection", None), getattr(method, "gate", None))
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
 
@@ -189,7 +196,18 @@ class DepthSystem(L.LightningModule):
                 losses["stats/pose_translation"] = torch.stack([T[:, :3, 3].norm(dim=-1) for T in temporal]).mean()
         return losses
 
+    def apply_rule_schedule(self, step: int) -> None:
+        """Before ``released_rule_steps``, the mixture selects and gates by the released code's rule (posterior
+        weights, ``gate=alpha``: one component trains everywhere, the other must earn pixels); from then on by the
+        configured rule (the paper's by default). A from-scratch mixture in mode M learns under the first and not
+        under the second (``docs/results/synthetic.md``, section 3's reproduction); the schedule lets the depth learn
+        before the components compete."""
+        if self.released_rule_steps:
+            early = step < self.released_rule_steps
+            self.method.selection, self.method.gate = ("posterior", "alpha") if early else self._configured_rule
+
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        self.apply_rule_schedule(self.global_step)
         trainable = self.global_step >= self.depth_frozen_steps
         if next(self.depth_net.parameters()).requires_grad == trainable:
             return  # nothing changes at this step: skip the loop over every depth parameter

@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 
 from mixdepth.config import compose_config
@@ -149,3 +150,32 @@ def test_depth_frozen_steps_train_only_the_pose_network(tmp_path):
     system.depth_frozen_steps = 0
     trainer.fit(system, datamodule=datamodule)
     assert any(not torch.equal(a, b) for a, b in zip(depth_before, system.depth_net.parameters(), strict=True))
+
+
+def test_released_rule_schedule_switches_the_mixture_rule_at_the_step(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "model=mixture", "system.released_rule_steps=3"], tmp_path)
+    system = instantiate(cfg.system)
+    configured = (system.method.selection, system.method.gate)
+    assert configured == ("cdf", "w")  # the paper's rule is the configured one
+    for step, expected in ((0, ("posterior", "alpha")), (2, ("posterior", "alpha")), (3, configured), (9, configured)):
+        system.apply_rule_schedule(step)
+        assert (system.method.selection, system.method.gate) == expected, step
+    system.apply_rule_schedule(1)  # a resumed run before the switch goes back to the released rule
+    assert (system.method.selection, system.method.gate) == ("posterior", "alpha")
+    # the loss follows the rule: at a released-rule step it equals a method configured that way
+    batch = _batch(cfg)
+    torch.manual_seed(0)
+    scheduled = system.compute_losses(batch)["loss"]
+    system.released_rule_steps = 0
+    system.method.selection, system.method.gate = "posterior", "alpha"
+    torch.manual_seed(0)
+    assert torch.allclose(system.compute_losses(batch)["loss"], scheduled)
+    system.method.selection, system.method.gate = configured
+    torch.manual_seed(0)
+    assert not torch.allclose(system.compute_losses(batch)["loss"], scheduled)
+
+
+def test_released_rule_schedule_needs_the_mixture(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=M", "model=baseline", "system.released_rule_steps=3"], tmp_path)
+    with pytest.raises(InstantiationException, match="model=mixture"):
+        instantiate(cfg.system)
