@@ -26,8 +26,10 @@ def test_constant_prediction_level_hand_worked():
     # image 0: valid 2, 4, 8 (100 is beyond max_depth, 0 is invalid) -> median 4 -> |4-2|/2, 0, |4-8|/8
     # image 1: valid 5, 5, 10 -> median 5 -> 0, 0, 0.5
     gt = torch.tensor([[[[2.0, 4.0, 8.0, 100.0]]], [[[5.0, 0.0, 5.0, 10.0]]]])
-    batch = {"depth_gt": gt, "index": torch.tensor([0, 1])}
-    repeated = {"depth_gt": gt[:1], "index": torch.tensor([0])}  # a stand-in for an unreadable image: counted once
+    image, K = torch.rand(2, 3, 1, 4), torch.eye(3).repeat(2, 1, 1)
+    batch = {"inputs": {"0": image}, "K": K, "depth_gt": gt, "index": torch.tensor([0, 1])}
+    # a stand-in for an unreadable image: counted once
+    repeated = {"inputs": {"0": image[:1]}, "K": K[:1], "depth_gt": gt[:1], "index": torch.tensor([0])}
     summary = constant_prediction_summary([batch, repeated], min_depth=1e-3, max_depth=80.0)
     assert summary["num_images"] == 2
     assert summary["AbsRel"] == pytest.approx(100.0 * ((1.0 + 0.0 + 0.5) / 3 + 0.5 / 3) / 2)

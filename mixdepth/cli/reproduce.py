@@ -79,16 +79,25 @@ QUICK = [
 ]
 
 
+def _test_loader(data: dict) -> torch.utils.data.DataLoader:
+    """The test split of a run's (resolved) data config, batched as its training evaluated it."""
+    return torch.utils.data.DataLoader(instantiate(data["datamodule"]["test"]), batch_size=data["batch_size"])
+
+
 def _constant_levels(plan: list[PlannedRun], run_dirs: dict[str, Path]) -> dict[str, float]:
     """AbsRel of a constant prediction on each mode's test split (median-scaled per image: the level of a model
     that has learned nothing about the scene's layout, whatever its mode)."""
-    levels = {}
+    levels, by_split = {}, {}
     for run in plan:
         if run.mode in levels or run.name not in run_dirs:
             continue
         data = OmegaConf.to_container(OmegaConf.load(run_dirs[run.name] / "config.yaml"), resolve=True)["data"]
-        loader = torch.utils.data.DataLoader(instantiate(data["datamodule"]["test"]), batch_size=data["batch_size"])
-        levels[run.mode] = constant_prediction_summary(loader, data["eval_min_depth"], data["eval_max_depth"])["AbsRel"]
+        # Modes that share a test split (the same synthetic seed) share its level: evaluated once.
+        split = json.dumps([data["datamodule"]["test"], data["eval_min_depth"], data["eval_max_depth"]], default=str)
+        if split not in by_split:
+            summary = constant_prediction_summary(_test_loader(data), data["eval_min_depth"], data["eval_max_depth"])
+            by_split[split] = summary["AbsRel"]
+        levels[run.mode] = by_split[split]
     return levels
 
 
@@ -211,8 +220,7 @@ def _evaluate_checkpoint(run_dir: Path) -> dict:
     """Evaluate ``run_dir``'s best checkpoint on its own test split exactly as training does after fitting."""
     system, config = load_system(run_dir / "checkpoints" / "best.ckpt")
     data = config["data"]
-    loader = torch.utils.data.DataLoader(instantiate(data["datamodule"]["test"]), batch_size=data["batch_size"])
-    summary, rows = evaluate_with_data_config(system, loader, data, config["mode"]["median_scaling"])
+    summary, rows = evaluate_with_data_config(system, _test_loader(data), data, config["mode"]["median_scaling"])
     write_results(run_dir, summary, rows)
     return summary
 

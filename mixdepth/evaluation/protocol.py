@@ -207,37 +207,33 @@ def evaluate_with_data_config(
     )
 
 
+class _ConstantDepth(torch.nn.Module):
+    """A model without a view of the scene: 1 m everywhere (after median scaling, any constant)."""
+
+    def predict_depth(self, image: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
+        return {"depth": image.new_ones(image.shape[0], 1, *size)}
+
+
 def constant_prediction_summary(
     batches: Iterable[dict[str, Any]], min_depth: float = 1e-3, max_depth: float = 80.0
 ) -> dict[str, float]:
-    """Image metrics of a constant depth, median-scaled per image, averaged over images like :func:`evaluate`.
+    """The image metrics of a constant depth, median-scaled per image: :func:`evaluate` of a model that predicts the
+    same depth everywhere, without point clouds.
 
     The level a model reaches that has learned nothing about the layout of a scene: after median scaling every
     constant scores the same (each image's ground-truth median). Monocular and stereo runs are compared with it
     alike.
 
     Args:
-        batches: dicts with ``depth_gt`` ``(B, 1, H, W)`` and ``index`` ``(B,)``, as :func:`evaluate` takes them.
+        batches: dicts with ``inputs["0"]`` ``(B, 3, h, w)``, ``K``, ``depth_gt`` ``(B, 1, H, W)`` and ``index``
+            ``(B,)``, as :func:`evaluate` takes them.
 
     Returns:
-        every key of :func:`~mixdepth.evaluation.metrics.image_metrics` and ``num_images``.
+        every key of :func:`~mixdepth.evaluation.metrics.image_metrics`, ``EdgeEntropy`` (0: a constant has no
+        edges) and ``num_images``.
     """
-    rows, evaluated = [], set()
-    for batch in batches:
-        if "depth_gt" not in batch:
-            raise KeyError("evaluation batches need 'depth_gt'; this split has no ground truth")
-        for i, gt in enumerate(batch["depth_gt"][:, 0]):
-            if int(batch["index"][i]) in evaluated:
-                continue  # the stand-in of an unreadable image, as in evaluate
-            evaluated.add(int(batch["index"][i]))
-            pred, valid = protocol_depth(torch.ones_like(gt), gt, min_depth, max_depth, median_scaling=True)
-            if not bool(valid.any()):
-                raise ValueError(f"dataset index {int(batch['index'][i])} has no valid ground truth")
-            rows.append(image_metrics(pred, gt, valid))
-    if not rows:
-        raise ValueError("the evaluation split is empty")
-    summary = {key: sum(row[key] for row in rows) / len(rows) for key in rows[0]}
-    summary["num_images"] = len(rows)
+    summary, _ = evaluate(_ConstantDepth(), batches, min_depth, max_depth, median_scaling=True, pointcloud=False,
+                          progress=False)  # fmt: skip
     return summary
 
 
