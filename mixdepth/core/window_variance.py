@@ -8,10 +8,13 @@ with per-pixel coefficients ``c`` (``(B, K, H, W)``), fields ``F`` (``(B, K, H, 
 (``(B, 1, H, W)``), the L1 term ``L`` (``(B, 1, H, W)``) and the window multiplicities ``m_o`` (``(1, 1, H, W)``).
 Written with plain tensor ops, autograd keeps every shifted slice and its backward allocates a zero-filled padded
 tensor per slice; here the backward recomputes ``g_o`` and accumulates the gradients of the padded fields directly,
-so memory stays at a few ``B x K x H x W`` buffers and the time roughly halves.
+so memory stays at a few ``B x K x H x W`` buffers and the time roughly halves. Both passes run over blocks of
+rows small enough to stay in cache, because each offset revisits the same maps (the loop is memory-bound).
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator
 
 import torch
 import torch.nn.functional as F
@@ -38,6 +41,26 @@ def _offset_slope(
     return g
 
 
+# Rows per block: the nine offsets revisit the same K-channel maps about 20 times per block, so a block is sized to
+# stay in cache (about 2 MB of one K-channel map) instead of streaming whole maps from memory each time. Measured
+# (K = 9, 192x640, forward + backward, 2 threads): batch 8, 0.52 s unblocked and 0.21 s in 5-row blocks; batch 16,
+# 1.09 s unblocked and 0.52-0.59 s in 4-16-row blocks, 0.68 s in 2-row blocks (per-op overhead).
+_BLOCK_BYTES = 2 << 20
+
+
+def _block_rows(coefs: torch.Tensor) -> int:
+    batch, channels, height, width = coefs.shape
+    row_bytes = batch * channels * width * coefs.element_size()
+    return max(1, min(height, _BLOCK_BYTES // row_bytes))
+
+
+def _blocks(height: int, rows: int) -> Iterator[tuple[int, int]]:
+    """``[start, stop)`` row ranges of ``rows`` rows covering ``0..height``; a block of rows ``[r0, r1)`` reads rows
+    ``[r0, r1 + 2)`` of the padded maps (its one-row halo on each side)."""
+    for start in range(0, height, rows):
+        yield start, min(height, start + rows)
+
+
 class _WindowVariance(torch.autograd.Function):
     @staticmethod
     def forward(ctx, coefs, fields, disp_var, l1_term, multiplicity):  # noqa: D102 - see module docstring
@@ -45,9 +68,13 @@ class _WindowVariance(torch.autograd.Function):
         padded_fields = F.pad(fields, _PAD, mode="reflect")
         padded_var = F.pad(disp_var, _PAD, mode="reflect")
         var = torch.zeros_like(l1_term)
-        for index, (dy, dx) in enumerate(OFFSETS):
-            g = _offset_slope(coefs, padded_fields, multiplicity[index], l1_term, dy, dx)
-            var.addcmul_(g.square_(), _slice(padded_var, dy, dx, height, width))
+        for r0, r1 in _blocks(height, _block_rows(coefs)):
+            rows = r1 - r0
+            c, pf, pv = coefs[:, :, r0:r1], padded_fields[:, :, r0 : r1 + 2], padded_var[:, :, r0 : r1 + 2]
+            l1, out, mult = l1_term[:, :, r0:r1], var[:, :, r0:r1], multiplicity[..., r0:r1, :]
+            for index, (dy, dx) in enumerate(OFFSETS):
+                g = _offset_slope(c, pf, mult[index], l1, dy, dx)
+                out.addcmul_(g.square_(), _slice(pv, dy, dx, rows, width))
         ctx.save_for_backward(coefs, fields, disp_var, l1_term, multiplicity)
         return var
 
@@ -61,20 +88,34 @@ class _WindowVariance(torch.autograd.Function):
         grad_coefs = torch.zeros_like(coefs)
         grad_padded_fields = torch.zeros_like(padded_fields)
         grad_padded_var = torch.zeros_like(padded_var)
-        grad_l1 = None
+        grad_l1 = torch.empty_like(l1_term)
         twice_grad = 2 * grad_var
-        for index, (dy, dx) in enumerate(OFFSETS):
-            shifted = _slice(padded_fields, dy, dx, height, width)
-            weight = multiplicity[index]
-            g = _offset_slope(coefs, padded_fields, weight, l1_term, dy, dx)
-            _slice(grad_padded_var, dy, dx, height, width).addcmul_(grad_var, g.square())
-            upstream = g.mul_(twice_grad).mul_(_slice(padded_var, dy, dx, height, width))  # d var / d g_o
-            if dy == 0 and dx == 0:
-                grad_l1 = upstream.clone()
-            scaled = upstream.mul_(weight)
-            # In place, no temporaries: these two are the bulk of the work (K channels each).
-            grad_coefs.addcmul_(scaled, shifted)
-            _slice(grad_padded_fields, dy, dx, height, width).addcmul_(scaled, coefs)
+        for r0, r1 in _blocks(height, _block_rows(coefs)):
+            rows = r1 - r0
+            c, pf, pv = coefs[:, :, r0:r1], padded_fields[:, :, r0 : r1 + 2], padded_var[:, :, r0 : r1 + 2]
+            l1, mult, g_var, g2 = (
+                l1_term[:, :, r0:r1],
+                multiplicity[..., r0:r1, :],
+                grad_var[:, :, r0:r1],
+                twice_grad[:, :, r0:r1],
+            )
+            g_c, g_pf, g_pv = (
+                grad_coefs[:, :, r0:r1],
+                grad_padded_fields[:, :, r0 : r1 + 2],
+                grad_padded_var[:, :, r0 : r1 + 2],
+            )
+            for index, (dy, dx) in enumerate(OFFSETS):
+                shifted = _slice(pf, dy, dx, rows, width)
+                weight = mult[index]
+                g = _offset_slope(c, pf, weight, l1, dy, dx)
+                _slice(g_pv, dy, dx, rows, width).addcmul_(g_var, g.square())
+                upstream = g.mul_(g2).mul_(_slice(pv, dy, dx, rows, width))  # d var / d g_o
+                if dy == 0 and dx == 0:
+                    grad_l1[:, :, r0:r1] = upstream
+                scaled = upstream.mul_(weight)
+                # In place, no temporaries: these two are the bulk of the work (K channels each).
+                g_c.addcmul_(scaled, shifted)
+                _slice(g_pf, dy, dx, rows, width).addcmul_(scaled, c)
         grad_fields = torch.ops.aten.reflection_pad2d_backward(grad_padded_fields, fields, list(_PAD))
         grad_disp_var = torch.ops.aten.reflection_pad2d_backward(grad_padded_var, disp_var, list(_PAD))
         return grad_coefs, grad_fields, grad_disp_var, grad_l1, None

@@ -1,0 +1,79 @@
+"""The blocked window-variance autograd function against a per-pixel loop and against autograd of its plain form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mixdepth.core import window_variance as wv
+
+
+def _inputs(batch=2, channels=3, height=7, width=5, seed=0):
+    generator = torch.Generator().manual_seed(seed)
+
+    def draw(*shape):
+        return torch.randn(*shape, generator=generator, dtype=torch.float64)
+
+    coefs, fields = draw(batch, channels, height, width), draw(batch, channels, height, width)
+    disp_var = draw(batch, 1, height, width).abs()
+    l1_term = draw(batch, 1, height, width)
+    multiplicity = draw(9, 1, 1, height, width).abs()
+    return coefs, fields, disp_var, l1_term, multiplicity
+
+
+def _reflect(index: int, size: int) -> int:
+    return -index if index < 0 else 2 * (size - 1) - index if index >= size else index
+
+
+def _loop(coefs, fields, disp_var, l1_term, multiplicity) -> np.ndarray:
+    """``sum_o g_o(i)^2 V(i + o)`` written out pixel by pixel with reflected neighbours."""
+    c, f, v, l1, m = (t.numpy() for t in (coefs, fields, disp_var, l1_term, multiplicity))
+    batch, _, height, width = c.shape
+    out = np.zeros((batch, 1, height, width))
+    for b in range(batch):
+        for y in range(height):
+            for x in range(width):
+                for index, (dy, dx) in enumerate(wv.OFFSETS):
+                    ny, nx = _reflect(y + dy, height), _reflect(x + dx, width)
+                    g = m[index, 0, 0, y, x] * float(c[b, :, y, x] @ f[b, :, ny, nx])
+                    if dy == 0 and dx == 0:
+                        g += l1[b, 0, y, x]
+                    out[b, 0, y, x] += g * g * v[b, 0, ny, nx]
+    return out
+
+
+@pytest.mark.parametrize("block_rows", [1, 2, 3, 7, 100])
+def test_blocked_window_variance_equals_the_pixel_loop_and_the_plain_gradients(monkeypatch, block_rows):
+    inputs = _inputs()
+    batch, channels, _, width = inputs[0].shape
+    # A block budget of exactly ``block_rows`` rows of one K-channel map (H = 7: blocks that do not divide it).
+    monkeypatch.setattr(wv, "_BLOCK_BYTES", block_rows * batch * channels * width * 8)
+    assert wv._block_rows(inputs[0]) == min(block_rows, 7)
+
+    leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    blocked = wv.window_variance(*leaves)
+    np.testing.assert_allclose(blocked.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
+
+    plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    plain = wv._window_variance_plain(*plain_leaves)
+    upstream = torch.randn(plain.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    blocked.backward(upstream)
+    plain.backward(upstream)
+    for name, got, want in zip(("coefs", "fields", "disp_var", "l1_term"), leaves, plain_leaves, strict=False):
+        torch.testing.assert_close(got.grad, want.grad, rtol=1e-12, atol=1e-12, msg=f"gradient of {name}")
+
+
+def test_window_variance_passes_gradcheck_in_several_blocks(monkeypatch):
+    inputs = _inputs(batch=1, channels=2, height=5, width=4, seed=3)
+    monkeypatch.setattr(wv, "_BLOCK_BYTES", 2 * 2 * 4 * 8)  # two rows per block: blocks of 2, 2, 1
+    leaves = tuple(t.requires_grad_(i < 4) for i, t in enumerate(inputs))
+    assert torch.autograd.gradcheck(wv.window_variance, leaves)
+
+
+def test_window_variance_names_the_input_of_the_wrong_shape():
+    coefs, fields, disp_var, l1_term, multiplicity = _inputs()
+    with pytest.raises(ValueError, match="coefs and fields"):
+        wv.window_variance(coefs, fields[:, :2], disp_var, l1_term, multiplicity)
+    with pytest.raises(ValueError, match="multiplicity"):
+        wv.window_variance(coefs, fields, disp_var, l1_term, multiplicity[:8])
