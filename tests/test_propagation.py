@@ -189,6 +189,20 @@ def test_warp_stereo_integer_shift():
     assert not valid[..., :2].any() and valid[..., 2:].all()
 
 
+@pytest.mark.parametrize(("shift_px", "column_two_valid"), [(2.0 + 1e-7, True), (2.0 - 1e-7, True), (2.01, False)])
+def test_a_sample_on_the_border_is_inside_whatever_the_rounding(shift_px, column_two_valid):
+    # Column 2 shifted by 2 px lands on the border pixel's centre (u = 0): rounding either way keeps it inside, a
+    # hundredth of a pixel beyond does not.
+    height, width = 5, 9
+    source = torch.rand(1, 3, height, width, dtype=torch.float64)
+    K = _intrinsics(height, width)
+    baseline = 0.5
+    disparity = torch.full((1, 1, height, width), shift_px / (K[0, 0, 0].item() * baseline), dtype=torch.float64)
+    _, valid = warp(source, disparity, K, _stereo(baseline))
+    assert bool(valid[..., 2].all()) is column_two_valid
+    assert valid[..., 3:].all() and not valid[..., :2].any()
+
+
 def test_warp_with_variance_linear_ramp_by_hand():
     # Source = a*u + b*v + c is reproduced exactly by bilinear interpolation, so dC/du = a; under a stereo
     # translation du/dd = -fx*baseline, hence var = (a fx baseline sigma)^2 and the mean is the ramp at u - shift.

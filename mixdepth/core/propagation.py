@@ -94,9 +94,18 @@ def bilinear_sample_with_gradient(
     return value, d_du, d_dv
 
 
+# A sample on the border pixel's centre is inside; the float64 reprojection's rounding (about 1e-15 px, seen to flip
+# with the installed packages) must not decide that, so the bounds are widened by a millionth of a pixel. Wider
+# (1e-3 px) lets a fitted pixel hover just outside the image on border padding (tests/test_claim_toy.py then fails).
+_BORDER_TOLERANCE_PX = 1e-6
+
+
 def _inside(uv: torch.Tensor, q: torch.Tensor, height: int, width: int) -> torch.Tensor:
     u, v = uv[:, 0:1], uv[:, 1:2]
-    return (q[:, 2:3] > MIN_HOMOGENEOUS_DEPTH) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    low, tol = -_BORDER_TOLERANCE_PX, _BORDER_TOLERANCE_PX
+    return (
+        (q[:, 2:3] > MIN_HOMOGENEOUS_DEPTH) & (u >= low) & (u <= width - 1 + tol) & (v >= low) & (v <= height - 1 + tol)
+    )
 
 
 def _reproject(
