@@ -8,6 +8,9 @@ and for the rest of the image:
 * how often the curve's global minimum lies within 1 px of ``d*`` (does the data carry the signal at all?);
 * the basin: from ``d*`` outwards the cost rises until its first local maximum; the median half-width (px) of that
   basin. Gradient descent on the depth can reach ``d*`` only from inside it;
+* the coherent basin: the same, for the cost summed over a region's pixels of one image when every pixel's
+  disparity is off its truth by the same ``delta`` (what a network that moves a whole object at once sees; per-pixel
+  curves are ragged with 8-bit noise where the texture is weak, their sum is not); the median over images;
 * with ``--run``, the trained model's prediction: median ``|d_pred - d*|`` and the share of pixels whose prediction
   lies inside the basin.
 
@@ -64,6 +67,32 @@ def basin_half_width(cost: torch.Tensor, hypotheses: torch.Tensor, truth: torch.
     return torch.minimum(hypotheses[right_end] - truth, truth - hypotheses[left_end]).clamp(min=0)
 
 
+COHERENT_STEPS = 64  # +-16 px around the truth in the 0.25 px steps of the hypotheses
+
+
+def coherent_basin_half_width(cost: torch.Tensor, hypotheses: torch.Tensor, truth: torch.Tensor) -> float | None:
+    """Basin half-width (px) of ``sum_pixels cost(d*_p + delta)`` over ``delta``; None if too few pixels stay in range.
+
+    Args:
+        cost: ``(D, N)`` cost per hypothesis and pixel.
+        hypotheses: ``(D,)`` disparities in equal steps.
+        truth: ``(N,)`` ground-truth disparities.
+    """
+    step = float(hypotheses[1] - hypotheses[0])
+    offsets = torch.arange(-COHERENT_STEPS, COHERENT_STEPS + 1)
+    index = torch.round((truth - hypotheses[0]) / step).long()[None] + offsets[:, None]  # (2S+1, N)
+    usable = ((index >= 0) & (index < len(hypotheses))).all(0)
+    if int(usable.sum()) < 20:
+        return None
+    summed = cost[:, usable].gather(0, index[:, usable]).sum(1, keepdim=True)  # (2S+1, 1)
+    # Rounding each truth to the grid moves the summed minimum by a step or two: start from the lowest point within
+    # 1 px of delta = 0, then walk out to the first local maximum on either side.
+    near = (offsets.abs() * step <= 1.0).nonzero()[:, 0]
+    start = near[summed[near, 0].argmin()]
+    deltas = offsets.to(cost.dtype) * step
+    return float(basin_half_width(summed, deltas, deltas[start : start + 1])[0])
+
+
 @torch.no_grad()
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -75,11 +104,14 @@ def main() -> None:
     parser.add_argument("--blur", type=float, default=0.0, help="Gaussian sigma (px) on both images before the cost")
     parser.add_argument("--seed", type=int, default=42, help="the data seed (the reproduction preset's: 42)")
     parser.add_argument("--object-texture-scale", type=float, default=1.0, help="SceneLayout.object_texture_scale")
+    parser.add_argument("--object-texture-falloff", type=float, default=0.0, help="SceneLayout.object_texture_falloff")
     args = parser.parse_args()
 
     from boundary_breakdown import _window_any, object_mask  # noqa: PLC0415 - the sibling script (experiments/)
 
-    layout = SceneLayout(object_texture_scale=args.object_texture_scale)
+    layout = SceneLayout(
+        object_texture_scale=args.object_texture_scale, object_texture_falloff=args.object_texture_falloff
+    )
     dataset = SyntheticDataset(
         "test", args.samples, args.height, args.width, frame_ids=("0", "s"), seed=args.seed, layout=layout
     )
@@ -93,6 +125,7 @@ def main() -> None:
     hypotheses = torch.arange(0.0, args.max_disparity, 0.25)
     totals = {region: {"pixels": 0, "global_min_right": 0, "inside_basin": 0} for region in REGIONS}
     widths = {region: [] for region in REGIONS}
+    coherent = {region: [] for region in REGIONS}
     errors = {region: [] for region in REGIONS}
     for index in range(len(dataset)):
         sample = dataset[index]
@@ -129,6 +162,9 @@ def main() -> None:
             totals[region]["pixels"] += int(where.sum())
             totals[region]["global_min_right"] += int(((best - flat_truth).abs() <= 1.0).sum())
             widths[region].append(width)
+            region_width = coherent_basin_half_width(flat_cost, hypotheses, flat_truth)
+            if region_width is not None:
+                coherent[region].append(region_width)
             if predicted is not None:
                 error = (predicted[where] - flat_truth).abs()
                 errors[region].append(error)
@@ -142,6 +178,9 @@ def main() -> None:
             "pixels": n,
             "global_min_within_1px_%": 100.0 * totals[region]["global_min_right"] / n,
             "basin_half_width_median_px": float(torch.cat(widths[region]).median()),
+            "coherent_basin_half_width_median_px": float(torch.tensor(coherent[region]).median())
+            if coherent[region]
+            else float("nan"),
         }
         if system is not None:
             row["pred_disparity_error_median_px"] = float(torch.cat(errors[region]).median())

@@ -18,7 +18,15 @@ from mixdepth.data.augment import (
 )
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.data.synthetic_render import render_view
-from mixdepth.data.synthetic_scene import STREET, YAW_RATE_DEG, SceneLayout, generate_scene, kitti_intrinsics, scene_rng
+from mixdepth.data.synthetic_scene import (
+    STREET,
+    YAW_RATE_DEG,
+    SceneLayout,
+    generate_scene,
+    kitti_intrinsics,
+    scene_layout,
+    scene_rng,
+)
 
 H, W = 96, 320
 ALL_SOURCES = ["-1", "1", "s"]
@@ -440,6 +448,28 @@ def test_object_texture_scale_changes_only_the_boxes_texture_frequencies():
         SceneLayout(object_texture_scale=0.0)
     with pytest.raises(ValueError, match="object_z"):
         SceneLayout(object_z=(12.0, 4.0))
+
+
+def test_object_texture_falloff_tilts_only_the_boxes_amplitude_spectrum():
+    plain = generate_scene(scene_rng(0, "train", 3), layout=STREET)
+    pink = generate_scene(scene_rng(0, "train", 3), layout=SceneLayout(object_texture_falloff=1.0))
+    boxes = np.isin(np.arange(len(plain.materials.freq)), plain.box_material)
+    np.testing.assert_array_equal(pink.materials.amp[~boxes], plain.materials.amp[~boxes])
+    for field in ("base", "phase", "freq"):
+        np.testing.assert_array_equal(getattr(pink.materials, field), getattr(plain.materials, field))
+    np.testing.assert_array_equal(pink.box_min, plain.box_min)
+    for m in np.flatnonzero(boxes):
+        magnitude = np.linalg.norm(plain.materials.freq[m], axis=1)
+        gain = pink.materials.amp[m] / plain.materials.amp[m]  # (T, 3): the same gain in every channel
+        np.testing.assert_allclose(gain, gain[:, :1].repeat(3, axis=1), rtol=1e-5)
+        lowest = magnitude.argmin()
+        # Relative to the coarsest term, a term twice as fine keeps half its amplitude (1/f).
+        np.testing.assert_allclose(gain[:, 0] / gain[lowest, 0], magnitude[lowest] / magnitude, rtol=1e-4)
+        # The total strength is kept, so the coarsest term gains and the finest loses.
+        assert gain[lowest, 0] > 1.0 > gain[magnitude.argmax(), 0]
+    with pytest.raises(ValueError, match="object_texture_falloff"):
+        SceneLayout(object_texture_falloff=-1.0)
+    assert scene_layout({"object_texture_falloff": 1}).object_texture_falloff == 1.0
 
 
 def test_layout_mapping_from_the_config_overrides_only_the_named_fields():

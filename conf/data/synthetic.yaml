@@ -14,7 +14,7 @@ val_samples: 32
 test_samples: 64
 supersample: 2
 # Street geometry ranges that differ from the KITTI-like street (mixdepth.data.synthetic_scene.SceneLayout fields:
-# facade_x, background_z, object_z, object_texture_scale), e.g. data.layout={object_z:[10,40]}; null = the street.
+# facade_x, background_z, object_z, object_texture_scale, object_texture_falloff), e.g. data.layout={object_z:[10,40]}; null = the street.
 layout: null
 
 datamodule:

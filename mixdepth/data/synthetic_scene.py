@@ -54,12 +54,18 @@ class SceneLayout:
         object_z: range of the boxes' near faces.
         object_texture_scale: factor on the spatial frequencies (cycles per metre) of the boxes' textures; below 1
             the objects carry coarser, car-paint-like patterns. The draws are the same whatever the factor.
+        object_texture_falloff: exponent ``p`` of the boxes' amplitude spectrum: each texture term's weight is
+            multiplied by ``(f / f_min) ** -p`` (``f`` its frequency, ``f_min`` the material's lowest) before the
+            weights are normalised to the same total strength. 0 keeps the flat spectrum; 1 is the ``1/f`` falloff of
+            natural images, whose coarse terms dominate the stereo cost away from its minimum and so widen the
+            basin from which a photometric loss can reach the true depth. The draws are the same whatever ``p``.
     """
 
     facade_x: tuple[float, float] = (6.0, 10.0)
     background_z: tuple[float, float] = (60.0, 72.0)
     object_z: tuple[float, float] = (NEAREST_OBJECT_Z, FARTHEST_OBJECT_Z)
     object_texture_scale: float = 1.0
+    object_texture_falloff: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("facade_x", "background_z", "object_z"):
@@ -68,11 +74,17 @@ class SceneLayout:
                 raise ValueError(f"SceneLayout.{name} must be an increasing pair of positive metres, got {(low, high)}")
         if not self.object_texture_scale > 0:
             raise ValueError(f"SceneLayout.object_texture_scale must be positive, got {self.object_texture_scale}")
+        if not 0 <= self.object_texture_falloff <= 4:
+            raise ValueError(
+                f"SceneLayout.object_texture_falloff must lie in [0, 4], got {self.object_texture_falloff}"
+            )
 
     def object_texture(self, low: float, high: float) -> tuple[float, float]:
         """A box texture's frequency range (cycles per metre) under :attr:`object_texture_scale`."""
         return (low * self.object_texture_scale, high * self.object_texture_scale)
 
+
+_SCALAR_LAYOUT_FIELDS = ("object_texture_scale", "object_texture_falloff")
 
 # The street scenes of the synthetic dataset (KITTI-like, 3-72 m).
 STREET = SceneLayout()
@@ -91,7 +103,7 @@ def scene_layout(layout: SceneLayout | Mapping[str, Any] | None) -> SceneLayout:
     unknown = sorted(set(layout) - known)
     if unknown:
         raise ValueError(f"unknown scene layout key(s) {unknown}; valid keys: {sorted(known)}")
-    values = {key: tuple(float(v) for v in value) if key != "object_texture_scale" else float(value)
+    values = {key: float(value) if key in _SCALAR_LAYOUT_FIELDS else tuple(float(v) for v in value)
               for key, value in layout.items()}  # fmt: skip
     return replace(STREET, **values)
 
@@ -226,7 +238,9 @@ class _MaterialTable:
         self.rng = rng
         self.rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def add(self, base: np.ndarray, freq_range: tuple[float, float], strength: float = 0.45) -> int:
+    def add(
+        self, base: np.ndarray, freq_range: tuple[float, float], strength: float = 0.45, falloff: float = 0.0
+    ) -> int:
         rng = self.rng
         direction = rng.normal(size=(TEXTURE_TERMS, 3))
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
@@ -234,6 +248,8 @@ class _MaterialTable:
         freq = direction * magnitude[:, None]
         phase = rng.uniform(0.0, 2.0 * np.pi, size=TEXTURE_TERMS)
         weight = rng.uniform(0.5, 1.0, size=TEXTURE_TERMS)
+        if falloff:
+            weight *= (magnitude / magnitude.min()) ** -falloff
         weight *= strength / weight.sum()
         # Mostly luminance modulation with some per-term chroma, so texture gradients exist in every channel.
         tint = 1.0 + 0.5 * rng.uniform(-1.0, 1.0, size=(TEXTURE_TERMS, 3))
@@ -350,31 +366,51 @@ def generate_scene(
         boxes.append(([x0, y0, z0], [x1, y1, z1], material, kind))
 
     def add_car(x0: float, z0: float, width: float, length: float) -> None:
-        material = materials.add(_distinct_colour(rng, avoid, (0.4, 0.9)), layout.object_texture(0.5, 5.0))
+        material = materials.add(
+            _distinct_colour(rng, avoid, (0.4, 0.9)),
+            layout.object_texture(0.5, 5.0),
+            falloff=layout.object_texture_falloff,
+        )
         body_top = ground_y - rng.uniform(0.9, 1.1)
         add_box(x0, body_top, z0, x0 + width, ground_y, z0 + length, material, "car")
         cabin_len = length * rng.uniform(0.45, 0.6)
         cabin_z = z0 + rng.uniform(0.15, 0.35) * length
-        cabin_material = materials.add(_distinct_colour(rng, avoid, (0.0, 0.4)), layout.object_texture(0.5, 5.0))
+        cabin_material = materials.add(
+            _distinct_colour(rng, avoid, (0.0, 0.4)),
+            layout.object_texture(0.5, 5.0),
+            falloff=layout.object_texture_falloff,
+        )
         inset = 0.08
         add_box(x0 + inset, body_top - rng.uniform(0.4, 0.6), cabin_z, x0 + width - inset, body_top,
                 min(cabin_z + cabin_len, z0 + length), cabin_material, "cabin")  # fmt: skip
 
     def add_pole(x0: float, z0: float, thickness: float) -> None:
-        material = materials.add(_distinct_colour(rng, avoid, (0.0, 0.6)), layout.object_texture(0.5, 6.0))
+        material = materials.add(
+            _distinct_colour(rng, avoid, (0.0, 0.6)),
+            layout.object_texture(0.5, 6.0),
+            falloff=layout.object_texture_falloff,
+        )
         top = ground_y - rng.uniform(3.0, 6.0)
         add_box(x0, top, z0, x0 + thickness, ground_y, z0 + thickness, material, "pole")
         if rng.uniform() < 0.6:
             sign_w, sign_h = rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.8)
             side = rng.choice([-1.0, 1.0])
             sx0 = x0 + thickness / 2 + (0.0 if side > 0 else -sign_w)
-            sign_material = materials.add(_distinct_colour(rng, avoid, (0.5, 1.0)), layout.object_texture(0.5, 6.0))
+            sign_material = materials.add(
+                _distinct_colour(rng, avoid, (0.5, 1.0)),
+                layout.object_texture(0.5, 6.0),
+                falloff=layout.object_texture_falloff,
+            )
             # A thin plate through the pole's centre, sticking out to one side.
             zc = z0 + thickness / 2
             add_box(sx0, top, zc - 0.025, sx0 + sign_w, top + sign_h, zc + 0.025, sign_material, "sign")
 
     def add_pedestrian(x0: float, z0: float, width: float, depth: float) -> None:
-        material = materials.add(_distinct_colour(rng, avoid, (0.3, 0.9)), layout.object_texture(0.5, 6.0))
+        material = materials.add(
+            _distinct_colour(rng, avoid, (0.3, 0.9)),
+            layout.object_texture(0.5, 6.0),
+            falloff=layout.object_texture_falloff,
+        )
         add_box(x0, ground_y - rng.uniform(1.5, 1.9), z0, x0 + width, ground_y, z0 + depth, material, "pedestrian")
 
     cars = []

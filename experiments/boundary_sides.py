@@ -1,0 +1,149 @@
+"""Which component does a mixture pick on each side of a boundary, and which one does training say wins there?
+
+Builds on ``boundary_breakdown.py``: every GT discontinuity pixel (object or structure boundary) is on the *near*
+side (its GT depth is nearer the 3x3 window's foreground than its background) or the *far* side. For each side this
+prints, for a trained mode-S mixture:
+
+* on the test split (the evaluation protocol's scaling): FlyingPoints of the selected depth and of each component
+  alone, the mean ratio of each to the GT depth, and how often alpha selects component 2;
+* on the validation split: the selection weight ``w_2`` of the training loss at the finest scale (the stereo
+  source), its mean and how often it is decisive (``w_2 > 0.8`` or ``< 0.2``), and alpha's mean. If alpha follows
+  ``w`` but ``w`` does not change from one side to the other, the selection cannot hold a boundary whatever alpha
+  learns.
+
+No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
+
+    python experiments/boundary_sides.py logs/research/RUN [...] [--checkpoint best|last] [--val-samples 32]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from boundary_breakdown import ScoredRun, _flying, _window_any, object_mask
+
+import mixdepth.methods.mixture as mixture_module
+from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
+from mixdepth.evaluation.protocol import protocol_depth
+
+SIDES = ("object near", "object far", "structure near", "structure far")
+
+
+def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
+    """``(discontinuity masks by side, fg, bg)`` for one image."""
+    disc, fg, bg = depth_discontinuities(gt, valid)
+    near_object = _window_any(object_mask(dataset, index))
+    near = gt.double() < (fg + bg) / 2
+    masks = {
+        "object near": disc & near_object & near,
+        "object far": disc & near_object & ~near,
+        "structure near": disc & ~near_object & near,
+        "structure far": disc & ~near_object & ~near,
+    }
+    return masks, fg, bg
+
+
+@torch.no_grad()
+def test_split_sides(run: Path, checkpoint: str) -> dict[str, dict[str, float]]:
+    scored = ScoredRun(run, checkpoint)
+    totals = {side: {} for side in SIDES}
+    low, high = scored.range
+    for index in range(len(scored.dataset)):
+        sample = scored.dataset[index]
+        gt = sample["depth_gt"][0]
+        prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
+        if "mu" not in prediction:
+            raise SystemExit(f"{run} is not a mixture: boundary_sides needs two components")
+        components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
+        pred, valid, components = protocol_depth(
+            prediction["depth"][0, 0], gt, low, high, scored.median_scaling, components
+        )
+        masks, fg, bg = _sides(scored.dataset, index, gt, valid)
+        for side, where in masks.items():
+            row = totals[side]
+            row["pixels"] = row.get("pixels", 0) + int(where.sum())
+            for name, depth in (("selected", pred), ("component 1", components[0]), ("component 2", components[1])):
+                row[f"{name} flying"] = row.get(f"{name} flying", 0) + int(_flying(depth, where, fg, bg).sum())
+                ratio = (depth.double() / gt.double())[where].sum()
+                row[f"{name} / GT"] = row.get(f"{name} / GT", 0.0) + float(ratio)
+            row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((prediction["alpha"][0, 0] > 0.5)[where].sum())
+    return {side: _normalise(row) for side, row in totals.items()}
+
+
+@torch.no_grad()
+def val_split_weights(run: Path, checkpoint: str, samples: int) -> dict[str, dict[str, float]]:
+    scored = ScoredRun(run, checkpoint)
+    system = scored.system
+    data = scored.dataset
+    # The validation split of the run's own data settings, with the stereo partner that the loss compares against.
+    dataset = SyntheticDataset(
+        "val", samples, data.height, data.width, frame_ids=("0", "s"), seed=data.seed, supersample=data.supersample,
+        stereo_baseline=data.stereo_baseline, yaw_rate_deg=data.yaw_rate_deg, layout=data.layout,
+    )  # fmt: skip
+    captured = []
+    original = mixture_module.selection_weights
+
+    def capture(*args, **kwargs):
+        weights = original(*args, **kwargs)
+        captured.append(weights)
+        return weights
+
+    totals = {side: {} for side in SIDES}
+    mixture_module.selection_weights = capture
+    try:
+        for index in range(len(dataset)):
+            sample = dataset[index]
+            captured.clear()
+            outputs = system.depth_net(sample["inputs"]["0"][None])
+            frames = sample["frames"]
+            system.method(
+                outputs, frames["0"][None], {"s": frames["s"][None]}, {"s": sample["T_stereo"][None]}, sample["K"][None]
+            )
+            w2 = captured[0][0, 1]  # the finest scale's weights
+            alpha = system.method.decode(outputs[0]).alpha[0, 0]
+            gt = sample["depth_gt"][0]
+            masks, _, _ = _sides(dataset, index, gt, gt > 0)
+            for side, where in masks.items():
+                row = totals[side]
+                row["pixels"] = row.get("pixels", 0) + int(where.sum())
+                row["w2"] = row.get("w2", 0.0) + float(w2[where].sum())
+                row["w2 > 0.8"] = row.get("w2 > 0.8", 0) + int((w2[where] > 0.8).sum())
+                row["w2 < 0.2"] = row.get("w2 < 0.2", 0) + int((w2[where] < 0.2).sum())
+                row["alpha"] = row.get("alpha", 0.0) + float(alpha[where].sum())
+    finally:
+        mixture_module.selection_weights = original
+    return {side: _normalise(row) for side, row in totals.items()}
+
+
+def _normalise(row: dict[str, float]) -> dict[str, float]:
+    """Counts to percentages of the side's pixels and sums to means (keys with '/' or plain 'w2'/'alpha')."""
+    pixels = max(row["pixels"], 1)
+    out = {"pixels": row["pixels"]}
+    for key, value in row.items():
+        if key == "pixels":
+            continue
+        mean = "/" in key or key in ("w2", "alpha")
+        out[key if mean else f"{key} %"] = round(value / pixels if mean else 100.0 * value / pixels, 3)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--checkpoint", default="best", choices=["best", "last"])
+    parser.add_argument("--val-samples", type=int, default=32)
+    args = parser.parse_args()
+    for run in args.runs:
+        report = {
+            "test": test_split_sides(run, args.checkpoint),
+            "val_weights": val_split_weights(run, args.checkpoint, args.val_samples),
+        }
+        print(run.name, json.dumps(report, indent=1), flush=True)
+
+
+if __name__ == "__main__":
+    main()
