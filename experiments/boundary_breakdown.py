@@ -68,22 +68,32 @@ class ScoredRun:
         self.range = (float(data.eval_min_depth), float(data.eval_max_depth))
 
     @torch.no_grad()
-    def predict(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """``(gt, scored prediction, valid, oracle component or None)`` for test sample ``index``, each ``(H, W)``."""
+    def scored_components(self, index: int) -> dict[str, torch.Tensor | None]:
+        """Test sample ``index`` as the protocol scores it: ``gt``, ``pred``, ``valid`` ``(H, W)`` and, for a mixture,
+        ``components`` ``(2, H, W)`` (each component's depth, scaled as ``pred``) and ``alpha`` ``(H, W)``."""
         sample = self.dataset[index]
         gt = sample["depth_gt"][0]
         prediction = self.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
         low, high = self.range
         if "mu" not in prediction:
             pred, valid = protocol_depth(prediction["depth"][0, 0], gt, low, high, self.median_scaling)
-            return gt, pred, valid, None
+            return {"gt": gt, "pred": pred, "valid": valid, "components": None, "alpha": None}
         components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
         pred, valid, components = protocol_depth(
             prediction["depth"][0, 0], gt, low, high, self.median_scaling, components
         )
+        alpha = prediction["alpha"][0, 0]
+        return {"gt": gt, "pred": pred, "valid": valid, "components": components, "alpha": alpha}
+
+    def predict(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """``(gt, scored prediction, valid, oracle component or None)`` for test sample ``index``, each ``(H, W)``."""
+        scored = self.scored_components(index)
+        gt, components = scored["gt"], scored["components"]
+        if components is None:
+            return gt, scored["pred"], scored["valid"], None
         reference = gt.double()
         nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
-        return gt, pred, valid, torch.where(nearer_first, components[0], components[1])
+        return gt, scored["pred"], scored["valid"], torch.where(nearer_first, components[0], components[1])
 
 
 def breakdown(run: Path, checkpoint: str) -> dict[str, float]:

@@ -28,7 +28,6 @@ from boundary_breakdown import ScoredRun, _flying, _window_any, object_mask
 import mixdepth.methods.mixture as mixture_module
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
-from mixdepth.evaluation.protocol import protocol_depth
 
 SIDES = ("object near", "object far", "structure near", "structure far")
 
@@ -48,21 +47,14 @@ def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
 
 
 @torch.no_grad()
-def test_split_sides(run: Path, checkpoint: str) -> dict[str, dict[str, float]]:
-    scored = ScoredRun(run, checkpoint)
+def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     totals = {side: {} for side in SIDES}
-    low, high = scored.range
     for index in range(len(scored.dataset)):
-        sample = scored.dataset[index]
-        gt = sample["depth_gt"][0]
-        prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
-        if "mu" not in prediction:
-            raise SystemExit(f"{run} is not a mixture: boundary_sides needs two components")
-        components = 1.0 / prediction["mu"][0].clamp(min=1e-12)
-        pred, valid, components = protocol_depth(
-            prediction["depth"][0, 0], gt, low, high, scored.median_scaling, components
-        )
-        masks, fg, bg = _sides(scored.dataset, index, gt, valid)
+        result = scored.scored_components(index)
+        if result["components"] is None:
+            raise SystemExit("boundary_sides needs a mixture (two components)")
+        gt, pred, components = result["gt"], result["pred"], result["components"]
+        masks, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
         for side, where in masks.items():
             row = totals[side]
             row["pixels"] = row.get("pixels", 0) + int(where.sum())
@@ -70,13 +62,12 @@ def test_split_sides(run: Path, checkpoint: str) -> dict[str, dict[str, float]]:
                 row[f"{name} flying"] = row.get(f"{name} flying", 0) + int(_flying(depth, where, fg, bg).sum())
                 ratio = (depth.double() / gt.double())[where].sum()
                 row[f"{name} / GT"] = row.get(f"{name} / GT", 0.0) + float(ratio)
-            row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((prediction["alpha"][0, 0] > 0.5)[where].sum())
+            row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((result["alpha"] > 0.5)[where].sum())
     return {side: _normalise(row) for side, row in totals.items()}
 
 
 @torch.no_grad()
-def val_split_weights(run: Path, checkpoint: str, samples: int) -> dict[str, dict[str, float]]:
-    scored = ScoredRun(run, checkpoint)
+def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
     system = scored.system
     data = scored.dataset
     # The validation split of the run's own data settings, with the stereo partner that the loss compares against.
@@ -138,10 +129,8 @@ def main() -> None:
     parser.add_argument("--val-samples", type=int, default=32)
     args = parser.parse_args()
     for run in args.runs:
-        report = {
-            "test": test_split_sides(run, args.checkpoint),
-            "val_weights": val_split_weights(run, args.checkpoint, args.val_samples),
-        }
+        scored = ScoredRun(run, args.checkpoint)
+        report = {"test": test_split_sides(scored), "val_weights": val_split_weights(scored, args.val_samples)}
         print(run.name, json.dumps(report, indent=1), flush=True)
 
 

@@ -102,10 +102,9 @@ _BORDER_TOLERANCE_PX = 1e-6
 
 def _inside(uv: torch.Tensor, q: torch.Tensor, height: int, width: int) -> torch.Tensor:
     u, v = uv[:, 0:1], uv[:, 1:2]
-    low, tol = -_BORDER_TOLERANCE_PX, _BORDER_TOLERANCE_PX
-    return (
-        (q[:, 2:3] > MIN_HOMOGENEOUS_DEPTH) & (u >= low) & (u <= width - 1 + tol) & (v >= low) & (v <= height - 1 + tol)
-    )
+    tol = _BORDER_TOLERANCE_PX
+    in_front = q[:, 2:3] > MIN_HOMOGENEOUS_DEPTH
+    return in_front & (u >= -tol) & (u <= width - 1 + tol) & (v >= -tol) & (v <= height - 1 + tol)
 
 
 def _reproject(

@@ -84,7 +84,8 @@ class SceneLayout:
         return (low * self.object_texture_scale, high * self.object_texture_scale)
 
 
-_SCALAR_LAYOUT_FIELDS = ("object_texture_scale", "object_texture_falloff")
+# The fields that take one number; the others take a (low, high) pair.
+_SCALAR_LAYOUT_FIELDS = frozenset(field.name for field in fields(SceneLayout) if field.type == "float")
 
 # The street scenes of the synthetic dataset (KITTI-like, 3-72 m).
 STREET = SceneLayout()
@@ -365,52 +366,38 @@ def generate_scene(
     def add_box(x0, y0, z0, x1, y1, z1, material, kind):
         boxes.append(([x0, y0, z0], [x1, y1, z1], material, kind))
 
+    def object_material(saturation: tuple[float, float], finest: float) -> int:
+        """A box material: a colour distinct from the surroundings, textured at 0.5-``finest`` cycles per metre
+        under the layout's texture scale and falloff."""
+        colour = _distinct_colour(rng, avoid, saturation)
+        return materials.add(colour, layout.object_texture(0.5, finest), falloff=layout.object_texture_falloff)
+
     def add_car(x0: float, z0: float, width: float, length: float) -> None:
-        material = materials.add(
-            _distinct_colour(rng, avoid, (0.4, 0.9)),
-            layout.object_texture(0.5, 5.0),
-            falloff=layout.object_texture_falloff,
-        )
+        material = object_material((0.4, 0.9), 5.0)
         body_top = ground_y - rng.uniform(0.9, 1.1)
         add_box(x0, body_top, z0, x0 + width, ground_y, z0 + length, material, "car")
         cabin_len = length * rng.uniform(0.45, 0.6)
         cabin_z = z0 + rng.uniform(0.15, 0.35) * length
-        cabin_material = materials.add(
-            _distinct_colour(rng, avoid, (0.0, 0.4)),
-            layout.object_texture(0.5, 5.0),
-            falloff=layout.object_texture_falloff,
-        )
+        cabin_material = object_material((0.0, 0.4), 5.0)
         inset = 0.08
         add_box(x0 + inset, body_top - rng.uniform(0.4, 0.6), cabin_z, x0 + width - inset, body_top,
                 min(cabin_z + cabin_len, z0 + length), cabin_material, "cabin")  # fmt: skip
 
     def add_pole(x0: float, z0: float, thickness: float) -> None:
-        material = materials.add(
-            _distinct_colour(rng, avoid, (0.0, 0.6)),
-            layout.object_texture(0.5, 6.0),
-            falloff=layout.object_texture_falloff,
-        )
+        material = object_material((0.0, 0.6), 6.0)
         top = ground_y - rng.uniform(3.0, 6.0)
         add_box(x0, top, z0, x0 + thickness, ground_y, z0 + thickness, material, "pole")
         if rng.uniform() < 0.6:
             sign_w, sign_h = rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.8)
             side = rng.choice([-1.0, 1.0])
             sx0 = x0 + thickness / 2 + (0.0 if side > 0 else -sign_w)
-            sign_material = materials.add(
-                _distinct_colour(rng, avoid, (0.5, 1.0)),
-                layout.object_texture(0.5, 6.0),
-                falloff=layout.object_texture_falloff,
-            )
+            sign_material = object_material((0.5, 1.0), 6.0)
             # A thin plate through the pole's centre, sticking out to one side.
             zc = z0 + thickness / 2
             add_box(sx0, top, zc - 0.025, sx0 + sign_w, top + sign_h, zc + 0.025, sign_material, "sign")
 
     def add_pedestrian(x0: float, z0: float, width: float, depth: float) -> None:
-        material = materials.add(
-            _distinct_colour(rng, avoid, (0.3, 0.9)),
-            layout.object_texture(0.5, 6.0),
-            falloff=layout.object_texture_falloff,
-        )
+        material = object_material((0.3, 0.9), 6.0)
         add_box(x0, ground_y - rng.uniform(1.5, 1.9), z0, x0 + width, ground_y, z0 + depth, material, "pedestrian")
 
     cars = []
