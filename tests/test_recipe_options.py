@@ -9,7 +9,7 @@ import torch
 
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.core.photometric import target_window_stats
-from mixdepth.losses import component_gate, mixture_loss_maps, selection_weights
+from mixdepth.losses import component_gate, mixture_loss_maps, occluding_loser, selection_weights
 from mixdepth.methods import BaselineMethod, MixtureMethod
 from mixdepth.methods.common import automask_errors, out_of_view_fraction
 
@@ -245,6 +245,51 @@ def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_val
     for bad in (-0.1, 1.0, True):
         with pytest.raises(ValueError, match="loser_weight"):
             MixtureMethod(loser_weight=bad)
+
+
+def test_occluding_loser_marks_a_nearer_loser_that_is_decisively_worse():
+    # Four pixels, component 1 picked everywhere: the loser (component 2) is nearer at pixels 0 and 1, farther at 2
+    # and 3; decisively worse (w_2 <= 0.2) at pixels 0 and 2 only. Only pixel 0 is an occluding loser.
+    disparity = torch.tensor([[[[0.1, 0.1, 0.3, 0.3]], [[0.3, 0.3, 0.1, 0.1]]]])
+    w2 = torch.tensor([[[[0.05, 0.45, 0.05, 0.45]]]])
+    weights = torch.cat([1 - w2, w2], dim=1)
+    gate = torch.cat([torch.ones_like(w2), torch.zeros_like(w2)], dim=1)
+    mask = occluding_loser(disparity, weights, gate)
+    assert mask.tolist() == [[[[True, False, False, False]]]]
+    # The roles swapped (component 2 picked, component 1 the loser) mark the same pixel of the swapped maps.
+    swapped = occluding_loser(disparity.flip(1), weights.flip(1), gate.flip(1))
+    assert swapped.tolist() == mask.tolist()
+    for bad in (0.0, 0.6):
+        with pytest.raises(ValueError, match="decisive"):
+            occluding_loser(disparity, weights, gate, decisive=bad)
+
+
+def test_loser_pixels_occluding_trains_the_loser_only_where_it_is_nearer_and_decisively_worse():
+    height, width = 12, 16
+    target, source, K = _textured_pair(height, width, seed=8)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(9))
+    epsilon = 0.3
+    method = MixtureMethod(automask=False, loser_weight=epsilon, loser_pixels="occluding").double()
+    out = method([raw], target, {"s": source}, {"s": _stereo(0.02)}, K)
+    params = method.decode(raw)
+    targets = target.repeat(2, 1, 1, 1)
+    mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(0.02), K)
+    weights = selection_weights(mean, var, params.alpha, method.selection)
+    gate = torch.where(weights[:, 0:1] >= 0.5, 1.0, 0.0).to(torch.float64)
+    gate = torch.cat([gate, 1 - gate], dim=1)
+    both = valid.all(dim=1, keepdim=True)
+    gate = torch.where(both, gate, valid.to(gate.dtype))
+    # By hand: the loser's disparity above the winner's and its weight at most 0.2.
+    loser_nearer = ((1 - gate) * params.mu).sum(1) > (gate * params.mu).sum(1)
+    loser_decisive = ((1 - gate) * weights).sum(1) <= 0.2
+    trained = (loser_nearer & loser_decisive & both[:, 0]).to(torch.float64)
+    pixels = valid.any(dim=1)
+    assert 0 < trained[pixels].sum() < both.sum() / 2  # the term is selective, not empty
+    winner = (gate * mean).sum(1)[pixels].mean()
+    loser = ((1 - gate) * mean).sum(1).mul(trained)[pixels].mean()
+    torch.testing.assert_close(out["loss/mu"], winner + epsilon * loser)
+    with pytest.raises(ValueError, match="loser_pixels"):
+        MixtureMethod(loser_pixels="some")
 
 
 def _shifted_stereo_pair(height: int, width: int, shift_px: float) -> tuple[torch.Tensor, torch.Tensor]:

@@ -44,6 +44,9 @@ alpha_target: w
 # Weight of the component the gate does not pick in L_mu (paper: 0, winner-take-all); above 0 the other component
 # stays anchored to its own photometric minimum wherever both warps are valid.
 loser_weight: 0.0
+# Where loser_weight applies: all (wherever both warps are valid) or occluding (only where the loser is nearer than
+# the winner and decisively worse: a foreground carried over an occlusion edge).
+loser_pixels: all
 # full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
 # resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
 loss_resolution: full

@@ -1,7 +1,7 @@
 """Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness."""
 
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
-from mixdepth.losses.selection import component_gate, mixture_loss_maps, selection_weights
+from mixdepth.losses.selection import component_gate, mixture_loss_maps, occluding_loser, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
@@ -10,5 +10,6 @@ __all__ = [
     "identity_errors",
     "min_over_sources",
     "mixture_loss_maps",
+    "occluding_loser",
     "selection_weights",
 ]

@@ -7,7 +7,7 @@ from typing import Literal
 
 import torch
 
-__all__ = ["selection_weights", "component_gate", "mixture_loss_maps"]
+__all__ = ["selection_weights", "component_gate", "occluding_loser", "mixture_loss_maps"]
 
 SelectionRule = Literal["cdf", "posterior"]
 GateRule = Literal["w", "alpha"]
@@ -85,6 +85,37 @@ def component_gate(weights: torch.Tensor, alpha: torch.Tensor | None = None, rul
         raise ValueError(f"gate rule must be 'w' or 'alpha', got {rule!r}")
     first = first.to(weights.dtype)
     return torch.cat([first, 1 - first], dim=1)
+
+
+def occluding_loser(
+    disparity: torch.Tensor, weights: torch.Tensor, gate: torch.Tensor, decisive: float = 0.2
+) -> torch.Tensor:
+    """Pixels where the component the gate does not pick is *nearer* than the one it picks and decisively worse.
+
+    There a nearer hypothesis has been carried over an occlusion edge onto the surface behind it (the fattened
+    foreground of ``docs/results/synthetic.md``, section 7): it loses the pixel, so winner-take-all ``L_mu`` never
+    tells it to retract. ``model.loser_pixels=occluding`` keeps it in ``L_mu`` only there.
+
+    Args:
+        disparity: ``(B, 2, H, W)`` disparity means.
+        weights: ``(B, 2, H, W)`` selection weights.
+        gate: ``(B, 2, H, W)`` one-hot gate.
+        decisive: the loser's selection weight must be at most this (``0 < decisive <= 0.5``).
+
+    Returns:
+        ``(B, 1, H, W)`` bool.
+    """
+    _check_pair_maps(disparity, weights)
+    if gate.shape != disparity.shape:
+        raise ValueError(f"gate must be {tuple(disparity.shape)}, got {tuple(gate.shape)}")
+    if not 0 < decisive <= 0.5:
+        raise ValueError(f"decisive must be in (0, 0.5], got {decisive!r}")
+    with torch.no_grad():
+        loser = 1 - gate
+        loser_disparity = (loser * disparity).sum(1, keepdim=True)
+        winner_disparity = (gate * disparity).sum(1, keepdim=True)
+        loser_weight = (loser * weights).sum(1, keepdim=True)
+        return (loser_disparity > winner_disparity) & (loser_weight <= decisive)
 
 
 def mixture_loss_maps(

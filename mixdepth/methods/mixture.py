@@ -23,7 +23,14 @@ from mixdepth.core.photometric import (
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.reprojection import min_over_sources
-from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, mixture_loss_maps, selection_weights
+from mixdepth.losses.selection import (
+    GateRule,
+    SelectionRule,
+    component_gate,
+    mixture_loss_maps,
+    occluding_loser,
+    selection_weights,
+)
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
@@ -105,6 +112,9 @@ class MixtureMethod(nn.Module):
             own photometric minimum wherever both warps are valid, so it cannot drift to a depth that no pixel
             supports (the "far everywhere" component 2 of ``docs/results/synthetic.md``) and stays a nearby second
             hypothesis where the winner is decided. ``L_sigma`` and ``L_alpha`` are unchanged.
+        loser_pixels: where ``loser_weight`` applies: ``"all"`` (wherever both warps are valid) or ``"occluding"``
+            (only where the loser is nearer than the winner and its selection weight at most 0.2: a foreground
+            carried over an occlusion edge, :func:`~mixdepth.losses.selection.occluding_loser`).
         loss_resolution: ``"full"`` (Monodepth2, the paper: every scale's mixture upsampled and compared at the
             input resolution) or ``"scale"`` (each scale compared at its own resolution against area-downsampled
             images; see :class:`~mixdepth.methods.BaselineMethod`).
@@ -138,6 +148,7 @@ class MixtureMethod(nn.Module):
         alpha_threshold: float = 0.5,
         alpha_target: str = "w",
         loser_weight: float = 0.0,
+        loser_pixels: str = "all",
         loss_resolution: str = "full",
     ) -> None:
         super().__init__()
@@ -145,6 +156,9 @@ class MixtureMethod(nn.Module):
         if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
             raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
         self.loser_weight = float(loser_weight)
+        if loser_pixels not in ("all", "occluding"):
+            raise ValueError(f"loser_pixels must be 'all' or 'occluding', got {loser_pixels!r}")
+        self.loser_pixels = loser_pixels
         if sigma_loss not in ("paper", "variance_only"):
             raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
         if alpha_automasked not in ("include", "exclude"):
@@ -297,7 +311,10 @@ class MixtureMethod(nn.Module):
             mu_gate = None
             if self.loser_weight > 0:
                 # The loser's error is only trusted where both components' warps are valid.
-                mu_gate = gate + self.loser_weight * (1 - gate) * both_usable.to(gate.dtype)
+                trained = both_usable
+                if self.loser_pixels == "occluding":
+                    trained = trained & occluding_loser(full.mu, weights, gate)
+                mu_gate = gate + self.loser_weight * (1 - gate) * trained.to(gate.dtype)
             maps = mixture_loss_maps(
                 mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only", mu_gate
             )
