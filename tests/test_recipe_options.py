@@ -28,6 +28,15 @@ def _stereo(baseline: float = 0.1, dtype=torch.float64) -> torch.Tensor:
     return pose_vec_to_matrix(torch.zeros(1, 3, dtype=dtype), torch.tensor([[-baseline, 0.0, 0.0]], dtype=dtype))
 
 
+def _component_errors(method: MixtureMethod, raw, target, source, transform, K):
+    """``(params, mean, var, valid)`` of one stereo comparison through the method's own pieces, as its loss call
+    prepares them (the target repeated once per component)."""
+    params = method.decode(raw)
+    targets = target.repeat(2, 1, 1, 1)
+    mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, transform, K)
+    return params, mean, var, valid
+
+
 def _sigma_gradients(sigma_loss: str) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Gradient of L_sigma alone with respect to the raw mean and raw log-variance channels, and the method's terms."""
     height, width = 10, 12
@@ -38,9 +47,7 @@ def _sigma_gradients(sigma_loss: str) -> tuple[torch.Tensor, torch.Tensor, dict]
     method = MixtureMethod(automask=False, sigma_loss=sigma_loss).double()
     out = method([raw], target, {"s": source}, {"s": _stereo()}, K)
     # L_sigma through the method's own pieces (the terms under loss/ are detached).
-    params = method.decode(raw)
-    targets = target.repeat(2, 1, 1, 1)  # one copy per component, as the loss call prepares it
-    mean, var, _ = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
+    params, mean, var, _ = _component_errors(method, raw, target, source, _stereo(), K)
     weights = selection_weights(mean, var, params.alpha, method.selection)
     gate = component_gate(weights, params.alpha, method.gate)
     maps = mixture_loss_maps(mean, var, params.alpha, weights, gate, sigma_loss == "variance_only")
@@ -169,9 +176,7 @@ def test_alpha_target_gate_trains_alpha_towards_the_gate_decision():
     for rule in ("w", "gate"):
         method = MixtureMethod(automask=False, alpha_target=rule).double()
         out[rule] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
-        params = method.decode(raw)
-        targets = target.repeat(2, 1, 1, 1)
-        mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
+        params, mean, var, valid = _component_errors(method, raw, target, source, _stereo(), K)
         weights = selection_weights(mean, var, params.alpha, method.selection)
         gate = component_gate(weights, params.alpha, method.gate)
         gate = torch.where(valid.all(dim=1, keepdim=True), gate, valid.to(gate.dtype))
@@ -228,9 +233,7 @@ def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_val
     for epsilon in (0.0, 0.2):
         method = MixtureMethod(automask=False, loser_weight=epsilon).double()
         out[epsilon] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
-    params = method.decode(raw)
-    targets = target.repeat(2, 1, 1, 1)
-    mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(), K)
+    params, mean, var, valid = _component_errors(method, raw, target, source, _stereo(), K)
     gate = component_gate(selection_weights(mean, var, params.alpha, method.selection), params.alpha, method.gate)
     both = valid.all(dim=1, keepdim=True)
     assert (~both).sum() >= height and both.sum() >= height  # both cases exist
@@ -262,6 +265,8 @@ def test_occluding_loser_marks_a_nearer_loser_that_is_decisively_worse():
     for bad in (0.0, 0.6):
         with pytest.raises(ValueError, match="decisive"):
             occluding_loser(disparity, weights, gate, decisive=bad)
+    with pytest.raises(ValueError, match="disparity and weights"):
+        occluding_loser(disparity[:, :1], weights, gate)
 
 
 def test_loser_pixels_occluding_trains_the_loser_only_where_it_is_nearer_and_decisively_worse():
@@ -271,9 +276,7 @@ def test_loser_pixels_occluding_trains_the_loser_only_where_it_is_nearer_and_dec
     epsilon = 0.3
     method = MixtureMethod(automask=False, loser_weight=epsilon, loser_pixels="occluding").double()
     out = method([raw], target, {"s": source}, {"s": _stereo(0.02)}, K)
-    params = method.decode(raw)
-    targets = target.repeat(2, 1, 1, 1)
-    mean, var, valid = method._component_errors(params, targets, target_window_stats(targets), source, _stereo(0.02), K)
+    params, mean, var, valid = _component_errors(method, raw, target, source, _stereo(0.02), K)
     weights = selection_weights(mean, var, params.alpha, method.selection)
     gate = torch.where(weights[:, 0:1] >= 0.5, 1.0, 0.0).to(torch.float64)
     gate = torch.cat([gate, 1 - gate], dim=1)

@@ -17,11 +17,9 @@ _VARIANCE_FLOOR = 1e-12
 _LOG_FLOOR = 1e-6
 
 
-def _check_pair_maps(mean: torch.Tensor, var: torch.Tensor) -> None:
-    if mean.ndim != 4 or mean.shape[1] != 2 or var.shape != mean.shape:
-        raise ValueError(
-            f"error mean and variance must both be (B, 2, H, W), got {tuple(mean.shape)} and {tuple(var.shape)}"
-        )
+def _check_pair_maps(first: torch.Tensor, second: torch.Tensor, names: str = "error mean and variance") -> None:
+    if first.ndim != 4 or first.shape[1] != 2 or second.shape != first.shape:
+        raise ValueError(f"{names} must both be (B, 2, H, W), got {tuple(first.shape)} and {tuple(second.shape)}")
 
 
 def selection_weights(
@@ -105,7 +103,7 @@ def occluding_loser(
     Returns:
         ``(B, 1, H, W)`` bool.
     """
-    _check_pair_maps(disparity, weights)
+    _check_pair_maps(disparity, weights, "disparity and weights")
     if gate.shape != disparity.shape:
         raise ValueError(f"gate must be {tuple(disparity.shape)}, got {tuple(gate.shape)}")
     if not 0 < decisive <= 0.5:
