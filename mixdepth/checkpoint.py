@@ -82,8 +82,15 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
         counts of ``copied`` tensors, ``widened`` heads and ``kept`` (left at initialisation).
 
     Raises:
-        CheckpointError: unreadable checkpoint, another encoder/decoder, or another output range.
+        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, or a mixture whose
+            components start apart (``model.init_spread`` above 1).
     """
+    spread = getattr(system.method, "init_spread", 1.0)
+    if spread != 1.0:
+        raise CheckpointError(
+            f"model.init_spread={spread} moves the components' starting depths, but init_from={path} copies trained "
+            "depths into them: leave model.init_spread at 1 for a warm start"
+        )
     checkpoint = read_checkpoint(path)
     source_method = checkpoint["mixdepth"]["config"].get("model", {})
     own_range = getattr(system.method, "output_range", None)

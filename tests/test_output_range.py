@@ -112,3 +112,38 @@ def test_calib_yaml_bad_depth_range_names_file_and_line(tmp_path, value):
     _calib(tmp_path, f"depth_range: {value}\n")
     with pytest.raises(CalibrationError, match=r"calib.yaml:6: depth_range"):
         read_folder_calibration(tmp_path / "calib.yaml")
+
+
+def test_init_spread_starts_the_components_apart_by_hand():
+    # [3, 75] m: start sqrt(3 * 75) = 15 m; spread 25^(1/4) = sqrt(5) puts component 1 at 15 / sqrt(5) = sqrt(45) m
+    # and component 2 at 15 * sqrt(5) = sqrt(1125) m, the log-middles of [3, 15] and [15, 75].
+    spread = math.sqrt(5.0)
+    method = MixtureMethod(depth_range=[3.0, 75.0], init_spread=spread)
+    params = method.decode(torch.zeros(2, 5, 3, 4))
+    depth = 1.0 / params.mu
+    torch.testing.assert_close(depth[:, 0], torch.full((2, 3, 4), math.sqrt(3.0 * 15.0)), rtol=1e-5, atol=0)
+    torch.testing.assert_close(depth[:, 1], torch.full((2, 3, 4), math.sqrt(15.0 * 75.0)), rtol=1e-5, atol=0)
+    # The variances and alpha do not move with it.
+    shared = MixtureMethod(depth_range=[3.0, 75.0]).decode(torch.zeros(2, 5, 3, 4))
+    assert torch.equal(params.var, shared.var) and torch.equal(params.alpha, shared.alpha)
+
+
+def test_init_spread_one_is_the_shared_start_bit_for_bit():
+    raw = torch.randn(2, 5, 3, 4)
+    method = MixtureMethod(depth_range=[3.0, 75.0], init_spread=1.0)
+    reference = disparity_from_logits(raw[:, 0:2] + method.logit_offset, method.min_depth, method.max_depth)
+    assert torch.equal(method.decode(raw).mu, reference)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"init_spread": 0.5}, "init_spread must be a number >= 1"),
+        ({"init_spread": True}, "init_spread must be a number >= 1"),
+        ({"init_spread": 20.0}, r"init_spread=20.0 starts the components at 0.75 m and 300 m"),
+        ({"init_spread": 2.0, "init_depth": None}, "init_spread > 1 needs a starting depth"),
+    ],
+)
+def test_init_spread_bad_values_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        MixtureMethod(depth_range=[3.0, 75.0], **kwargs)

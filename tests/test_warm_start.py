@@ -64,6 +64,14 @@ def test_warm_start_refuses_another_range_or_encoder(tmp_path):
         warm_start(mixture, _save(tmp_path, other, other_config, "resnet.ckpt"))
 
 
+def test_warm_start_refuses_components_that_start_apart(tmp_path):
+    baseline, config = _system("baseline")
+    path = _save(tmp_path, baseline, config)
+    mixture, _ = _system("mixture", "model.init_spread=2.0")
+    with pytest.raises(CheckpointError, match="init_spread=2.0"):
+        warm_start(mixture, path)
+
+
 def test_init_from_and_ckpt_path_together_are_refused(tmp_path):
     from mixdepth.cli.train import train
 

@@ -9,6 +9,10 @@ range_margin: 2.0
 min_depth: null
 max_depth: null
 init_depth: auto
+# Factor >= 1 between the components' starts and init_depth: component 1 starts at init_depth / init_spread, component 2
+# at init_depth * init_spread (paper: 1; (max/min)^(1/4) = 2.236 for the synthetic [3, 75] m puts each at the log-middle
+# of its half of the range). Not with init_from, whose copied head already holds the depths.
+init_spread: 1.0
 # window: first-order variance over the SSIM window (default); center: the released code's simplification.
 error_variance: window
 # cdf: paper eq. 12; posterior: released code (alpha * Phi).

@@ -27,6 +27,7 @@ __all__ = [
     "disparity_logit_offset",
     "OutputRange",
     "output_range",
+    "component_logit_offsets",
     "parse_depth_range",
     "soft_clamp",
     "VarianceModel",
@@ -173,6 +174,38 @@ def output_range(
     return OutputRange(low, high, start)
 
 
+def component_logit_offsets(start: OutputRange, spread: float = 1.0) -> tuple[float, float]:
+    """Mean-logit offsets of the two components when they start ``spread`` apart (``model.init_spread``).
+
+    Component 1 starts nearer, at ``init_depth / spread``, component 2 farther, at ``init_depth * spread``; with
+    ``spread = 1`` both start at ``init_depth`` (the paper). A near and a far starting hypothesis put near objects
+    inside one component's photometric basin from the first step, where a shared start lies several pixels of
+    disparity away from them (``docs/results/synthetic.md``, sections 6 and 9). ``spread = (d_max / d_min)^(1/4)``
+    starts each component at the middle, on a log scale, of its half of the data's range.
+
+    Raises:
+        ValueError: naming ``init_spread`` when it is below 1, the output has no starting depth, or a start falls
+            outside the sigmoid's range.
+    """
+    if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not spread >= 1.0:
+        raise ValueError(f"init_spread must be a number >= 1 (1: both components start at init_depth), got {spread!r}")
+    if spread == 1.0:
+        offset = start.logit_offset
+        return offset, offset
+    if start.init_depth is None:
+        raise ValueError("init_spread > 1 needs a starting depth: set model.init_depth to auto or a depth in metres")
+    near, far = start.init_depth / spread, start.init_depth * spread
+    if not (start.min_depth < near and far < start.max_depth):
+        raise ValueError(
+            f"init_spread={spread} starts the components at {near:.3g} m and {far:.3g} m, outside the output range "
+            f"({start.min_depth:.3g}, {start.max_depth:.3g}) m: choose a smaller spread"
+        )
+    return (
+        disparity_logit_offset(near, start.min_depth, start.max_depth),
+        disparity_logit_offset(far, start.min_depth, start.max_depth),
+    )
+
+
 def soft_clamp(x: torch.Tensor, low: float, high: float) -> torch.Tensor:
     """Smooth, strictly increasing map of ``x`` into ``(low, high)``, close to the identity well inside."""
     return high - F.softplus(high - (low + F.softplus(x - low)))
@@ -255,7 +288,7 @@ def decode_mixture(
     variance: VarianceModel,
     min_depth: float = 0.1,
     max_depth: float = 100.0,
-    logit_offset: float = 0.0,
+    logit_offset: float | tuple[float, float] = 0.0,
 ) -> MixtureParams:
     """Turn the five raw channels into mixture parameters (paper Section 3.1).
 
@@ -263,13 +296,20 @@ def decode_mixture(
         raw: ``(B, 5, H, W)`` network output, channel order ``mu1, mu2, log s1^2, log s2^2, alpha``.
         variance: the :class:`VarianceModel` in use.
         min_depth, max_depth: depth range of the disparity sigmoid.
-        logit_offset: added to the mean logits (see :func:`disparity_logit_offset`).
+        logit_offset: added to the mean logits (see :func:`disparity_logit_offset`): one for both, or one per
+            component ``(mu1, mu2)`` (``model.init_spread``).
 
     Returns:
         :class:`MixtureParams` at the resolution of ``raw``.
     """
     if raw.ndim != 4 or raw.shape[1] != MIXTURE_CHANNELS:
         raise ValueError(f"raw must be (B, {MIXTURE_CHANNELS}, H, W), got {tuple(raw.shape)}")
+    if isinstance(logit_offset, tuple):
+        if len(logit_offset) != 2:
+            raise ValueError(f"logit_offset must be one number or one per component (2), got {logit_offset!r}")
+        first, second = logit_offset
+        # One shared start stays a scalar add, bit for bit the single-offset decode.
+        logit_offset = first if first == second else raw.new_tensor(logit_offset).view(1, 2, 1, 1)
     mu = disparity_from_logits(raw[:, 0:2] + logit_offset, min_depth, max_depth)
     return MixtureParams(mu=mu, var=variance(raw[:, 2:4]), alpha=torch.sigmoid(raw[:, 4:5]))
 

@@ -9,6 +9,7 @@ from mixdepth.core.distribution import (
     MIXTURE_CHANNELS,
     MixtureParams,
     VarianceModel,
+    component_logit_offsets,
     decode_mixture,
     output_range,
     predict_mixture,
@@ -72,6 +73,9 @@ class MixtureMethod(nn.Module):
         min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
             (the sigmoid's mid-range).
+        init_spread: factor ``>= 1`` between the components' starting depths and ``init_depth``: component 1
+            starts at ``init_depth / init_spread``, component 2 at ``init_depth * init_spread`` (paper: 1, both at
+            the same start; see :func:`~mixdepth.core.distribution.component_logit_offsets`).
         error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
         selection: ``"cdf"`` (paper eq. 10) or ``"posterior"`` (released code, ``alpha * Phi``).
         gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).
@@ -130,6 +134,7 @@ class MixtureMethod(nn.Module):
         min_depth: float | None = None,
         max_depth: float | None = None,
         init_depth: float | str | None = "auto",
+        init_spread: float = 1.0,
         error_variance: ErrorVarianceMethod = "window",
         selection: SelectionRule = "cdf",
         gate: GateRule = "w",
@@ -184,6 +189,8 @@ class MixtureMethod(nn.Module):
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
         self.logit_offset = self.output_range.logit_offset
+        self.component_offsets = component_logit_offsets(self.output_range, init_spread)
+        self.init_spread = float(init_spread)
         self.error_variance = error_variance
         self.selection, self.gate = selection, gate
         self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
@@ -200,7 +207,7 @@ class MixtureMethod(nn.Module):
 
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
-        return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.logit_offset)
+        return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.component_offsets)
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
         """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
