@@ -12,7 +12,7 @@ facade ends, the far wall). For each run this prints, on the test split and with
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
 
     python experiments/boundary_breakdown.py logs/research/RUN [...] [--checkpoint best|last] [--output FILE]
-    python experiments/boundary_breakdown.py RUN_A RUN_B --figure FILE.png [--images 0 1 2]
+    python experiments/boundary_breakdown.py RUN_A RUN_B --figure FILE.png [--images 0 1 2] [--sides]
 """
 
 from __future__ import annotations
@@ -54,6 +54,18 @@ def _window_any(mask: torch.Tensor) -> torch.Tensor:
 def _flying(depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Tensor:
     margin = 0.1 * (bg - fg)
     return mask & (depth.double() > fg + margin) & (depth.double() < bg - margin)
+
+
+def _other_side(
+    depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor, near: bool | torch.Tensor
+) -> torch.Tensor:
+    """Pixels of ``mask`` whose depth is at the other side's depth or beyond it (the flying test's margin).
+
+    ``near``: whether the pixels are on the near side, for all of them or per pixel (a boolean map).
+    """
+    margin = 0.1 * (bg - fg)
+    depth = depth.double()
+    return mask & torch.where(torch.as_tensor(near), depth >= bg - margin, depth <= fg + margin)
 
 
 class ScoredRun:
@@ -144,9 +156,13 @@ def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
     return result
 
 
-def figure(runs: list[Path], path: Path, indices: list[int], checkpoint: str = "best", zoom: int = 2) -> None:
+def figure(
+    runs: list[Path], path: Path, indices: list[int], checkpoint: str = "best", zoom: int = 2, sides: bool = False
+) -> None:
     """Per test image a row: the input, the GT depth, then each run's depth with the GT discontinuity pixels marked:
-    red = flying at an object boundary, yellow = flying at a structure boundary, green = not flying."""
+    red = flying at an object boundary, yellow = flying at a structure boundary, green = not flying. With ``sides``
+    the pixels that are not flying split into green = on their own side and blue = given the other side's depth
+    (an object pixel given the background, a background pixel given the foreground; see ``boundary_sides.py``)."""
     scored = [ScoredRun(run, checkpoint) for run in runs]
     rows = []
     for index in indices:
@@ -164,6 +180,9 @@ def figure(runs: list[Path], path: Path, indices: list[int], checkpoint: str = "
             flying = _flying(pred, disc, fg, bg)
             tile = colorize_depth(pred, disp_range=disp_range)
             tile[(disc & ~flying).numpy()] = (0, 200, 0)
+            if sides:
+                near = gt.double() < (fg + bg) / 2
+                tile[_other_side(pred, disc, fg, bg, near).numpy()] = (40, 90, 255)
             tile[(flying & near_object).numpy()] = (230, 0, 0)
             tile[(flying & ~near_object).numpy()] = (255, 220, 0)
             tiles.append(tile)
@@ -180,12 +199,13 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=None, help="JSON file for the results (must not exist)")
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the marked discontinuities (must not exist)")
     parser.add_argument("--images", type=int, nargs="+", default=[0, 1, 2], help="test images of the figure")
+    parser.add_argument("--sides", action="store_true", help="figure: mark pixels given the other side's depth blue")
     args = parser.parse_args()
     for path in (args.output, args.figure):
         if path is not None and path.exists():
             raise SystemExit(f"{path} exists; not overwriting")
     if args.figure is not None:
-        figure(args.runs, args.figure, args.images, args.checkpoint)
+        figure(args.runs, args.figure, args.images, args.checkpoint, sides=args.sides)
         print(f"wrote {args.figure}")
         return
     results = {}

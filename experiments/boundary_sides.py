@@ -1,11 +1,18 @@
 """Which component does a mixture pick on each side of a boundary, and which one does training say wins there?
 
 Builds on ``boundary_breakdown.py``: every GT discontinuity pixel (object or structure boundary) is on the *near*
-side (its GT depth is nearer the 3x3 window's foreground than its background) or the *far* side. For each side this
-prints, for a trained mode-S mixture:
+side (its GT depth is nearer the 3x3 window's foreground than its background) or the *far* side. This prints, for
+a trained mode-S mixture (a baseline gets the selected depth's rows only), per side and, on the test split, pooled
+over the four sides (``all``), and both sides of object boundaries again split by the foreground's GT depth
+(nearer or farther than 10 m):
 
 * on the test split (the evaluation protocol's scaling): FlyingPoints of the selected depth and of each component
-  alone, the mean ratio of each to the GT depth, and how often alpha selects component 2;
+  alone, the mean ratio of each to the GT depth, how often alpha selects component 2, and how often the selected
+  depth lies on the *other* side (within the flying margin of it or beyond): a near-side pixel given the
+  background depth, which erases the object there, or a far-side pixel given the foreground. Such a pixel is not
+  flying, so FlyingPoints can fall by losing the object; this count, and that of pixels on their own side (within
+  the margin of their own side's depth, or beyond it away from the other side), tell that apart from a sharper
+  boundary;
 * on the validation split: the selection weight ``w_2`` of the training loss at the finest scale (the stereo
   source), its mean and how often it is decisive (``w_2 > 0.8`` or ``< 0.2``), and alpha's mean. If alpha follows
   ``w`` but ``w`` does not change from one side to the other, the selection cannot hold a boundary whatever alpha
@@ -23,17 +30,21 @@ import json
 from pathlib import Path
 
 import torch
-from boundary_breakdown import ScoredRun, _flying, _window_any, object_mask
+from boundary_breakdown import ScoredRun, _flying, _other_side, _window_any, object_mask
 
 import mixdepth.methods.mixture as mixture_module
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 
 SIDES = ("object near", "object far", "structure near", "structure far")
+# Both sides of object boundaries again, split by the window's GT foreground depth: section 6 found objects nearer
+# than this unresolved by every model and farther ones largely resolved.
+NEAR_OBJECT_DEPTH = 10.0
+BY_OBJECT_DEPTH = (f"object, foreground < {NEAR_OBJECT_DEPTH:g} m", f"object, foreground >= {NEAR_OBJECT_DEPTH:g} m")
 
 
 def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
-    """``(discontinuity masks by side, fg, bg)`` for one image."""
+    """``(discontinuity masks by side and by object depth, near-side mask, fg, bg)`` for one image."""
     disc, fg, bg = depth_discontinuities(gt, valid)
     near_object = _window_any(object_mask(dataset, index))
     near = gt.double() < (fg + bg) / 2
@@ -42,28 +53,42 @@ def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
         "object far": disc & near_object & ~near,
         "structure near": disc & ~near_object & near,
         "structure far": disc & ~near_object & ~near,
+        BY_OBJECT_DEPTH[0]: disc & near_object & (fg < NEAR_OBJECT_DEPTH),
+        BY_OBJECT_DEPTH[1]: disc & near_object & (fg >= NEAR_OBJECT_DEPTH),
     }
-    return masks, fg, bg
+    return masks, near, fg, bg
 
 
 @torch.no_grad()
 def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
-    totals = {side: {} for side in SIDES}
+    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
     for index in range(len(scored.dataset)):
         result = scored.scored_components(index)
-        if result["components"] is None:
-            raise SystemExit("boundary_sides needs a mixture (two components)")
         gt, pred, components = result["gt"], result["pred"], result["components"]
-        masks, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
+        # A baseline (no components) gets the selected depth's rows only, as the reference for a mixture's.
+        depths = [("selected", pred)]
+        if components is not None:
+            depths += [("component 1", components[0]), ("component 2", components[1])]
+        masks, near, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
         for side, where in masks.items():
             row = totals[side]
             row["pixels"] = row.get("pixels", 0) + int(where.sum())
-            for name, depth in (("selected", pred), ("component 1", components[0]), ("component 2", components[1])):
+            for name, depth in depths:
                 row[f"{name} flying"] = row.get(f"{name} flying", 0) + int(_flying(depth, where, fg, bg).sum())
                 ratio = (depth.double() / gt.double())[where].sum()
                 row[f"{name} / GT"] = row.get(f"{name} / GT", 0.0) + float(ratio)
-            row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((result["alpha"] > 0.5)[where].sum())
-    return {side: _normalise(row) for side, row in totals.items()}
+            if components is not None:
+                row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((result["alpha"] > 0.5)[where].sum())
+            other = _other_side(pred, where, fg, bg, near)
+            own = where & ~other & ~_flying(pred, where, fg, bg)
+            row["selected on the other side"] = row.get("selected on the other side", 0) + int(other.sum())
+            row["selected on its own side"] = row.get("selected on its own side", 0) + int(own.sum())
+    # Every key is a count or a sum over pixels, so the four sides pool by adding them.
+    pooled: dict[str, float] = {}
+    for side in SIDES:
+        for key, value in totals[side].items():
+            pooled[key] = pooled.get(key, 0) + value
+    return {side: _normalise(row) for side, row in {**totals, "all": pooled}.items()}
 
 
 @torch.no_grad()
@@ -83,7 +108,7 @@ def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, fl
         captured.append(weights)
         return weights
 
-    totals = {side: {} for side in SIDES}
+    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
     mixture_module.selection_weights = capture
     try:
         for index in range(len(dataset)):
@@ -97,7 +122,7 @@ def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, fl
             w2 = captured[0][0, 1]  # the finest scale's weights
             alpha = system.method.decode(outputs[0]).alpha[0, 0]
             gt = sample["depth_gt"][0]
-            masks, _, _ = _sides(dataset, index, gt, gt > 0)
+            masks, _, _, _ = _sides(dataset, index, gt, gt > 0)
             for side, where in masks.items():
                 row = totals[side]
                 row["pixels"] = row.get("pixels", 0) + int(where.sum())
@@ -130,7 +155,9 @@ def main() -> None:
     args = parser.parse_args()
     for run in args.runs:
         scored = ScoredRun(run, args.checkpoint)
-        report = {"test": test_split_sides(scored), "val_weights": val_split_weights(scored, args.val_samples)}
+        report = {"test": test_split_sides(scored)}
+        if scored.system.method.out_channels > 1:  # the training loss's w exists only for a mixture
+            report["val_weights"] = val_split_weights(scored, args.val_samples)
         print(run.name, json.dumps(report, indent=1), flush=True)
 
 

@@ -65,3 +65,16 @@ def test_pose_only_fit_ignores_a_constant_offset():
     assert float(slope) == pytest.approx(0.5) and float(correlation) == pytest.approx(1.0)
     slope, correlation = fit(-2.0 * truth, truth)
     assert float(slope) == pytest.approx(-2.0) and float(correlation) == pytest.approx(-1.0)
+
+
+def test_other_side_counts_a_near_pixel_given_the_background_and_a_far_pixel_given_the_foreground():
+    other_side = _script("boundary_breakdown")._other_side
+    fg, bg = torch.full((4,), 5.0), torch.full((4,), 25.0)  # gap 20 m, flying margin 2 m
+    depth = torch.tensor([24.0, 22.0, 6.0, 8.0])  # at the background, flying, at the foreground, flying
+    mask = torch.ones(4, dtype=torch.bool)
+    assert other_side(depth, mask, fg, bg, near=True).tolist() == [True, False, False, False]
+    assert other_side(depth, mask, fg, bg, near=False).tolist() == [False, False, True, False]
+    assert not other_side(depth, torch.zeros(4, dtype=torch.bool), fg, bg, near=True).any()
+    # Per pixel: the first two on the near side, the last two on the far side.
+    per_pixel = torch.tensor([True, True, False, False])
+    assert other_side(depth, mask, fg, bg, near=per_pixel).tolist() == [True, False, True, False]
