@@ -61,7 +61,13 @@ def _other_side(
 ) -> torch.Tensor:
     """Pixels of ``mask`` whose depth is at the other side's depth or beyond it (the flying test's margin).
 
-    ``near``: whether the pixels are on the near side, for all of them or per pixel (a boolean map).
+    Args:
+        depth, fg, bg: ``(H, W)`` depth, and the 3x3 window's GT foreground and background depths.
+        mask: ``(H, W)`` bool, the pixels to test.
+        near: whether the pixels are on the near side: one bool for all, or an ``(H, W)`` bool map.
+
+    Returns:
+        ``(H, W)`` bool.
     """
     margin = 0.1 * (bg - fg)
     depth = depth.double()

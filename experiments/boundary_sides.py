@@ -43,8 +43,10 @@ NEAR_OBJECT_DEPTH = 10.0
 BY_OBJECT_DEPTH = (f"object, foreground < {NEAR_OBJECT_DEPTH:g} m", f"object, foreground >= {NEAR_OBJECT_DEPTH:g} m")
 
 
-def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
-    """``(discontinuity masks by side and by object depth, near-side mask, fg, bg)`` for one image."""
+def _sides(
+    dataset: SyntheticDataset, index: int, gt: torch.Tensor, valid: torch.Tensor
+) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(discontinuity masks by side and by object depth, near-side mask, fg, bg)`` for one ``(H, W)`` image."""
     disc, fg, bg = depth_discontinuities(gt, valid)
     near_object = _window_any(object_mask(dataset, index))
     near = gt.double() < (fg + bg) / 2
@@ -61,6 +63,7 @@ def _sides(dataset, index: int, gt: torch.Tensor, valid: torch.Tensor):
 
 @torch.no_grad()
 def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
+    """Per side (and pooled, and by object depth) the test split's counts as percentages, sums as means."""
     totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
     for index in range(len(scored.dataset)):
         result = scored.scored_components(index)

@@ -82,8 +82,8 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
         counts of ``copied`` tensors, ``widened`` heads and ``kept`` (left at initialisation).
 
     Raises:
-        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, or a mixture whose
-            components start apart (``model.init_spread`` above 1).
+        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, or a mixture, here
+            or in the checkpoint, whose components start apart (``model.init_spread`` above 1).
     """
     spread = getattr(system.method, "init_spread", 1.0)
     if spread != 1.0:
@@ -93,6 +93,13 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
         )
     checkpoint = read_checkpoint(path)
     source_method = checkpoint["mixdepth"]["config"].get("model", {})
+    source_spread = source_method.get("init_spread", 1.0)
+    if source_spread != 1.0:
+        raise CheckpointError(
+            f"{path} was trained with model.init_spread={source_spread}: its mean heads are offset per component, "
+            "and a copy would start both components at other depths; warm-start from a baseline or a mixture with "
+            "model.init_spread=1"
+        )
     own_range = getattr(system.method, "output_range", None)
     if own_range is not None and source_method:
         from mixdepth.core.distribution import output_range

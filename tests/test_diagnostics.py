@@ -78,3 +78,10 @@ def test_other_side_counts_a_near_pixel_given_the_background_and_a_far_pixel_giv
     # Per pixel: the first two on the near side, the last two on the far side.
     per_pixel = torch.tensor([True, True, False, False])
     assert other_side(depth, mask, fg, bg, near=per_pixel).tolist() == [True, False, True, False]
+    # The margin is 10 % of the gap, inclusive: 23 m and 7 m are at it, 22.9 m and 7.1 m just inside the gap.
+    edge = torch.tensor([23.0, 22.9, 7.0, 7.1])
+    assert other_side(edge, mask, fg, bg, near=per_pixel).tolist() == [True, False, True, False]
+    # Own side, flying and other side split every discontinuity pixel exactly once.
+    flying = _script("boundary_breakdown")._flying(edge, mask, fg, bg)
+    other = other_side(edge, mask, fg, bg, near=per_pixel)
+    assert not (flying & other).any() and flying.tolist() == [False, True, False, True]

@@ -70,6 +70,11 @@ def test_warm_start_refuses_components_that_start_apart(tmp_path):
     mixture, _ = _system("mixture", "model.init_spread=2.0")
     with pytest.raises(CheckpointError, match="init_spread=2.0"):
         warm_start(mixture, path)
+    # Nor from a mixture whose heads were trained with their own offsets.
+    spread, spread_config = _system("mixture", "model.init_spread=2.0")
+    plain, _ = _system("mixture")
+    with pytest.raises(CheckpointError, match="trained with model.init_spread=2.0"):
+        warm_start(plain, _save(tmp_path, spread, spread_config, "spread.ckpt"))
 
 
 def test_init_from_and_ckpt_path_together_are_refused(tmp_path):

@@ -188,6 +188,7 @@ class MixtureMethod(nn.Module):
         self.variance = variance if variance is not None else VarianceModel()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
+        # The shared start's offset; with init_spread > 1 each component has its own, in component_offsets.
         self.logit_offset = self.output_range.logit_offset
         self.component_offsets = component_logit_offsets(self.output_range, init_spread)
         self.init_spread = float(init_spread)
