@@ -85,3 +85,40 @@ def test_other_side_counts_a_near_pixel_given_the_background_and_a_far_pixel_giv
     flying = _script("boundary_breakdown")._flying(edge, mask, fg, bg)
     other = other_side(edge, mask, fg, bg, near=per_pixel)
     assert not (flying & other).any() and flying.tolist() == [False, True, False, True]
+
+
+def test_sides_pool_the_four_sides_once_and_match_flying_points(monkeypatch):
+    """A 12x12 scene: an object at 5 m on the left (columns 0-3), a wall at 25 m elsewhere, and a structure step
+    (25 m -> 50 m) at column 8. The pooled row must count each discontinuity pixel once and agree with the metric."""
+    from mixdepth.evaluation.metrics.flying_points import flying_points
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # boundary_sides imports boundary_breakdown
+    sides = _script("boundary_sides")
+    gt = torch.full((12, 12), 25.0)
+    gt[:, :4] = 5.0
+    gt[:, 8:] = 50.0
+    box = torch.zeros(12, 12, dtype=torch.bool)
+    box[:, :4] = True
+    pred = gt.clone()
+    pred[:, 3] = 15.0  # flying at the object's near side
+    pred[:, 4] = 5.0  # the wall next to the object given the object's depth: the other side
+    pred[:, 8] = 37.0  # flying at the structure step's far side
+
+    class Scored:
+        dataset = [None]
+
+        def scored_components(self, index):
+            return {"gt": gt, "pred": pred, "valid": torch.ones_like(box), "components": None, "alpha": None}
+
+    monkeypatch.setattr(sides, "object_mask", lambda dataset, index: box)
+    rows = sides.test_split_sides(Scored())
+    assert rows["all"]["pixels"] == sum(rows[side]["pixels"] for side in sides.SIDES) > 0
+    assert rows["all"]["selected flying %"] == pytest.approx(flying_points(pred, gt), abs=1e-3)
+    assert rows["object near"]["selected flying %"] == 100.0
+    assert rows["object far"]["selected on the other side %"] == 100.0
+    assert rows["structure far"]["selected flying %"] == 100.0
+    assert rows["structure near"]["selected on its own side %"] == 100.0
+    # Every object boundary here has its foreground at 5 m: all of them in the "< 10 m" row, none in the other.
+    near_objects, far_objects = (rows[name] for name in sides.BY_OBJECT_DEPTH)
+    assert near_objects["pixels"] == rows["object near"]["pixels"] + rows["object far"]["pixels"]
+    assert far_objects["pixels"] == 0
