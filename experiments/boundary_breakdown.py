@@ -56,6 +56,11 @@ def _flying(depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch
     return mask & (depth.double() > fg + margin) & (depth.double() < bg - margin)
 
 
+def _near_side(gt: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Tensor:
+    """``(H, W)`` bool: the pixel's GT depth is nearer its 3x3 window's foreground than its background."""
+    return gt.double() < (fg + bg) / 2
+
+
 def _other_side(
     depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor, near: bool | torch.Tensor
 ) -> torch.Tensor:
@@ -187,8 +192,7 @@ def figure(
             tile = colorize_depth(pred, disp_range=disp_range)
             tile[(disc & ~flying).numpy()] = (0, 200, 0)
             if sides:
-                near = gt.double() < (fg + bg) / 2
-                tile[_other_side(pred, disc, fg, bg, near).numpy()] = (40, 90, 255)
+                tile[_other_side(pred, disc, fg, bg, _near_side(gt, fg, bg)).numpy()] = (40, 90, 255)
             tile[(flying & near_object).numpy()] = (230, 0, 0)
             tile[(flying & ~near_object).numpy()] = (255, 220, 0)
             tiles.append(tile)

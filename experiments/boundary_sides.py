@@ -30,7 +30,7 @@ import json
 from pathlib import Path
 
 import torch
-from boundary_breakdown import ScoredRun, _flying, _other_side, _window_any, object_mask
+from boundary_breakdown import ScoredRun, _flying, _near_side, _other_side, _window_any, object_mask
 
 import mixdepth.methods.mixture as mixture_module
 from mixdepth.data.synthetic import SyntheticDataset
@@ -49,7 +49,7 @@ def _sides(
     """``(discontinuity masks by side and by object depth, near-side mask, fg, bg)`` for one ``(H, W)`` image."""
     disc, fg, bg = depth_discontinuities(gt, valid)
     near_object = _window_any(object_mask(dataset, index))
-    near = gt.double() < (fg + bg) / 2
+    near = _near_side(gt, fg, bg)
     masks = {
         "object near": disc & near_object & near,
         "object far": disc & near_object & ~near,
@@ -76,14 +76,15 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
         for side, where in masks.items():
             row = totals[side]
             row["pixels"] = row.get("pixels", 0) + int(where.sum())
+            flying = {name: _flying(depth, where, fg, bg) for name, depth in depths}
             for name, depth in depths:
-                row[f"{name} flying"] = row.get(f"{name} flying", 0) + int(_flying(depth, where, fg, bg).sum())
+                row[f"{name} flying"] = row.get(f"{name} flying", 0) + int(flying[name].sum())
                 ratio = (depth.double() / gt.double())[where].sum()
                 row[f"{name} / GT"] = row.get(f"{name} / GT", 0.0) + float(ratio)
             if components is not None:
                 row["alpha > 0.5"] = row.get("alpha > 0.5", 0) + int((result["alpha"] > 0.5)[where].sum())
             other = _other_side(pred, where, fg, bg, near)
-            own = where & ~other & ~_flying(pred, where, fg, bg)
+            own = where & ~other & ~flying["selected"]
             row["selected on the other side"] = row.get("selected on the other side", 0) + int(other.sum())
             row["selected on its own side"] = row.get("selected on its own side", 0) + int(own.sum())
     # Every key is a count or a sum over pixels, so the four sides pool by adding them.
