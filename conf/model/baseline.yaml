@@ -17,3 +17,7 @@ compile: false
 # full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
 # resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
 loss_resolution: full
+# Stereo depth hints (Watson et al. 2019; 0 = off, the paper): a winner-take-all disparity sweep of the stereo partner
+# over depth_range supervises |log disp - log disp_hint| wherever the hint's photometric error beats the prediction's
+# (mixdepth.losses.depth_hints; mode S or MS). For the mixture it pulls the component the gate trains.
+hint_weight: 0.0

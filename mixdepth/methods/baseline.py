@@ -8,14 +8,18 @@ from torch import nn
 from mixdepth.core.distribution import disparity_from_logits, output_range, upsample
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.core.propagation import warp
+from mixdepth.losses.depth_hints import hint_loss_map
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
+    check_hint_sources,
+    check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
     comparison_images,
     compiled,
+    hint_limits,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -44,6 +48,10 @@ class BaselineMethod(nn.Module):
             area-downsampled images with rescaled intrinsics). The coarse comparisons see blurred images, whose
             photometric basin spans more pixels of the input: a disparity or a rotation far from the truth still
             gets a gradient towards it (``docs/results/synthetic.md``, sections 3 and 6).
+        hint_weight: weight of the stereo depth hints (Watson et al. 2019; 0 = off, the paper): a winner-take-all
+            disparity sweep of the stereo partner over ``depth_range``
+            (:func:`~mixdepth.losses.depth_hints.stereo_hint`) supervises ``|log disp - log disp_hint|`` wherever
+            the hint's photometric error is lower than the prediction's. Needs the stereo source (mode S or MS).
     """
 
     out_channels = 1
@@ -61,10 +69,13 @@ class BaselineMethod(nn.Module):
         automask_stereo: bool = False,
         compile: bool = False,
         loss_resolution: str = "full",
+        hint_weight: float = 0.0,
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
+        self.hint_weight = check_hint_weight(hint_weight)
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
+        self.hint_depths = hint_limits(depth_range, self.output_range)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
         self.logit_offset = self.output_range.logit_offset
         self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight
@@ -107,9 +118,12 @@ class BaselineMethod(nn.Module):
         """Training loss; same arguments as :meth:`mixdepth.methods.MixtureMethod.forward` with 1-channel outputs.
 
         Returns:
-            ``loss``, ``loss/photometric``, ``loss/smooth``, ``stats/automasked`` and ``stats/out_of_view``.
+            ``loss``, ``loss/photometric``, ``loss/smooth``, ``stats/automasked`` and ``stats/out_of_view``; with
+            depth hints also ``loss/hint`` and ``stats/hint_used`` (share of pixels where the hint wins).
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
+        check_hint_sources(self.hint_weight, sources)
+        hint_transform = transforms["s"] if self.hint_weight > 0 else None
         # The images, target statistics and identity errors of each comparison resolution, computed once (with
         # loss_resolution="full" every scale shares the full-resolution ones).
         images: dict[tuple[int, int], ComparisonImages] = {}
@@ -120,7 +134,15 @@ class BaselineMethod(nn.Module):
             size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
             if size not in images:
                 images[size] = comparison_images(
-                    target, sources, K, size, self.automask, self.ssim_weight, self.automask_stereo
+                    target,
+                    sources,
+                    K,
+                    size,
+                    self.automask,
+                    self.ssim_weight,
+                    self.automask_stereo,
+                    hint_transform,
+                    self.hint_depths,
                 )
             at = images[size]
             disp = upsample(disp_native, size)
@@ -138,6 +160,11 @@ class BaselineMethod(nn.Module):
                 "stats/automasked": automasked.float().mean().detach(),
                 "stats/out_of_view": out_of_view_fraction(valids),
             }
+            if at.hint is not None:
+                hint = masked_mean(hint_loss_map(disp, at.hint, error), usable)
+                parts["loss"] = parts["loss"] + self.hint_weight * hint
+                parts["loss/hint"] = hint.detach()
+                parts["stats/hint_used"] = masked_mean((at.hint.error < error).float(), usable).detach()
             for key, value in parts.items():
                 totals[key] = totals.get(key, 0.0) + value / len(outputs)
         return totals

@@ -8,8 +8,10 @@ import torch
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
+from mixdepth.core.distribution import OutputRange, parse_depth_range
 from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
+from mixdepth.losses.depth_hints import StereoHint, stereo_hint
 from mixdepth.losses.reprojection import identity_errors
 
 LOSS_RESOLUTIONS = ("full", "scale")
@@ -22,7 +24,10 @@ __all__ = [
     "LOSS_RESOLUTIONS",
     "ComparisonImages",
     "check_loss_resolution",
+    "check_hint_sources",
+    "check_hint_weight",
     "comparison_images",
+    "hint_limits",
     "masked_mean",
     "out_of_view_fraction",
     "recomputed",
@@ -120,6 +125,7 @@ class ComparisonImages:
         K: ``(B, 3, 3)`` intrinsics at ``(h, w)``.
         target_stats: the target's window statistics (:func:`~mixdepth.core.photometric.target_window_stats`).
         identity: the automask's identity errors ``(B, 1, h, w)`` per candidate, or ``None``.
+        hint: the stereo depth hint at ``(h, w)`` (:func:`~mixdepth.losses.depth_hints.stereo_hint`), or ``None``.
     """
 
     target: torch.Tensor
@@ -127,6 +133,7 @@ class ComparisonImages:
     K: torch.Tensor
     target_stats: TargetStats
     identity: list[torch.Tensor] | None
+    hint: StereoHint | None = None
 
 
 def comparison_images(
@@ -137,9 +144,14 @@ def comparison_images(
     automask: bool,
     ssim_weight: float = SSIM_WEIGHT,
     automask_stereo: bool = False,
+    hint_transform: torch.Tensor | None = None,
+    hint_depths: tuple[float, float] | None = None,
 ) -> ComparisonImages:
     """:class:`ComparisonImages` at ``size``: the images area-downsampled and ``K`` rescaled when ``size`` is
-    smaller than the target's (``loss_resolution="scale"``), the full-resolution inputs otherwise."""
+    smaller than the target's (``loss_resolution="scale"``), the full-resolution inputs otherwise.
+
+    With ``hint_transform`` (the stereo partner's ``(B, 4, 4)`` transform) the stereo depth hint over
+    ``hint_depths`` is swept at ``size`` too (needs a source ``"s"``)."""
     full = tuple(target.shape[-2:])
     size = tuple(size)
     if size != full:
@@ -148,7 +160,34 @@ def comparison_images(
         K = scale_intrinsics(K, full, size)
     stats = target_window_stats(target)
     identity = automask_errors(target, sources, ssim_weight, automask_stereo, stats) if automask else None
-    return ComparisonImages(target, sources, K, stats, identity)
+    hint = None
+    if hint_transform is not None:
+        if "s" not in sources or hint_depths is None:
+            raise ValueError("a depth hint needs the stereo source 's' and the depths to sweep (hint_depths)")
+        hint = stereo_hint(sources["s"], target, K, hint_transform, hint_depths, ssim_weight, stats)
+    return ComparisonImages(target, sources, K, stats, identity, hint)
+
+
+def check_hint_weight(value: object) -> float:
+    """``value`` as the depth hints' weight (a number ``>= 0``; 0 = off, the paper)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+        raise ValueError(f"hint_weight must be a number >= 0 (0: no depth hints, the paper), got {value!r}")
+    return float(value)
+
+
+def hint_limits(depth_range: object, output: OutputRange) -> tuple[float, float]:
+    """Depths the stereo hint sweeps: the data's expected ``depth_range`` when given, else the output's range."""
+    if depth_range is not None:
+        return parse_depth_range(depth_range, "model.depth_range")
+    return (output.min_depth, output.max_depth)
+
+
+def check_hint_sources(hint_weight: float, sources: dict[str, torch.Tensor]) -> None:
+    """Raise when depth hints are on without a stereo partner to sweep."""
+    if hint_weight > 0 and "s" not in sources:
+        raise ValueError(
+            f"model.hint_weight={hint_weight} needs the stereo source 's' (mode S or MS); sources are {sorted(sources)}"
+        )
 
 
 def check_loss_resolution(value: str) -> str:

@@ -23,6 +23,7 @@ from mixdepth.core.photometric import (
 )
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
+from mixdepth.losses.depth_hints import hint_loss_map, nearest_to_hint
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import (
     GateRule,
@@ -35,10 +36,13 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
+    check_hint_sources,
+    check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
     comparison_images,
     compiled,
+    hint_limits,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -122,6 +126,12 @@ class MixtureMethod(nn.Module):
         loss_resolution: ``"full"`` (Monodepth2, the paper: every scale's mixture upsampled and compared at the
             input resolution) or ``"scale"`` (each scale compared at its own resolution against area-downsampled
             images; see :class:`~mixdepth.methods.BaselineMethod`).
+        hint_weight: weight of the stereo depth hints (0 = off, the paper; see
+            :class:`~mixdepth.methods.BaselineMethod`). The hint joins ``L_mu``: it pulls the component that the
+            gate trains at a pixel (``hint_component="gate"``) or the one whose mean is nearer the hint
+            (``"nearest"``: a stable assignment, which the gate's flips between components are not), where the
+            hint's error is lower than that component's, so it supplies a
+            hypothesis without forcing both components onto it.
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -155,9 +165,15 @@ class MixtureMethod(nn.Module):
         loser_weight: float = 0.0,
         loser_pixels: str = "all",
         loss_resolution: str = "full",
+        hint_weight: float = 0.0,
+        hint_component: str = "gate",
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
+        self.hint_weight = check_hint_weight(hint_weight)
+        if hint_component not in ("gate", "nearest"):
+            raise ValueError(f"hint_component must be 'gate' or 'nearest', got {hint_component!r}")
+        self.hint_component = hint_component
         if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
             raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
         self.loser_weight = float(loser_weight)
@@ -188,6 +204,7 @@ class MixtureMethod(nn.Module):
         self.variance = variance if variance is not None else VarianceModel()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
+        self.hint_depths = hint_limits(depth_range, self.output_range)
         # The shared start's offset; with init_spread > 1 each component has its own, in component_offsets.
         self.logit_offset = self.output_range.logit_offset
         self.component_offsets = component_logit_offsets(self.output_range, init_spread)
@@ -274,6 +291,8 @@ class MixtureMethod(nn.Module):
             and detached diagnostics under ``stats/``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
+        check_hint_sources(self.hint_weight, sources)
+        hint_transform = transforms["s"] if self.hint_weight > 0 else None
         twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
         # Per comparison resolution (one with loss_resolution="full"): the images, the target's statistics and the
         # identity errors, and the target and its statistics repeated once per component.
@@ -281,7 +300,17 @@ class MixtureMethod(nn.Module):
 
         def comparison_at(size: tuple[int, int]):
             if size not in images:
-                at = comparison_images(target, sources, K, size, self.automask, self.ssim_weight, self.automask_stereo)
+                at = comparison_images(
+                    target,
+                    sources,
+                    K,
+                    size,
+                    self.automask,
+                    self.ssim_weight,
+                    self.automask_stereo,
+                    hint_transform,
+                    self.hint_depths,
+                )
                 stats = (at.target_stats[0].repeat(twice), at.target_stats[1].repeat(twice))
                 images[size] = (at, at.target.repeat(twice), stats)
             return images[size]
@@ -335,6 +364,16 @@ class MixtureMethod(nn.Module):
                 alpha_pixels = alpha_pixels & both_usable
             if alpha_pixels is not pixels:
                 terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
+            if at.hint is not None:
+                # The hint pulls one component per pixel, where it beats that component: the one the gate trains
+                # (L_mu's weights) or the one nearer the hint.
+                pulled = gate.detach() if self.hint_component == "gate" else nearest_to_hint(full.mu, at.hint)
+                hint_map = (pulled * hint_loss_map(full.mu, at.hint, mean)).sum(1, keepdim=True)
+                terms["hint"] = masked_mean(hint_map, pixels)
+                with torch.no_grad():
+                    accumulate(
+                        "stats/hint_used", masked_mean((at.hint.error < mean).float().amax(1, keepdim=True), pixels)
+                    )
             scale_factor = 2.0**scale
             scale_loss = (
                 terms["mu"]
@@ -342,6 +381,7 @@ class MixtureMethod(nn.Module):
                 + self.alpha_weight * terms["alpha"]
                 + self.smoothness_weight * smooth / scale_factor
                 + self.log_var_smoothness_weight * log_var_smooth / scale_factor
+                + self.hint_weight * terms.get("hint", 0.0)
             )
             accumulate("loss", scale_loss)
             for key, value in terms.items():

@@ -1,0 +1,167 @@
+"""Stereo depth hints (Watson et al., ICCV 2019): a proxy disparity from a photometric sweep, used only where it wins.
+
+Why: in mode S the networks start 6-8 px from the near objects' disparity while the photometric loss's basin there
+is about 3 px wide (``docs/results/synthetic.md``, section 6), so gradient descent on the photometric error cannot
+reach the objects, and no selection between two components can sharpen an object that neither resolves. The same
+cost has its global minimum within 1 px of the truth at 95 % of those pixels. A winner-take-all sweep of the stereo
+partner over every disparity of the output range finds that minimum directly; the hint then pulls the prediction
+towards it wherever the hint's photometric error is lower than the prediction's (Depth Hints' rule), and nowhere
+else, so a prediction that becomes better than the hint is left to the photometric loss.
+
+Not part of the paper: an option of this project for both methods (``model.hint_weight``, 0 = off).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
+from mixdepth.core.propagation import warp
+from mixdepth.losses.reprojection import INVALID_ERROR
+
+__all__ = ["HINT_STEP_PX", "StereoHint", "stereo_hint", "hint_loss_map", "nearest_to_hint"]
+
+# Spacing of the swept disparities in pixels of the compared images; the minimum is then refined to a fraction of a
+# pixel by a parabola through the three costs around it.
+HINT_STEP_PX = 1.0
+
+
+class StereoHint(NamedTuple):
+    """The hint's metric disparity and its photometric error, both ``(B, 1, H, W)``; the error is
+    :data:`~mixdepth.losses.reprojection.INVALID_ERROR` where no swept disparity keeps the warp in view."""
+
+    disp: torch.Tensor
+    error: torch.Tensor
+
+
+def _parabola_offset(left: torch.Tensor, centre: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+    """Offset in ``[-0.5, 0.5]`` steps of the vertex of the parabola through three equally spaced costs (0 where the
+    three do not form a minimum or a neighbour is missing)."""
+    curvature = left - 2 * centre + right
+    usable = (curvature > 0) & (left < INVALID_ERROR) & (right < INVALID_ERROR)
+    offset = (left - right) / (2 * curvature.clamp(min=1e-12))
+    return torch.where(usable, offset.clamp(-0.5, 0.5), torch.zeros_like(offset))
+
+
+@torch.no_grad()
+def stereo_hint(
+    source: torch.Tensor,
+    target: torch.Tensor,
+    K: torch.Tensor,
+    T_src_from_tgt: torch.Tensor,
+    depth_limits: tuple[float, float],
+    ssim_weight: float = SSIM_WEIGHT,
+    target_stats: TargetStats | None = None,
+    step_px: float = HINT_STEP_PX,
+) -> StereoHint:
+    """Per pixel, the disparity of a sweep over ``depth_limits`` whose warp of ``source`` matches ``target`` best.
+
+    The swept metric disparities are equally spaced between ``1 / max_depth`` and ``1 / min_depth``, at most
+    ``step_px`` pixels apart for every sample (a rectified pair: the shift in pixels is ``fx |t| disp``); each
+    candidate's error is the training loss's per-pixel SSIM + L1 (paper eq. 7) of
+    :func:`~mixdepth.core.propagation.warp`.
+    The winner is refined by a parabola through its neighbours' costs and its error recomputed there. Only the best
+    cost and its two neighbours are kept, so memory does not grow with the number of candidates.
+
+    Args:
+        source: ``(B, 3, H, W)`` stereo partner.
+        target: ``(B, 3, H, W)`` target image.
+        K: ``(B, 3, 3)`` intrinsics at ``(H, W)``.
+        T_src_from_tgt: ``(B, 4, 4)`` the stereo transform (a translation along the baseline).
+        depth_limits: ``(min_depth, max_depth)`` metres, the depths the hint may take.
+        ssim_weight: SSIM weight of the error.
+        target_stats: the target's window statistics when already computed.
+        step_px: spacing of the sweep in pixels.
+
+    Returns:
+        :class:`StereoHint` ``(disp, error)``, both ``(B, 1, H, W)``, detached.
+    """
+    if source.ndim != 4 or source.shape != target.shape or source.shape[1] != 3:
+        raise ValueError(
+            f"source and target must both be (B, 3, H, W), got {tuple(source.shape)} and {tuple(target.shape)}"
+        )
+    min_depth, max_depth = (float(x) for x in depth_limits)
+    if not 0 < min_depth < max_depth:
+        raise ValueError(f"depth_limits must be 0 < min_depth < max_depth, got {depth_limits!r}")
+    if not step_px > 0:
+        raise ValueError(f"step_px must be positive, got {step_px!r}")
+    batch, _, height, width = target.shape
+    # Pixels of shift per unit of metric disparity, per sample.
+    shift_per_disp = K[:, 0, 0] * T_src_from_tgt[:, :3, 3].norm(dim=-1)
+    if not (shift_per_disp > 0).all():
+        raise ValueError("the stereo transform must translate the camera (a zero baseline has no disparity)")
+    span_px = float((shift_per_disp * (1 / min_depth - 1 / max_depth)).max())
+    count = max(3, int(math.ceil(span_px / step_px)) + 1)
+    low = torch.full((batch, 1, 1, 1), 1 / max_depth, dtype=target.dtype, device=target.device)
+    step = (1 / min_depth - 1 / max_depth) / (count - 1)
+
+    def candidate_error(disp: torch.Tensor) -> torch.Tensor:
+        warped, valid = warp(source, disp, K, T_src_from_tgt)
+        error = photometric_error(warped, target, ssim_weight, target_stats)
+        return torch.where(valid, error, torch.full_like(error, INVALID_ERROR))
+
+    shape = (batch, 1, height, width)
+    best = torch.full(shape, float("inf"), dtype=target.dtype, device=target.device)
+    best_index = torch.zeros(shape, dtype=torch.long, device=target.device)
+    left, right = torch.full_like(best, INVALID_ERROR), torch.full_like(best, INVALID_ERROR)
+    previous = torch.full_like(best, INVALID_ERROR)
+    for k in range(count):
+        cost = candidate_error((low + k * step).expand(shape))
+        # The cost after the current best is its right neighbour (set before the best can move to k).
+        right = torch.where(best_index == k - 1, cost, right)
+        improved = cost < best
+        left = torch.where(improved, previous, left)
+        right = torch.where(improved, torch.full_like(right, INVALID_ERROR), right)
+        best_index = torch.where(improved, torch.full_like(best_index, k), best_index)
+        best = torch.minimum(best, cost)
+        previous = cost
+    index = best_index.to(target.dtype) + _parabola_offset(left, best, right)
+    disp = low + index * step
+    error = candidate_error(disp)
+    # Keep the refinement only where it did not make the match worse.
+    coarse = low + best_index.to(target.dtype) * step
+    keep_coarse = best < error
+    return StereoHint(torch.where(keep_coarse, coarse, disp), torch.where(keep_coarse, best, error))
+
+
+def hint_loss_map(disp: torch.Tensor, hint: StereoHint, error: torch.Tensor) -> torch.Tensor:
+    """Per pixel and channel ``|log disp - log disp_hint|`` where the hint's error is below ``error``, else 0.
+
+    The log-disparity difference is scale-free, so the term means the same at every depth and for every unit of the
+    data (Depth Hints use ``log(1 + |depth - depth_hint|)`` in their training units).
+
+    Args:
+        disp: ``(B, K, H, W)`` predicted disparities (K = 1 baseline, 2 mixture means).
+        hint: :func:`stereo_hint` at ``(H, W)``.
+        error: ``(B, K, H, W)`` the prediction's photometric error (after the minimum over sources).
+
+    Returns:
+        ``(B, K, H, W)``.
+    """
+    if disp.ndim != 4 or error.shape != disp.shape or hint.disp.shape[-2:] != disp.shape[-2:]:
+        raise ValueError(
+            f"disp and error must be (B, K, H, W) of one shape with a hint at (H, W), got {tuple(disp.shape)}, "
+            f"{tuple(error.shape)} and a hint of {tuple(hint.disp.shape)}"
+        )
+    wins = (hint.error < error) & (hint.error < INVALID_ERROR)
+    return torch.where(wins, (disp.clamp(min=1e-12).log() - hint.disp.log()).abs(), torch.zeros_like(disp))
+
+
+def nearest_to_hint(mu: torch.Tensor, hint: StereoHint) -> torch.Tensor:
+    """One-hot ``(B, 2, H, W)``: the mixture component whose mean disparity is nearer the hint's in log disparity
+    (component 1 at a tie), detached.
+
+    Args:
+        mu: ``(B, 2, H, W)`` component mean disparities.
+        hint: :func:`stereo_hint` at ``(H, W)``.
+    """
+    if mu.ndim != 4 or mu.shape[1] != 2 or hint.disp.shape[-2:] != mu.shape[-2:]:
+        raise ValueError(
+            f"mu must be (B, 2, H, W) with a hint at (H, W), got {tuple(mu.shape)}, {tuple(hint.disp.shape)}"
+        )
+    gap = (mu.detach().clamp(min=1e-12).log() - hint.disp.log()).abs()
+    second = (gap[:, 1:2] < gap[:, 0:1]).to(mu.dtype)
+    return torch.cat([1 - second, second], dim=1)

@@ -1,0 +1,225 @@
+"""Stereo depth hints: the sweep finds a known disparity, its streaming bookkeeping equals a brute-force argmin, the
+loss map is hand-checked, and both methods train only what the option says."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+
+from mixdepth.config import compose_config
+from mixdepth.core.photometric import photometric_error
+from mixdepth.core.propagation import warp
+from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
+from mixdepth.losses.reprojection import INVALID_ERROR
+from mixdepth.methods import BaselineMethod, MixtureMethod
+
+HEIGHT, WIDTH, FOCAL, BASELINE = 24, 64, 50.0, 0.5
+SHIFT_PER_DISP = FOCAL * BASELINE  # pixels of shift per unit of metric disparity
+LIMITS = (1.5, 50.0)
+
+
+def _texture(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """A smooth colour texture ``(3, H, W)`` that can be evaluated at any real ``x``."""
+    channels = []
+    for phase in (0.0, 1.3, 2.9):
+        channels.append(
+            0.5
+            + 0.15 * torch.sin(0.9 * x + 0.3 * y + phase)
+            + 0.15 * torch.sin(0.37 * x - 0.8 * y + 1.0 + phase)
+            + 0.1 * torch.sin(1.1 * x + 0.2 * y - phase)
+        )
+    return torch.stack(channels)
+
+
+def _stereo_pair(disparity_px: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Left target and right source of a rectified pair with the given per-pixel disparity ``(H, W)`` in pixels,
+    built analytically: ``left(x) = right(x - d)`` (no interpolation involved)."""
+    y, x = torch.meshgrid(
+        torch.arange(HEIGHT, dtype=torch.float64), torch.arange(WIDTH, dtype=torch.float64), indexing="ij"
+    )
+    right = _texture(x, y)
+    left = _texture(x - disparity_px.double(), y)
+    K = torch.tensor([[FOCAL, 0.0, WIDTH / 2], [0.0, FOCAL, HEIGHT / 2], [0.0, 0.0, 1.0]])
+    T = torch.eye(4)
+    T[0, 3] = -BASELINE
+    return {"target": left[None].float(), "source": right[None].float(), "K": K[None], "T": T[None]}
+
+
+def _two_regions() -> torch.Tensor:
+    disparity = torch.full((HEIGHT, WIDTH), 5.3)
+    disparity[:, WIDTH // 2 :] = 9.6
+    return disparity
+
+
+def _interior() -> torch.Tensor:
+    """Pixels away from the left border (no match) and from the step between the two regions."""
+    x = torch.arange(WIDTH)[None, :].expand(HEIGHT, WIDTH)
+    y = torch.arange(HEIGHT)[:, None].expand(HEIGHT, WIDTH)
+    return (x >= 14) & ((x - WIDTH // 2).abs() > 3) & (y >= 1) & (y < HEIGHT - 1)
+
+
+def test_the_sweep_finds_a_known_disparity_to_a_fraction_of_its_step():
+    """Both regions' disparities are found to well under the 1 px step: the parabola refinement is doing work (an
+    unrefined sweep is off by a median 0.41 px here, the refined one by 0.05 px)."""
+    disparity = _two_regions()
+    pair = _stereo_pair(disparity)
+    hint = stereo_hint(pair["source"], pair["target"], pair["K"], pair["T"], LIMITS)
+    found_px = hint.disp[0, 0] * SHIFT_PER_DISP
+    error = (found_px - disparity)[_interior()].abs()
+    assert error.median() < 0.12
+    assert (error < 0.3).float().mean() > 0.9
+    # No candidate can match in the first column, where even the smallest swept shift (0.5 px) leaves the right
+    # image; the next column has a valid candidate.
+    assert (hint.error[0, 0, :, 0] == INVALID_ERROR).all()
+    assert (hint.error[0, 0, :, 1] < INVALID_ERROR).all()
+
+
+def test_the_streamed_winner_and_its_refinement_equal_a_brute_force_sweep():
+    torch.manual_seed(0)
+    target, source = torch.rand(2, 1, 3, 10, 24).unbind(0)
+    K = torch.tensor([[[20.0, 0.0, 12.0], [0.0, 20.0, 5.0], [0.0, 0.0, 1.0]]])
+    T = torch.eye(4)[None].clone()
+    T[0, 0, 3] = -0.4
+    limits = (1.0, 20.0)
+    hint = stereo_hint(source, target, K, T, limits)
+    # Brute force: every candidate's cost kept, argmin, then the textbook parabola vertex through the neighbours.
+    span_px = 20.0 * 0.4 * (1 / 1.0 - 1 / 20.0)
+    count = math.ceil(span_px) + 1
+    disps = torch.linspace(1 / 20.0, 1 / 1.0, count)
+    costs = []
+    for d in disps:
+        warped, valid = warp(source, torch.full((1, 1, 10, 24), float(d)), K, T)
+        cost = photometric_error(warped, target)
+        costs.append(torch.where(valid, cost, torch.full_like(cost, INVALID_ERROR)))
+    costs = torch.cat(costs, dim=1)[0]  # (D, H, W)
+    best, index = costs.min(0)
+    step = float(disps[1] - disps[0])
+    coarse = disps[index]
+    assert (hint.error[0, 0] <= best + 1e-6).all()
+    # The hint lies within half a step of the brute-force winner.
+    assert ((hint.disp[0, 0] - coarse).abs() <= 0.5 * step + 1e-6).all()
+    # Where the refinement moved it, the move is the parabola's vertex through the brute-force neighbours.
+    moved = (hint.disp[0, 0] - coarse).abs() > 1e-6
+    assert moved.any()
+    rows, cols = moved.nonzero(as_tuple=True)
+    for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
+        k = int(index[r, c])
+        left, centre, right = (float(costs[k + j, r, c]) for j in (-1, 0, 1))
+        vertex = 0.5 * (left - right) / (left - 2 * centre + right)
+        assert float(hint.disp[0, 0, r, c]) == pytest.approx(float(coarse[r, c]) + vertex * step, abs=1e-6)
+
+
+def test_the_loss_map_counts_only_pixels_where_the_hint_wins():
+    disp = torch.tensor([0.5, 0.5, 0.5, 0.2]).view(1, 1, 2, 2)
+    hint = StereoHint(
+        torch.tensor([0.25, 0.25, 0.25, 0.4]).view(1, 1, 2, 2),
+        torch.tensor([0.1, 0.3, INVALID_ERROR, 0.1]).view(1, 1, 2, 2),
+    )
+    error = torch.full((1, 1, 2, 2), 0.2)
+    expected = torch.tensor([math.log(2.0), 0.0, 0.0, math.log(2.0)]).view(1, 1, 2, 2)
+    assert torch.allclose(hint_loss_map(disp, hint, error), expected)
+    with pytest.raises(ValueError, match="disp and error"):
+        hint_loss_map(disp, hint, error[..., :1])
+
+
+@pytest.mark.parametrize("bad", [(0.0, 10.0), (5.0, 2.0)])
+def test_the_sweep_names_bad_limits(bad):
+    pair = _stereo_pair(_two_regions())
+    with pytest.raises(ValueError, match="depth_limits"):
+        stereo_hint(pair["source"], pair["target"], pair["K"], pair["T"], bad)
+
+
+def _loss_inputs(channels: int, raw_value: float) -> tuple:
+    pair = _stereo_pair(_two_regions())
+    raw = torch.full((1, channels, HEIGHT, WIDTH), raw_value, requires_grad=True)
+    return raw, pair["target"], {"s": pair["source"]}, {"s": pair["T"]}, pair["K"]
+
+
+def _hint_gradient(method_off, method_on, raw, target, sources, transforms, K) -> torch.Tensor:
+    """Gradient of the hint's part of the loss (the loss with hints minus the loss without) on the raw output."""
+    extra = (
+        method_on([raw], target, sources, transforms, K)["loss"]
+        - method_off([raw], target, sources, transforms, K)["loss"]
+    )
+    (grad,) = torch.autograd.grad(extra, raw)
+    return grad
+
+
+def test_the_baseline_hint_pulls_the_disparity_towards_the_hint_where_it_wins():
+    options = {"depth_range": LIMITS, "automask": False}
+    off, on = BaselineMethod(**options), BaselineMethod(**options, hint_weight=1.0)
+    raw, target, sources, transforms, K = _loss_inputs(1, 0.0)
+    grad = _hint_gradient(off, on, raw, target, sources, transforms, K)
+    disp = on.decode(raw.detach())
+    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths)
+    pulled = grad[0, 0] != 0
+    assert pulled[_interior()].float().mean() > 0.9  # the flat start is photometrically worse nearly everywhere
+    # A gradient step (raw - lr * grad) moves log disp towards log disp_hint: grad has the sign of the gap.
+    gap = (disp.log() - hint.disp.log())[0, 0]
+    assert (torch.sign(grad[0, 0][pulled]) == torch.sign(gap[pulled])).all()
+    assert on([raw], target, sources, transforms, K)["stats/hint_used"] > 0.9
+
+
+@pytest.mark.parametrize("rule", ["gate", "nearest"])
+def test_the_mixture_hint_trains_one_component_per_pixel(rule):
+    options = {"depth_range": LIMITS, "automask": False}
+    off, on = MixtureMethod(**options), MixtureMethod(**options, hint_weight=1.0, hint_component=rule)
+    raw, target, sources, transforms, K = _loss_inputs(5, 0.0)
+    with torch.no_grad():
+        raw[:, 1] = 1.5  # the two means apart, so the gate prefers one of them at each pixel
+        raw[:, 1, :, WIDTH // 2 :] = -1.5  # and on the right half the other one is nearer the (nearer) truth
+    grad = _hint_gradient(off, on, raw, target, sources, transforms, K)
+    pulled = grad[0, :2] != 0  # the two mean channels
+    assert pulled.any(dim=0)[_interior()].float().mean() > 0.3
+    assert not (pulled[0] & pulled[1]).any()
+    # Which component is pulled varies pixel by pixel, not a fixed channel.
+    assert pulled[0].any() and pulled[1].any()
+    if rule == "nearest":
+        mu = on.decode(raw.detach()).mu[0]
+        hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths).disp[0, 0]
+        second_nearer = (mu[1] / hint).log().abs() < (mu[0] / hint).log().abs()
+        assert torch.equal(pulled[1], pulled[1] & second_nearer)
+        assert torch.equal(pulled[0], pulled[0] & ~second_nearer)
+
+
+def test_nearest_to_hint_by_hand():
+    mu = torch.tensor([[0.1, 0.4], [0.5, 0.3]]).view(1, 2, 1, 2)  # pixel 1: (0.1, 0.5), pixel 2: (0.4, 0.3)
+    hint = StereoHint(torch.tensor([0.3, 0.2]).view(1, 1, 1, 2), torch.zeros(1, 1, 1, 2))
+    # pixel 1: |log 0.1/0.3| = 1.10 > |log 0.5/0.3| = 0.51 -> component 2; pixel 2: log 2 > log 1.5 -> component 2
+    expected = torch.tensor([[0.0, 0.0], [1.0, 1.0]]).view(1, 2, 1, 2)
+    assert torch.equal(nearest_to_hint(mu, hint), expected)
+    hint = StereoHint(torch.tensor([0.12, 0.5]).view(1, 1, 1, 2), torch.zeros(1, 1, 1, 2))
+    assert torch.equal(nearest_to_hint(mu, hint), torch.tensor([[1.0, 1.0], [0.0, 0.0]]).view(1, 2, 1, 2))
+
+
+def test_hints_without_a_stereo_partner_are_refused():
+    method = BaselineMethod(depth_range=LIMITS, hint_weight=1.0)
+    raw, target, _, _, K = _loss_inputs(1, 0.0)
+    frame = {"-1": target.clone()}
+    with pytest.raises(ValueError, match="hint_weight"):
+        method([raw], target, frame, {"-1": torch.eye(4)[None]}, K)
+    with pytest.raises(ValueError, match="hint_weight"):
+        BaselineMethod(hint_weight=-1.0)
+
+
+TINY = ["encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "data.train_samples=2"]
+
+
+@pytest.mark.parametrize("model", ["baseline", "mixture"])
+def test_a_monocular_run_with_hints_is_refused_before_training(tmp_path, model):
+    cfg = compose_config("train", [*TINY, "mode=M", f"model={model}", "model.hint_weight=1.0"], tmp_path)
+    with pytest.raises(InstantiationException, match="mode S or MS"):
+        instantiate(cfg.system)
+
+
+def test_a_stereo_run_with_hints_logs_the_hint_term(tmp_path):
+    cfg = compose_config("train", [*TINY, "mode=S", "model=mixture", "model.hint_weight=1.0"], tmp_path)
+    system = instantiate(cfg.system)
+    datamodule = instantiate(cfg.data.datamodule)
+    datamodule.setup("fit")
+    losses = system.compute_losses(next(iter(datamodule.train_dataloader())))
+    assert losses["loss/hint"] > 0 and 0 < losses["stats/hint_used"] <= 1
