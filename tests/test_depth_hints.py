@@ -186,6 +186,28 @@ def test_the_mixture_hint_trains_one_component_per_pixel(rule):
         assert torch.equal(pulled[0], pulled[0] & ~second_nearer)
 
 
+def test_hint_alpha_teaches_alpha_the_component_nearer_the_hint():
+    options = {"depth_range": LIMITS, "automask": False}
+    off, on = MixtureMethod(**options), MixtureMethod(**options, hint_alpha=True)
+    assert on.hint_weight == 0  # the selection's target alone, no hint term in L_mu
+    raw, target, sources, transforms, K = _loss_inputs(5, 0.0)
+    with torch.no_grad():
+        raw[:, 1] = 1.5  # component 2 nearer the camera than component 1 everywhere
+    grad = _hint_gradient(off, on, raw, target, sources, transforms, K)[0, 4]  # the alpha channel
+    mu = on.decode(raw.detach()).mu[0]
+    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths)
+    second_nearer = (mu[1] / hint.disp[0, 0]).log().abs() < (mu[0] / hint.disp[0, 0]).log().abs()
+    matched = hint.error[0, 0] < INVALID_ERROR
+    assert second_nearer[matched].any() and (~second_nearer)[matched].any()
+    # Descending the loss raises alpha (selects component 2) where component 2 is nearer the hint, compared with
+    # the plain target (unchanged where w already is that one-hot choice); zero where the sweep found no match.
+    changed = grad != 0
+    assert (changed & second_nearer).any() and (changed & ~second_nearer).any()
+    assert (grad[changed & second_nearer] < 0).all()
+    assert (grad[changed & ~second_nearer] > 0).all()
+    assert not changed[~matched].any()
+
+
 def test_nearest_to_hint_by_hand():
     mu = torch.tensor([[0.1, 0.4], [0.5, 0.3]]).view(1, 2, 1, 2)  # pixel 1: (0.1, 0.5), pixel 2: (0.4, 0.3)
     hint = StereoHint(torch.tensor([0.3, 0.2]).view(1, 1, 1, 2), torch.zeros(1, 1, 1, 2))

@@ -60,3 +60,5 @@ loss_resolution: full
 hint_weight: 0.0
 # Which component the hint pulls: gate (the one L_mu trains at the pixel) or nearest (the one whose mean is nearer the hint).
 hint_component: gate
+# L_alpha's target where the hint sweep found a match: the component nearer the hint (true) or alpha_target's (false).
+hint_alpha: false

@@ -122,7 +122,7 @@ class BaselineMethod(nn.Module):
             depth hints also ``loss/hint`` and ``stats/hint_used`` (share of pixels where the hint wins).
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        check_hint_sources(self.hint_weight, sources)
+        check_hint_sources(self.hint_weight > 0, sources)
         hint_transform = transforms["s"] if self.hint_weight > 0 else None
         # The images, target statistics and identity errors of each comparison resolution, computed once (with
         # loss_resolution="full" every scale shares the full-resolution ones).

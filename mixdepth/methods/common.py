@@ -182,11 +182,12 @@ def hint_limits(depth_range: object, output: OutputRange) -> tuple[float, float]
     return (output.min_depth, output.max_depth)
 
 
-def check_hint_sources(hint_weight: float, sources: dict[str, torch.Tensor]) -> None:
+def check_hint_sources(uses_hint: bool, sources: dict[str, torch.Tensor]) -> None:
     """Raise when depth hints are on without a stereo partner to sweep."""
-    if hint_weight > 0 and "s" not in sources:
+    if uses_hint and "s" not in sources:
         raise ValueError(
-            f"model.hint_weight={hint_weight} needs the stereo source 's' (mode S or MS); sources are {sorted(sources)}"
+            "depth hints (model.hint_weight > 0 or model.hint_alpha) sweep the stereo source 's' (mode S or MS); "
+            f"sources are {sorted(sources)}"
         )
 
 

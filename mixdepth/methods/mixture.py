@@ -24,7 +24,7 @@ from mixdepth.core.photometric import (
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import hint_loss_map, nearest_to_hint
-from mixdepth.losses.reprojection import min_over_sources
+from mixdepth.losses.reprojection import INVALID_ERROR, min_over_sources
 from mixdepth.losses.selection import (
     GateRule,
     SelectionRule,
@@ -132,6 +132,10 @@ class MixtureMethod(nn.Module):
             (``"nearest"``: a stable assignment, which the gate's flips between components are not), where the
             hint's error is lower than that component's, so it supplies a
             hypothesis without forcing both components onto it.
+        hint_alpha: ``L_alpha``'s target, wherever the hint sweep found a match, is the component whose mean is
+            nearer the hint (one-hot) instead of ``alpha_target``'s: the selection learns from the sweep's sharp
+            decision where the components' photometric errors barely differ. Computes the hint even with
+            ``hint_weight=0``; needs the stereo source.
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -167,6 +171,7 @@ class MixtureMethod(nn.Module):
         loss_resolution: str = "full",
         hint_weight: float = 0.0,
         hint_component: str = "gate",
+        hint_alpha: bool = False,
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
@@ -174,6 +179,9 @@ class MixtureMethod(nn.Module):
         if hint_component not in ("gate", "nearest"):
             raise ValueError(f"hint_component must be 'gate' or 'nearest', got {hint_component!r}")
         self.hint_component = hint_component
+        if not isinstance(hint_alpha, bool):
+            raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
+        self.hint_alpha = hint_alpha
         if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
             raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
         self.loser_weight = float(loser_weight)
@@ -291,8 +299,9 @@ class MixtureMethod(nn.Module):
             and detached diagnostics under ``stats/``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        check_hint_sources(self.hint_weight, sources)
-        hint_transform = transforms["s"] if self.hint_weight > 0 else None
+        uses_hint = self.hint_weight > 0 or self.hint_alpha
+        check_hint_sources(uses_hint, sources)
+        hint_transform = transforms["s"] if uses_hint else None
         twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
         # Per comparison resolution (one with loss_resolution="full"): the images, the target's statistics and the
         # identity errors, and the target and its statistics repeated once per component.
@@ -345,6 +354,10 @@ class MixtureMethod(nn.Module):
             gate = torch.where(both_usable, gate, usable.to(gate.dtype))
             # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
             alpha_targets = gate if self.alpha_target == "gate" else weights
+            if self.hint_alpha:
+                # Where the sweep found a match, alpha learns to pick the component nearer the hint.
+                matched = at.hint.error < INVALID_ERROR
+                alpha_targets = torch.where(matched, nearest_to_hint(full.mu, at.hint), alpha_targets)
             mu_gate = None
             if self.loser_weight > 0:
                 # The loser's error is only trusted where both components' warps are valid.
