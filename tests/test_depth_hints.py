@@ -79,38 +79,49 @@ def test_the_sweep_finds_a_known_disparity_to_a_fraction_of_its_step():
 
 
 def test_the_streamed_winner_and_its_refinement_equal_a_brute_force_sweep():
+    """Two samples with different focal lengths and baselines: one disparity grid, fine enough for the wider one."""
     torch.manual_seed(0)
-    target, source = torch.rand(2, 1, 3, 10, 24).unbind(0)
-    K = torch.tensor([[[20.0, 0.0, 12.0], [0.0, 20.0, 5.0], [0.0, 0.0, 1.0]]])
-    T = torch.eye(4)[None].clone()
-    T[0, 0, 3] = -0.4
+    target, source = torch.rand(2, 2, 3, 10, 24).unbind(0)
+    K = torch.tensor([[20.0, 0.0, 12.0], [0.0, 20.0, 5.0], [0.0, 0.0, 1.0]]).repeat(2, 1, 1)
+    K[1, 0, 0] = 26.0
+    T = torch.eye(4).repeat(2, 1, 1)
+    T[0, 0, 3], T[1, 0, 3] = -0.4, 0.5
     limits = (1.0, 20.0)
     hint = stereo_hint(source, target, K, T, limits)
     # Brute force: every candidate's cost kept, argmin, then the textbook parabola vertex through the neighbours.
-    span_px = 20.0 * 0.4 * (1 / 1.0 - 1 / 20.0)
+    span_px = 26.0 * 0.5 * (1 / 1.0 - 1 / 20.0)  # the second sample's, the wider
     count = math.ceil(span_px) + 1
     disps = torch.linspace(1 / 20.0, 1 / 1.0, count)
     costs = []
     for d in disps:
-        warped, valid = warp(source, torch.full((1, 1, 10, 24), float(d)), K, T)
+        warped, valid = warp(source, torch.full((2, 1, 10, 24), float(d)), K, T)
         cost = photometric_error(warped, target)
         costs.append(torch.where(valid, cost, torch.full_like(cost, INVALID_ERROR)))
-    costs = torch.cat(costs, dim=1)[0]  # (D, H, W)
-    best, index = costs.min(0)
+    costs = torch.cat(costs, dim=1)  # (B, D, H, W)
+    best, index = costs.min(1)
     step = float(disps[1] - disps[0])
     coarse = disps[index]
-    assert (hint.error[0, 0] <= best + 1e-6).all()
+    assert (hint.error[:, 0] <= best + 1e-6).all()
     # The hint lies within half a step of the brute-force winner.
-    assert ((hint.disp[0, 0] - coarse).abs() <= 0.5 * step + 1e-6).all()
+    assert ((hint.disp[:, 0] - coarse).abs() <= 0.5 * step + 1e-6).all()
     # Where the refinement moved it, the move is the parabola's vertex through the brute-force neighbours.
-    moved = (hint.disp[0, 0] - coarse).abs() > 1e-6
-    assert moved.any()
-    rows, cols = moved.nonzero(as_tuple=True)
-    for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
-        k = int(index[r, c])
-        left, centre, right = (float(costs[k + j, r, c]) for j in (-1, 0, 1))
+    moved = (hint.disp[:, 0] - coarse).abs() > 1e-6
+    assert moved[0].any() and moved[1].any()
+    for b, r, c in moved.nonzero().tolist():
+        k = int(index[b, r, c])
+        left, centre, right = (float(costs[b, k + j, r, c]) for j in (-1, 0, 1))
         vertex = 0.5 * (left - right) / (left - 2 * centre + right)
-        assert float(hint.disp[0, 0, r, c]) == pytest.approx(float(coarse[r, c]) + vertex * step, abs=1e-6)
+        assert float(hint.disp[b, 0, r, c]) == pytest.approx(float(coarse[b, r, c]) + vertex * step, abs=1e-6)
+
+
+def test_the_sweep_refuses_an_unrectified_pair_and_an_unbounded_range():
+    pair = _stereo_pair(_two_regions())
+    tilted = pair["T"].clone()
+    tilted[0, 1, 3] = 0.1
+    with pytest.raises(ValueError, match="rectified"):
+        stereo_hint(pair["source"], pair["target"], pair["K"], tilted, LIMITS)
+    with pytest.raises(ValueError, match="depth_range"):
+        stereo_hint(pair["source"], pair["target"], pair["K"], pair["T"], (0.01, 100.0))  # 2500 px of disparity
 
 
 def test_the_loss_map_counts_only_pixels_where_the_hint_wins():
@@ -231,9 +242,12 @@ def test_hints_without_a_stereo_partner_are_refused():
 TINY = ["encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "data.train_samples=2"]
 
 
-@pytest.mark.parametrize("model", ["baseline", "mixture"])
-def test_a_monocular_run_with_hints_is_refused_before_training(tmp_path, model):
-    cfg = compose_config("train", [*TINY, "mode=M", f"model={model}", "model.hint_weight=1.0"], tmp_path)
+@pytest.mark.parametrize(
+    ("model", "option"),
+    [("baseline", "model.hint_weight=1.0"), ("mixture", "model.hint_weight=1.0"), ("mixture", "model.hint_alpha=true")],
+)
+def test_a_monocular_run_with_hints_is_refused_before_training(tmp_path, model, option):
+    cfg = compose_config("train", [*TINY, "mode=M", f"model={model}", option], tmp_path)
     with pytest.raises(InstantiationException, match="mode S or MS"):
         instantiate(cfg.system)
 

@@ -1,15 +1,20 @@
-"""Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness."""
+"""Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness, stereo depth hints."""
 
+from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
 from mixdepth.losses.selection import component_gate, mixture_loss_maps, occluding_loser, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
+    "StereoHint",
     "component_gate",
     "edge_aware_smoothness",
+    "hint_loss_map",
     "identity_errors",
     "min_over_sources",
     "mixture_loss_maps",
+    "nearest_to_hint",
     "occluding_loser",
     "selection_weights",
+    "stereo_hint",
 ]

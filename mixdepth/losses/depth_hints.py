@@ -22,11 +22,22 @@ from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_erro
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import INVALID_ERROR
 
-__all__ = ["HINT_STEP_PX", "StereoHint", "stereo_hint", "hint_loss_map", "nearest_to_hint"]
+__all__ = [
+    "HINT_STEP_PX",
+    "MAX_CANDIDATES",
+    "StereoHint",
+    "stereo_hint",
+    "hint_loss_map",
+    "nearest_to_hint",
+    "mixture_hint_map",
+    "hint_alpha_targets",
+]
 
 # Spacing of the swept disparities in pixels of the compared images; the minimum is then refined to a fraction of a
 # pixel by a parabola through the three costs around it.
 HINT_STEP_PX = 1.0
+# More candidates than this means a depth range far wider than the data's (e.g. none given): refused, not slowed.
+MAX_CANDIDATES = 512
 
 
 class StereoHint(NamedTuple):
@@ -88,13 +99,43 @@ def stereo_hint(
         raise ValueError(f"depth_limits must be 0 < min_depth < max_depth, got {depth_limits!r}")
     if not step_px > 0:
         raise ValueError(f"step_px must be positive, got {step_px!r}")
-    batch, _, height, width = target.shape
-    # Pixels of shift per unit of metric disparity, per sample.
-    shift_per_disp = K[:, 0, 0] * T_src_from_tgt[:, :3, 3].norm(dim=-1)
-    if not (shift_per_disp > 0).all():
+    translation = T_src_from_tgt[:, :3, 3].float()
+    baseline = translation.norm(dim=-1)
+    if not (baseline > 0).all():
         raise ValueError("the stereo transform must translate the camera (a zero baseline has no disparity)")
-    span_px = float((shift_per_disp * (1 / min_depth - 1 / max_depth)).max())
+    if not (translation[:, 1:].abs() <= 1e-3 * baseline[:, None]).all():
+        raise ValueError(
+            "the stereo hint needs a rectified pair (a translation along x only); T_stereo translates by "
+            f"{translation.tolist()}"
+        )
+    # Pixels of shift per unit of metric disparity, per sample.
+    span_px = float((K[:, 0, 0].float() * baseline * (1 / min_depth - 1 / max_depth)).max())
     count = max(3, int(math.ceil(span_px / step_px)) + 1)
+    if count > MAX_CANDIDATES:
+        raise ValueError(
+            f"the stereo hint would sweep {count} disparities over {min_depth:g}-{max_depth:g} m (more than "
+            f"{MAX_CANDIDATES}); give the data's depth range (data.depth_range, which model.depth_range follows)"
+        )
+    # The sweep's argmin and parabola need full precision: never under autocast, never in half precision.
+    if target.dtype in (torch.float16, torch.bfloat16):
+        source, target, target_stats = source.float(), target.float(), None
+    with torch.autocast(device_type=target.device.type, enabled=False):
+        return _sweep(source, target, K, T_src_from_tgt, min_depth, max_depth, count, ssim_weight, target_stats)
+
+
+def _sweep(
+    source: torch.Tensor,
+    target: torch.Tensor,
+    K: torch.Tensor,
+    T_src_from_tgt: torch.Tensor,
+    min_depth: float,
+    max_depth: float,
+    count: int,
+    ssim_weight: float,
+    target_stats: TargetStats | None,
+) -> StereoHint:
+    """The sweep of :func:`stereo_hint` over ``count`` disparities, inputs already checked."""
+    batch, _, height, width = target.shape
     low = torch.full((batch, 1, 1, 1), 1 / max_depth, dtype=target.dtype, device=target.device)
     step = (1 / min_depth - 1 / max_depth) / (count - 1)
 
@@ -141,7 +182,8 @@ def hint_loss_map(disp: torch.Tensor, hint: StereoHint, error: torch.Tensor) -> 
     Returns:
         ``(B, K, H, W)``.
     """
-    if disp.ndim != 4 or error.shape != disp.shape or hint.disp.shape[-2:] != disp.shape[-2:]:
+    hint_shape = (disp.shape[0], 1, *disp.shape[-2:]) if disp.ndim == 4 else None
+    if disp.ndim != 4 or error.shape != disp.shape or tuple(hint.disp.shape) != hint_shape:
         raise ValueError(
             f"disp and error must be (B, K, H, W) of one shape with a hint at (H, W), got {tuple(disp.shape)}, "
             f"{tuple(error.shape)} and a hint of {tuple(hint.disp.shape)}"
@@ -165,3 +207,25 @@ def nearest_to_hint(mu: torch.Tensor, hint: StereoHint) -> torch.Tensor:
     gap = (mu.detach().clamp(min=1e-12).log() - hint.disp.log()).abs()
     second = (gap[:, 1:2] < gap[:, 0:1]).to(mu.dtype)
     return torch.cat([1 - second, second], dim=1)
+
+
+def mixture_hint_map(
+    mu: torch.Tensor, hint: StereoHint, error: torch.Tensor, gate: torch.Tensor, rule: str = "gate"
+) -> torch.Tensor:
+    """``(B, 1, H, W)``: :func:`hint_loss_map` of the one component per pixel that the hint pulls.
+
+    Args:
+        mu: ``(B, 2, H, W)`` component mean disparities.
+        hint: :func:`stereo_hint` at ``(H, W)``.
+        error: ``(B, 2, H, W)`` each component's photometric error (after the minimum over sources).
+        gate: ``(B, 2, H, W)`` the one-hot choice ``L_mu`` trains.
+        rule: ``"gate"`` (pull the gated component) or ``"nearest"`` (the one whose mean is nearer the hint).
+    """
+    pulled = gate.detach() if rule == "gate" else nearest_to_hint(mu, hint)
+    return (pulled * hint_loss_map(mu, hint, error)).sum(1, keepdim=True)
+
+
+def hint_alpha_targets(mu: torch.Tensor, hint: StereoHint, targets: torch.Tensor) -> torch.Tensor:
+    """``L_alpha``'s ``(B, 2, H, W)`` targets with the component nearer the hint (one-hot) wherever the sweep found a
+    match in view (``hint.error`` below :data:`~mixdepth.losses.reprojection.INVALID_ERROR`), ``targets`` elsewhere."""
+    return torch.where(hint.error < INVALID_ERROR, nearest_to_hint(mu, hint), targets)

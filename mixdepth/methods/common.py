@@ -170,7 +170,7 @@ def comparison_images(
 
 def check_hint_weight(value: object) -> float:
     """``value`` as the depth hints' weight (a number ``>= 0``; 0 = off, the paper)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
         raise ValueError(f"hint_weight must be a number >= 0 (0: no depth hints, the paper), got {value!r}")
     return float(value)
 

@@ -23,8 +23,8 @@ from mixdepth.core.photometric import (
 )
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
-from mixdepth.losses.depth_hints import hint_loss_map, nearest_to_hint
-from mixdepth.losses.reprojection import INVALID_ERROR, min_over_sources
+from mixdepth.losses.depth_hints import hint_alpha_targets, mixture_hint_map
+from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.selection import (
     GateRule,
     SelectionRule,
@@ -355,9 +355,7 @@ class MixtureMethod(nn.Module):
             # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
             alpha_targets = gate if self.alpha_target == "gate" else weights
             if self.hint_alpha:
-                # Where the sweep found a match, alpha learns to pick the component nearer the hint.
-                matched = at.hint.error < INVALID_ERROR
-                alpha_targets = torch.where(matched, nearest_to_hint(full.mu, at.hint), alpha_targets)
+                alpha_targets = hint_alpha_targets(full.mu, at.hint, alpha_targets)
             mu_gate = None
             if self.loser_weight > 0:
                 # The loser's error is only trusted where both components' warps are valid.
@@ -378,14 +376,11 @@ class MixtureMethod(nn.Module):
             if alpha_pixels is not pixels:
                 terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
             if at.hint is not None:
-                # The hint pulls one component per pixel, where it beats that component: the one the gate trains
-                # (L_mu's weights) or the one nearer the hint.
-                pulled = gate.detach() if self.hint_component == "gate" else nearest_to_hint(full.mu, at.hint)
-                hint_map = (pulled * hint_loss_map(full.mu, at.hint, mean)).sum(1, keepdim=True)
+                hint_map = mixture_hint_map(full.mu, at.hint, mean, gate, self.hint_component)
                 terms["hint"] = masked_mean(hint_map, pixels)
                 with torch.no_grad():
                     accumulate(
-                        "stats/hint_used", masked_mean((at.hint.error < mean).float().amax(1, keepdim=True), pixels)
+                        "stats/hint_used", masked_mean((at.hint.error < mean).any(1, keepdim=True).float(), pixels)
                     )
             scale_factor = 2.0**scale
             scale_loss = (
@@ -394,8 +389,9 @@ class MixtureMethod(nn.Module):
                 + self.alpha_weight * terms["alpha"]
                 + self.smoothness_weight * smooth / scale_factor
                 + self.log_var_smoothness_weight * log_var_smooth / scale_factor
-                + self.hint_weight * terms.get("hint", 0.0)
             )
+            if "hint" in terms:
+                scale_loss = scale_loss + self.hint_weight * terms["hint"]
             accumulate("loss", scale_loss)
             for key, value in terms.items():
                 accumulate(f"loss/{key}", value.detach())
