@@ -93,7 +93,7 @@ class DepthSystem(L.LightningModule):
             if start is None or start.init_depth is None:
                 raise ValueError("pose_net.translation_scale=null needs a method whose output starts at a depth")
             self.pose_net.translation_scale = relative_translation_scale(start.init_depth)
-        if (getattr(method, "hint_weight", 0) > 0 or getattr(method, "hint_alpha", False)) and "s" not in source_ids:
+        if getattr(method, "uses_hint", False) and "s" not in source_ids:
             raise ValueError(
                 "depth hints (model.hint_weight > 0 or model.hint_alpha) sweep the stereo partner, but the mode's "
                 f"sources are {source_ids}: use mode S or MS, or turn the hints off"

@@ -12,12 +12,10 @@ from mixdepth.losses.depth_hints import hint_loss_map
 from mixdepth.losses.reprojection import min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
-    ComparisonImages,
-    check_hint_sources,
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
-    comparison_images,
+    comparisons_by_size,
     compiled,
     hint_limits,
     image_at,
@@ -96,6 +94,11 @@ class BaselineMethod(nn.Module):
         warped, valid = warp(source, disp, K, transform)
         return photometric_error(warped, target, self.ssim_weight, target_stats), valid
 
+    @property
+    def uses_hint(self) -> bool:
+        """Whether the loss sweeps the stereo partner for a depth hint (needs the stereo source)."""
+        return self.hint_weight > 0
+
     def decode(self, raw: torch.Tensor) -> torch.Tensor:
         """``(B, 1, h, w)`` raw output -> ``(B, 1, h, w)`` disparity."""
         if raw.ndim != 4 or raw.shape[1] != 1:
@@ -122,29 +125,24 @@ class BaselineMethod(nn.Module):
             depth hints also ``loss/hint`` and ``stats/hint_used`` (share of pixels where the hint wins).
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        check_hint_sources(self.hint_weight > 0, sources)
-        hint_transform = transforms["s"] if self.hint_weight > 0 else None
         # The images, target statistics and identity errors of each comparison resolution, computed once (with
         # loss_resolution="full" every scale shares the full-resolution ones).
-        images: dict[tuple[int, int], ComparisonImages] = {}
+        comparison_at = comparisons_by_size(
+            target,
+            sources,
+            transforms,
+            K,
+            self.automask,
+            self.ssim_weight,
+            self.automask_stereo,
+            self.hint_depths if self.uses_hint else None,
+        )
         totals: dict[str, torch.Tensor] = {}
         for scale, raw in enumerate(outputs):
             disp_native = self.decode(raw)
             smooth = edge_aware_smoothness(disp_native, image_at(target, tuple(raw.shape[-2:]))) / 2.0**scale
             size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
-            if size not in images:
-                images[size] = comparison_images(
-                    target,
-                    sources,
-                    K,
-                    size,
-                    self.automask,
-                    self.ssim_weight,
-                    self.automask_stereo,
-                    hint_transform,
-                    self.hint_depths,
-                )
-            at = images[size]
+            at = comparison_at(size)
             disp = upsample(disp_native, size)
             errors, valids = [], []
             for name, source in at.sources.items():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -27,6 +28,7 @@ __all__ = [
     "check_hint_sources",
     "check_hint_weight",
     "comparison_images",
+    "comparisons_by_size",
     "hint_limits",
     "masked_mean",
     "out_of_view_fraction",
@@ -166,6 +168,36 @@ def comparison_images(
             raise ValueError("a depth hint needs the stereo source 's' and the depths to sweep (hint_depths)")
         hint = stereo_hint(sources["s"], target, K, hint_transform, hint_depths, ssim_weight, stats)
     return ComparisonImages(target, sources, K, stats, identity, hint)
+
+
+def comparisons_by_size(
+    target: torch.Tensor,
+    sources: dict[str, torch.Tensor],
+    transforms: dict[str, torch.Tensor],
+    K: torch.Tensor,
+    automask: bool,
+    ssim_weight: float,
+    automask_stereo: bool,
+    hint_depths: tuple[float, float] | None = None,
+) -> Callable[[tuple[int, int]], ComparisonImages]:
+    """One loss call's :func:`comparison_images`, computed once per comparison size and then reused.
+
+    With ``hint_depths`` (the depths the stereo hint sweeps; ``None``: no hint) the stereo source must be present,
+    checked here before any work.
+    """
+    check_hint_sources(hint_depths is not None, sources)
+    hint_transform = transforms["s"] if hint_depths is not None else None
+    cache: dict[tuple[int, int], ComparisonImages] = {}
+
+    def at(size: tuple[int, int]) -> ComparisonImages:
+        size = tuple(size)
+        if size not in cache:
+            cache[size] = comparison_images(
+                target, sources, K, size, automask, ssim_weight, automask_stereo, hint_transform, hint_depths
+            )
+        return cache[size]
+
+    return at
 
 
 def check_hint_weight(value: object) -> float:

@@ -36,11 +36,10 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
-    check_hint_sources,
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
-    comparison_images,
+    comparisons_by_size,
     compiled,
     hint_limits,
     image_at,
@@ -231,6 +230,11 @@ class MixtureMethod(nn.Module):
         self.recompute_errors = bool(recompute_errors)
         self._errors = recomputed(errors) if recompute_errors else errors
 
+    @property
+    def uses_hint(self) -> bool:
+        """Whether the loss sweeps the stereo partner for a depth hint (needs the stereo source)."""
+        return self.hint_weight > 0 or self.hint_alpha
+
     def decode(self, raw: torch.Tensor) -> MixtureParams:
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
         return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.component_offsets)
@@ -299,27 +303,24 @@ class MixtureMethod(nn.Module):
             and detached diagnostics under ``stats/``.
         """
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
-        uses_hint = self.hint_weight > 0 or self.hint_alpha
-        check_hint_sources(uses_hint, sources)
-        hint_transform = transforms["s"] if uses_hint else None
         twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
         # Per comparison resolution (one with loss_resolution="full"): the images, the target's statistics and the
         # identity errors, and the target and its statistics repeated once per component.
+        shared_at = comparisons_by_size(
+            target,
+            sources,
+            transforms,
+            K,
+            self.automask,
+            self.ssim_weight,
+            self.automask_stereo,
+            self.hint_depths if self.uses_hint else None,
+        )
         images: dict[tuple[int, int], tuple[ComparisonImages, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}
 
         def comparison_at(size: tuple[int, int]):
             if size not in images:
-                at = comparison_images(
-                    target,
-                    sources,
-                    K,
-                    size,
-                    self.automask,
-                    self.ssim_weight,
-                    self.automask_stereo,
-                    hint_transform,
-                    self.hint_depths,
-                )
+                at = shared_at(size)
                 stats = (at.target_stats[0].repeat(twice), at.target_stats[1].repeat(twice))
                 images[size] = (at, at.target.repeat(twice), stats)
             return images[size]
@@ -375,9 +376,10 @@ class MixtureMethod(nn.Module):
                 alpha_pixels = alpha_pixels & both_usable
             if alpha_pixels is not pixels:
                 terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
-            if at.hint is not None:
+            if self.hint_weight > 0:
                 hint_map = mixture_hint_map(full.mu, at.hint, mean, gate, self.hint_component)
                 terms["hint"] = masked_mean(hint_map, pixels)
+            if at.hint is not None:
                 with torch.no_grad():
                     accumulate(
                         "stats/hint_used", masked_mean((at.hint.error < mean).any(1, keepdim=True).float(), pixels)
