@@ -127,16 +127,7 @@ class BaselineMethod(nn.Module):
         check_loss_inputs(outputs, target, sources, transforms, K, self.out_channels)
         # The images, target statistics and identity errors of each comparison resolution, computed once (with
         # loss_resolution="full" every scale shares the full-resolution ones).
-        comparison_at = comparisons_by_size(
-            target,
-            sources,
-            transforms,
-            K,
-            self.automask,
-            self.ssim_weight,
-            self.automask_stereo,
-            self.hint_depths if self.uses_hint else None,
-        )
+        comparison_at = comparisons_by_size(self, target, sources, transforms, K)
         totals: dict[str, torch.Tensor] = {}
         for scale, raw in enumerate(outputs):
             disp_native = self.decode(raw)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import torch
 import torch.nn.functional as F
@@ -170,30 +171,44 @@ def comparison_images(
     return ComparisonImages(target, sources, K, stats, identity, hint)
 
 
+class ComparisonSettings(Protocol):
+    """What :func:`comparisons_by_size` reads from a method (both methods have these attributes)."""
+
+    automask: bool
+    ssim_weight: float
+    automask_stereo: bool
+    hint_depths: tuple[float, float]
+    uses_hint: bool
+
+
 def comparisons_by_size(
+    method: ComparisonSettings,
     target: torch.Tensor,
     sources: dict[str, torch.Tensor],
     transforms: dict[str, torch.Tensor],
     K: torch.Tensor,
-    automask: bool,
-    ssim_weight: float,
-    automask_stereo: bool,
-    hint_depths: tuple[float, float] | None = None,
 ) -> Callable[[tuple[int, int]], ComparisonImages]:
-    """One loss call's :func:`comparison_images`, computed once per comparison size and then reused.
-
-    With ``hint_depths`` (the depths the stereo hint sweeps; ``None``: no hint) the stereo source must be present,
-    checked here before any work.
+    """One loss call's :func:`comparison_images` with ``method``'s settings, computed once per comparison size and
+    then reused. When the method uses a depth hint the stereo source must be present, checked here before any work.
     """
-    check_hint_sources(hint_depths is not None, sources)
-    hint_transform = transforms["s"] if hint_depths is not None else None
+    check_hint_sources(method.uses_hint, sources)
+    hint_transform = transforms["s"] if method.uses_hint else None
+    hint_depths = method.hint_depths if method.uses_hint else None
     cache: dict[tuple[int, int], ComparisonImages] = {}
 
     def at(size: tuple[int, int]) -> ComparisonImages:
         size = tuple(size)
         if size not in cache:
             cache[size] = comparison_images(
-                target, sources, K, size, automask, ssim_weight, automask_stereo, hint_transform, hint_depths
+                target,
+                sources,
+                K,
+                size,
+                method.automask,
+                method.ssim_weight,
+                method.automask_stereo,
+                hint_transform,
+                hint_depths,
             )
         return cache[size]
 

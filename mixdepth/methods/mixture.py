@@ -306,16 +306,7 @@ class MixtureMethod(nn.Module):
         twice = (2, 1, 1, 1)  # one copy per component, as _component_errors batches them
         # Per comparison resolution (one with loss_resolution="full"): the images, the target's statistics and the
         # identity errors, and the target and its statistics repeated once per component.
-        shared_at = comparisons_by_size(
-            target,
-            sources,
-            transforms,
-            K,
-            self.automask,
-            self.ssim_weight,
-            self.automask_stereo,
-            self.hint_depths if self.uses_hint else None,
-        )
+        shared_at = comparisons_by_size(self, target, sources, transforms, K)
         images: dict[tuple[int, int], tuple[ComparisonImages, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}
 
         def comparison_at(size: tuple[int, int]):
