@@ -13,7 +13,13 @@ from hydra.utils import instantiate
 from mixdepth.config import compose_config
 from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
-from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
+from mixdepth.losses.depth_hints import (
+    StereoHint,
+    hint_loss_map,
+    left_right_consistent,
+    nearest_to_hint,
+    stereo_hint,
+)
 from mixdepth.losses.reprojection import INVALID_ERROR
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
@@ -114,6 +120,114 @@ def test_the_streamed_winner_and_its_refinement_equal_a_brute_force_sweep():
         assert float(hint.disp[b, 0, r, c]) == pytest.approx(float(coarse[b, r, c]) + vertex * step, abs=1e-6)
 
 
+def _occlusion_pair(d_bg: float, d_fg: float, start: int, stop: int) -> dict[str, torch.Tensor]:
+    """A rectified pair of a textured band (columns ``[start, stop)`` of the left view, disparity ``d_fg`` px) in
+    front of a textured background (``d_bg`` px), rendered by depth order: the right view shows the band where it
+    lands and the background elsewhere, so the ``d_fg - d_bg`` background columns left of the band are hidden from
+    it (a half-occlusion). Returns the pair as :func:`_stereo_pair` does, plus the true disparity and that strip."""
+    y, x = torch.meshgrid(
+        torch.arange(HEIGHT, dtype=torch.float64), torch.arange(WIDTH, dtype=torch.float64), indexing="ij"
+    )
+
+    def band(u: torch.Tensor) -> torch.Tensor:
+        return 0.3 + 0.6 * _texture(2.1 * u + 7.0, y)
+
+    left = torch.where((x >= start) & (x < stop), band(x), _texture(x, y))
+    lands = x + d_fg
+    right = torch.where((lands >= start) & (lands < stop), band(lands), _texture(x + d_bg, y))
+    pair = _stereo_pair(torch.zeros(HEIGHT, WIDTH))
+    truth = torch.full((HEIGHT, WIDTH), d_bg)
+    truth[:, start:stop] = d_fg
+    hidden = torch.zeros(WIDTH, dtype=torch.bool)
+    hidden[math.ceil(start - (d_fg - d_bg)) : start] = True
+    return {**pair, "target": left[None].float(), "source": right[None].float(), "truth": truth, "hidden": hidden}
+
+
+BAND = (4.2, 11.5, 34, 50)  # background and band disparities (px), the band's first and last-but-one columns
+ROWS = slice(1, HEIGHT - 1)  # away from the reflect-padded top and bottom rows
+
+
+def test_a_shiftable_window_keeps_both_sides_of_an_edge_where_the_centred_one_smears_them():
+    """At the band's outline (its two outer columns and the background's two next to them) the centred window mixes
+    both surfaces; the best window containing each pixel lies on its own side."""
+    pair = _occlusion_pair(*BAND)
+    start, stop = BAND[2], BAND[3]
+    edges = [start, start + 1, stop - 1, stop]
+    inner = [*range(14, 26), *range(start + 3, stop - 3), *range(stop + 3, WIDTH - 2)]
+    right_share = {}
+    for window in ("centred", "shiftable"):
+        hint = stereo_hint(pair["source"], pair["target"], pair["K"], pair["T"], LIMITS, window=window)
+        right = ((hint.disp[0, 0] * SHIFT_PER_DISP - pair["truth"]).abs() < 0.5)[ROWS]
+        right_share[window] = float(right[:, edges].float().mean())
+        assert right[:, inner].float().mean() > 0.95  # away from the edges both find the truth
+    assert right_share["centred"] < 0.6
+    assert right_share["shiftable"] > 0.85
+
+
+@pytest.mark.parametrize("window", ["centred", "shiftable"])
+def test_the_left_right_check_drops_the_half_occlusion_and_keeps_the_rest(window):
+    pair = _occlusion_pair(*BAND)
+    inner = torch.zeros(WIDTH, dtype=torch.bool)
+    inner[[*range(14, 26), *range(BAND[2] + 2, BAND[3] - 2), *range(BAND[3] + 2, WIDTH - 2)]] = True
+    inputs = (pair["source"], pair["target"], pair["K"], pair["T"], LIMITS)
+    unchecked = stereo_hint(*inputs, window=window)
+    checked = stereo_hint(*inputs, window=window, lr_check_px=1.0)
+    assert (unchecked.error[0, 0][ROWS][:, pair["hidden"]] < INVALID_ERROR).all()  # the sweep matches something
+    kept = (checked.error[0, 0] < INVALID_ERROR)[ROWS]
+    assert (~kept[:, pair["hidden"]]).float().mean() > 0.6
+    assert kept[:, inner].float().mean() > 0.97
+    # The check only drops: where it keeps the hint, the hint is the unchecked one.
+    assert torch.equal(checked.disp, unchecked.disp)
+    assert torch.equal(checked.error[0, 0][ROWS][kept], unchecked.error[0, 0][ROWS][kept])
+
+
+def test_left_right_consistency_by_hand():
+    """One row, a shift of 2 px per unit disparity: pixel x lands on x - 2 d in the partner."""
+    K = torch.tensor([[2.0, 0.0, 3.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]])[None]
+    T = torch.eye(4)[None].clone()
+    T[0, 0, 3] = -1.0  # as in _stereo_pair: x_partner = x - fx * 1 * d
+    disp = torch.tensor([0.01, 0.01, 1.0, 1.0, 1.0, 0.5]).view(1, 1, 1, 6)
+    partner = torch.tensor([1.0, 1.0, 1.0, 3.0, 0.5, 0.5]).view(1, 1, 1, 6)
+    agree = left_right_consistent(disp, partner, K, T, max_px=0.5)[0, 0, 0]
+    # x=0 lands at -0.02 (out of view); x=1 at 0.98 (partner 1.0 against 0.01: 1.98 px off); x=2 on 0, x=3 on 1,
+    # x=4 on 2 (partner 1.0: agree); x=5 on 4 (0.5: agrees). Column 3's 3.0 is read by nobody.
+    assert agree.tolist() == [False, False, True, True, True, True]
+    partner[0, 0, 0, 2] = 0.6  # x=4 now reads 0.6 against 1.0: 0.8 px apart
+    assert left_right_consistent(disp, partner, K, T, max_px=0.5)[0, 0, 0].tolist()[4] is False
+    assert left_right_consistent(disp, partner, K, T, max_px=1.0)[0, 0, 0].tolist()[4] is True
+
+
+def test_the_methods_hint_follows_the_sweep_options():
+    """With the left-right check the mixture's hint term leaves the half-occluded strip alone; without it, it pulls
+    there as everywhere else (the methods pass ``hint_window`` and ``hint_lr_check_px`` on to the sweep)."""
+    pair = _occlusion_pair(*BAND)
+    raw = torch.zeros(1, 5, HEIGHT, WIDTH, requires_grad=True)
+    inputs = (raw, pair["target"], {"s": pair["source"]}, {"s": pair["T"]}, pair["K"])
+    options = {"depth_range": LIMITS, "automask": False, "hint_component": "nearest"}
+    off = MixtureMethod(**options)
+    pulled = {}
+    for lr_check_px in (0.0, 1.0):
+        on = MixtureMethod(**options, hint_weight=1.0, hint_window="shiftable", hint_lr_check_px=lr_check_px)
+        assert on.hint_sweep.window == "shiftable" and on.hint_sweep.lr_check_px == lr_check_px
+        grad = _hint_gradient(off, on, *inputs)
+        pulled[lr_check_px] = (grad[0, :2] != 0).any(0)[ROWS]
+    hidden = pair["hidden"]
+    assert pulled[0.0][:, hidden].float().mean() > 0.9
+    assert pulled[1.0][:, hidden].float().mean() < 0.4
+    assert (pulled[1.0] <= pulled[0.0]).all()
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "match"),
+    [("hint_window", "wide", "hint_window"), ("hint_lr_check_px", -1.0, "hint_lr_check_px")],
+)
+def test_hint_sweep_options_are_checked(option, value, match):
+    with pytest.raises(ValueError, match=match):
+        MixtureMethod(depth_range=LIMITS, **{option: value})
+    with pytest.raises(ValueError, match=match):
+        BaselineMethod(depth_range=LIMITS, **{option: value})
+
+
 def test_the_sweep_refuses_an_unrectified_pair_and_an_unbounded_range():
     pair = _stereo_pair(_two_regions())
     tilted = pair["T"].clone()
@@ -166,7 +280,7 @@ def test_the_baseline_hint_pulls_the_disparity_towards_the_hint_where_it_wins():
     raw, target, sources, transforms, K = _loss_inputs(1, 0.0)
     grad = _hint_gradient(off, on, raw, target, sources, transforms, K)
     disp = on.decode(raw.detach())
-    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths)
+    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_sweep.depths)
     pulled = grad[0, 0] != 0
     assert pulled[_interior()].float().mean() > 0.9  # the flat start is photometrically worse nearly everywhere
     # A gradient step (raw - lr * grad) moves log disp towards log disp_hint: grad has the sign of the gap.
@@ -191,7 +305,7 @@ def test_the_mixture_hint_trains_one_component_per_pixel(rule):
     assert pulled[0].any() and pulled[1].any()
     if rule == "nearest":
         mu = on.decode(raw.detach()).mu[0]
-        hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths).disp[0, 0]
+        hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_sweep.depths).disp[0, 0]
         second_nearer = (mu[1] / hint).log().abs() < (mu[0] / hint).log().abs()
         assert torch.equal(pulled[1], pulled[1] & second_nearer)
         assert torch.equal(pulled[0], pulled[0] & ~second_nearer)
@@ -206,7 +320,7 @@ def test_hint_alpha_teaches_alpha_the_component_nearer_the_hint():
         raw[:, 1] = 1.5  # component 2 nearer the camera than component 1 everywhere
     grad = _hint_gradient(off, on, raw, target, sources, transforms, K)[0, 4]  # the alpha channel
     mu = on.decode(raw.detach()).mu[0]
-    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_depths)
+    hint = stereo_hint(sources["s"], target, K, transforms["s"], on.hint_sweep.depths)
     second_nearer = (mu[1] / hint.disp[0, 0]).log().abs() < (mu[0] / hint.disp[0, 0]).log().abs()
     matched = hint.error[0, 0] < INVALID_ERROR
     assert second_nearer[matched].any() and (~second_nearer)[matched].any()
@@ -252,9 +366,12 @@ def test_a_monocular_run_with_hints_is_refused_before_training(tmp_path, model, 
         instantiate(cfg.system)
 
 
-def test_a_stereo_run_with_hints_logs_the_hint_term(tmp_path):
-    cfg = compose_config("train", [*TINY, "mode=S", "model=mixture", "model.hint_weight=1.0"], tmp_path)
+@pytest.mark.parametrize("sweep", [[], ["model.hint_window=shiftable", "model.hint_lr_check_px=1.0"]])
+def test_a_stereo_run_with_hints_logs_the_hint_term(tmp_path, sweep):
+    cfg = compose_config("train", [*TINY, "mode=S", "model=mixture", "model.hint_weight=1.0", *sweep], tmp_path)
     system = instantiate(cfg.system)
+    if sweep:
+        assert system.method.hint_sweep.window == "shiftable" and system.method.hint_sweep.lr_check_px == 1.0
     datamodule = instantiate(cfg.data.datamodule)
     datamodule.setup("fit")
     losses = system.compute_losses(next(iter(datamodule.train_dataloader())))

@@ -21,3 +21,9 @@ loss_resolution: full
 # over depth_range supervises |log disp - log disp_hint| wherever the hint's photometric error beats the prediction's
 # (mixdepth.losses.depth_hints; mode S or MS). For the mixture it pulls the component the gate trains.
 hint_weight: 0.0
+# The sweep's SSIM window: centred (the loss's own, which fattens foreground edges by about a pixel) or shiftable
+# (the best of the nine 3x3 windows containing the pixel).
+hint_window: centred
+# Left-right check: drop the hint where a sweep from the partner's side disagrees by more than this many pixels
+# (half-occlusions beside objects); 0 = off. Doubles the sweep's cost.
+hint_lr_check_px: 0.0

@@ -58,6 +58,12 @@ loss_resolution: full
 # over depth_range supervises |log disp - log disp_hint| wherever the hint's photometric error beats the prediction's
 # (mixdepth.losses.depth_hints; mode S or MS). For the mixture it pulls the component the gate trains.
 hint_weight: 0.0
+# The sweep's SSIM window: centred (the loss's own, which fattens foreground edges by about a pixel) or shiftable
+# (the best of the nine 3x3 windows containing the pixel).
+hint_window: centred
+# Left-right check: drop the hint where a sweep from the partner's side disagrees by more than this many pixels
+# (half-occlusions beside objects); 0 = off. Doubles the sweep's cost.
+hint_lr_check_px: 0.0
 # Which component the hint pulls: gate (the one L_mu trains at the pixel) or nearest (the one whose mean is nearer the hint).
 hint_component: gate
 # L_alpha's target where the hint sweep found a match: the component nearer the hint (true) or alpha_target's (false).

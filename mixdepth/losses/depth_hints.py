@@ -9,6 +9,15 @@ towards it wherever the hint's photometric error is lower than the prediction's 
 else, so a prediction that becomes better than the hint is left to the photometric loss.
 
 Not part of the paper: an option of this project for both methods (``model.hint_weight``, 0 = off).
+
+Two classic stereo remedies for the sweep's errors at object outlines are options of the sweep (``HintSweep``):
+a centred 3x3 SSIM window at a background pixel next to a foreground edge also sees the foreground, which matches
+at the foreground's disparity, so the winner-take-all hint *fattens* the foreground by about a pixel (on the
+synthetic validation split the centred hint puts 70 % of the far-side boundary pixels of objects on the object). A
+*shiftable* window scores each pixel with the best of the nine 3x3 windows that contain it (Scharstein & Szeliski,
+IJCV 2002, "shiftable windows"), one of which lies on the pixel's own side. Background next to an object that the
+partner cannot see (a half-occlusion, as wide as the two sides' disparity gap) has no true match at all; a
+*left-right check* sweeps from the partner's side too and drops the hint wherever the two disagree.
 """
 
 from __future__ import annotations
@@ -17,7 +26,9 @@ import math
 from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 
+from mixdepth.core.geometry import invert_transform
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import INVALID_ERROR
@@ -25,8 +36,11 @@ from mixdepth.losses.reprojection import INVALID_ERROR
 __all__ = [
     "HINT_STEP_PX",
     "MAX_CANDIDATES",
+    "HINT_WINDOWS",
+    "HintSweep",
     "StereoHint",
     "stereo_hint",
+    "left_right_consistent",
     "hint_loss_map",
     "nearest_to_hint",
     "mixture_hint_map",
@@ -38,6 +52,18 @@ __all__ = [
 HINT_STEP_PX = 1.0
 # More candidates than this means a depth range far wider than the data's (e.g. none given): refused, not slowed.
 MAX_CANDIDATES = 512
+# "centred": the training loss's own error (its SSIM window centred on the pixel); "shiftable": the best of the
+# nine windows containing the pixel (module docstring).
+HINT_WINDOWS = ("centred", "shiftable")
+
+
+class HintSweep(NamedTuple):
+    """How a method sweeps its hint: the depths ``(min, max)`` in metres, the SSIM window (one of
+    :data:`HINT_WINDOWS`) and the left-right check's tolerance in pixels of shift (0 = no check)."""
+
+    depths: tuple[float, float]
+    window: str = "centred"
+    lr_check_px: float = 0.0
 
 
 class StereoHint(NamedTuple):
@@ -67,6 +93,8 @@ def stereo_hint(
     ssim_weight: float = SSIM_WEIGHT,
     target_stats: TargetStats | None = None,
     step_px: float = HINT_STEP_PX,
+    window: str = "centred",
+    lr_check_px: float = 0.0,
 ) -> StereoHint:
     """Per pixel, the disparity of a sweep over ``depth_limits`` whose warp of ``source`` matches ``target`` best.
 
@@ -75,7 +103,11 @@ def stereo_hint(
     candidate's error is the training loss's per-pixel SSIM + L1 (paper eq. 7) of
     :func:`~mixdepth.core.propagation.warp`.
     The winner is refined by a parabola through its neighbours' costs and its error recomputed there. Only the best
-    cost and its two neighbours are kept, so memory does not grow with the number of candidates.
+    cost and its two neighbours are kept, so memory does not grow with the number of candidates. With
+    ``window="shiftable"`` a candidate's SSIM term at a pixel is the lowest of the nine 3x3 windows containing it
+    (its L1 term stays the pixel's own); the returned error is then that cost, not the training loss's. With
+    ``lr_check_px > 0`` the partner is swept against the target as well, and the error is set to
+    :data:`~mixdepth.losses.reprojection.INVALID_ERROR` where :func:`left_right_consistent` fails.
 
     Args:
         source: ``(B, 3, H, W)`` stereo partner.
@@ -86,6 +118,8 @@ def stereo_hint(
         ssim_weight: SSIM weight of the error.
         target_stats: the target's window statistics when already computed.
         step_px: spacing of the sweep in pixels.
+        window: one of :data:`HINT_WINDOWS`.
+        lr_check_px: the left-right check's tolerance in pixels of shift (0 = no check, one sweep).
 
     Returns:
         :class:`StereoHint` ``(disp, error)``, both ``(B, 1, H, W)``, detached.
@@ -99,6 +133,10 @@ def stereo_hint(
         raise ValueError(f"depth_limits must be 0 < min_depth < max_depth, got {depth_limits!r}")
     if not step_px > 0:
         raise ValueError(f"step_px must be positive, got {step_px!r}")
+    if window not in HINT_WINDOWS:
+        raise ValueError(f"window must be one of {HINT_WINDOWS}, got {window!r}")
+    if isinstance(lr_check_px, bool) or not isinstance(lr_check_px, (int, float)) or not lr_check_px >= 0:
+        raise ValueError(f"lr_check_px must be a number >= 0 (0: no left-right check), got {lr_check_px!r}")
     translation = T_src_from_tgt[:, :3, 3].float()
     baseline = translation.norm(dim=-1)
     if not (baseline > 0).all():
@@ -120,7 +158,36 @@ def stereo_hint(
     if target.dtype in (torch.float16, torch.bfloat16):
         source, target, target_stats = source.float(), target.float(), None
     with torch.autocast(device_type=target.device.type, enabled=False):
-        return _sweep(source, target, K, T_src_from_tgt, min_depth, max_depth, count, ssim_weight, target_stats)
+        hint = _sweep(source, target, K, T_src_from_tgt, min_depth, max_depth, count, ssim_weight, target_stats, window)
+        if lr_check_px > 0:
+            T_tgt_from_src = invert_transform(T_src_from_tgt.float())
+            seen = _sweep(target, source, K, T_tgt_from_src, min_depth, max_depth, count, ssim_weight, None, window)
+            agree = left_right_consistent(hint.disp, seen.disp, K, T_src_from_tgt, lr_check_px)
+            hint = StereoHint(hint.disp, torch.where(agree, hint.error, torch.full_like(hint.error, INVALID_ERROR)))
+        return hint
+
+
+def left_right_consistent(
+    disp: torch.Tensor, partner_disp: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor, max_px: float
+) -> torch.Tensor:
+    """Where the partner's disparity, read where ``disp`` sends each target pixel, agrees with ``disp``.
+
+    The classic stereo occlusion test: a target pixel the partner cannot see has no true match, and the partner's
+    own sweep at the place it lands belongs to the surface in front.
+
+    Args:
+        disp: ``(B, 1, H, W)`` the target's metric disparity.
+        partner_disp: ``(B, 1, H, W)`` the partner's metric disparity, swept from the partner's side.
+        K: ``(B, 3, 3)`` intrinsics.
+        T_src_from_tgt: ``(B, 4, 4)`` the rectified stereo transform from target to partner.
+        max_px: tolerance in pixels of shift (``fx |t| |disp - partner_disp|``).
+
+    Returns:
+        ``(B, 1, H, W)`` bool: in the partner's view and within ``max_px``.
+    """
+    seen, valid = warp(partner_disp, disp, K, T_src_from_tgt)
+    px_per_disp = (K[:, 0, 0] * T_src_from_tgt[:, :3, 3].norm(dim=-1)).abs().view(-1, 1, 1, 1)
+    return valid & ((seen - disp).abs() * px_per_disp <= max_px)
 
 
 def _sweep(
@@ -133,6 +200,7 @@ def _sweep(
     count: int,
     ssim_weight: float,
     target_stats: TargetStats | None,
+    window: str,
 ) -> StereoHint:
     """The sweep of :func:`stereo_hint` over ``count`` disparities, inputs already checked."""
     batch, _, height, width = target.shape
@@ -141,7 +209,15 @@ def _sweep(
 
     def candidate_error(disp: torch.Tensor) -> torch.Tensor:
         warped, valid = warp(source, disp, K, T_src_from_tgt)
-        error = photometric_error(warped, target, ssim_weight, target_stats)
+        if window == "centred":
+            error = photometric_error(warped, target, ssim_weight, target_stats)
+        else:
+            ssim_term = photometric_error(warped, target, 1.0, target_stats)
+            # Windows centred on pixels whose warp left the view must not be the best one.
+            ssim_term = torch.where(valid, ssim_term, torch.full_like(ssim_term, INVALID_ERROR))
+            best_window = -F.max_pool2d(-ssim_term, 3, stride=1, padding=1)
+            l1 = (warped - target).abs().mean(1, keepdim=True)
+            error = ssim_weight * best_window + (1 - ssim_weight) * l1
         return torch.where(valid, error, torch.full_like(error, INVALID_ERROR))
 
     shape = (batch, 1, height, width)

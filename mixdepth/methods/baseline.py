@@ -15,9 +15,9 @@ from mixdepth.methods.common import (
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
+    checked_hint_sweep,
     comparisons_by_size,
     compiled,
-    hint_limits,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -50,6 +50,10 @@ class BaselineMethod(nn.Module):
             disparity sweep of the stereo partner over ``depth_range``
             (:func:`~mixdepth.losses.depth_hints.stereo_hint`) supervises ``|log disp - log disp_hint|`` wherever
             the hint's photometric error is lower than the prediction's. Needs the stereo source (mode S or MS).
+        hint_window: the sweep's SSIM window, ``"centred"`` (the loss's own) or ``"shiftable"`` (the best of the
+            nine windows containing the pixel, which does not fatten foreground edges).
+        hint_lr_check_px: drop the hint where a sweep from the partner's side disagrees by more than this many
+            pixels (half-occlusions); 0 = no check, half the sweep's cost.
     """
 
     out_channels = 1
@@ -68,12 +72,14 @@ class BaselineMethod(nn.Module):
         compile: bool = False,
         loss_resolution: str = "full",
         hint_weight: float = 0.0,
+        hint_window: str = "centred",
+        hint_lr_check_px: float = 0.0,
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
         self.hint_weight = check_hint_weight(hint_weight)
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
-        self.hint_depths = hint_limits(depth_range, self.output_range)
+        self.hint_sweep = checked_hint_sweep(depth_range, self.output_range, hint_window, hint_lr_check_px)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
         self.logit_offset = self.output_range.logit_offset
         self.smoothness_weight, self.automask, self.ssim_weight = smoothness_weight, automask, ssim_weight

@@ -13,7 +13,7 @@ from torch.utils.checkpoint import checkpoint
 from mixdepth.core.distribution import OutputRange, parse_depth_range
 from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
-from mixdepth.losses.depth_hints import StereoHint, stereo_hint
+from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
 from mixdepth.losses.reprojection import identity_errors
 
 LOSS_RESOLUTIONS = ("full", "scale")
@@ -28,9 +28,9 @@ __all__ = [
     "check_loss_resolution",
     "check_hint_sources",
     "check_hint_weight",
+    "checked_hint_sweep",
     "comparison_images",
     "comparisons_by_size",
-    "hint_limits",
     "masked_mean",
     "out_of_view_fraction",
     "recomputed",
@@ -148,13 +148,13 @@ def comparison_images(
     ssim_weight: float = SSIM_WEIGHT,
     automask_stereo: bool = False,
     hint_transform: torch.Tensor | None = None,
-    hint_depths: tuple[float, float] | None = None,
+    hint_sweep: HintSweep | None = None,
 ) -> ComparisonImages:
     """:class:`ComparisonImages` at ``size``: the images area-downsampled and ``K`` rescaled when ``size`` is
     smaller than the target's (``loss_resolution="scale"``), the full-resolution inputs otherwise.
 
-    With ``hint_transform`` (the stereo partner's ``(B, 4, 4)`` transform) the stereo depth hint over
-    ``hint_depths`` is swept at ``size`` too (needs a source ``"s"``)."""
+    With ``hint_transform`` (the stereo partner's ``(B, 4, 4)`` transform) the stereo depth hint is swept as
+    ``hint_sweep`` says at ``size`` too (needs a source ``"s"``)."""
     full = tuple(target.shape[-2:])
     size = tuple(size)
     if size != full:
@@ -165,9 +165,19 @@ def comparison_images(
     identity = automask_errors(target, sources, ssim_weight, automask_stereo, stats) if automask else None
     hint = None
     if hint_transform is not None:
-        if "s" not in sources or hint_depths is None:
-            raise ValueError("a depth hint needs the stereo source 's' and the depths to sweep (hint_depths)")
-        hint = stereo_hint(sources["s"], target, K, hint_transform, hint_depths, ssim_weight, stats)
+        if "s" not in sources or hint_sweep is None:
+            raise ValueError("a depth hint needs the stereo source 's' and how to sweep it (hint_sweep)")
+        hint = stereo_hint(
+            sources["s"],
+            target,
+            K,
+            hint_transform,
+            hint_sweep.depths,
+            ssim_weight,
+            stats,
+            window=hint_sweep.window,
+            lr_check_px=hint_sweep.lr_check_px,
+        )
     return ComparisonImages(target, sources, K, stats, identity, hint)
 
 
@@ -177,7 +187,7 @@ class ComparisonSettings(Protocol):
     automask: bool
     ssim_weight: float
     automask_stereo: bool
-    hint_depths: tuple[float, float]
+    hint_sweep: HintSweep
     uses_hint: bool
 
 
@@ -193,7 +203,7 @@ def comparisons_by_size(
     """
     check_hint_sources(method.uses_hint, sources)
     hint_transform = transforms["s"] if method.uses_hint else None
-    hint_depths = method.hint_depths if method.uses_hint else None
+    sweep = method.hint_sweep if method.uses_hint else None
     cache: dict[tuple[int, int], ComparisonImages] = {}
 
     def at(size: tuple[int, int]) -> ComparisonImages:
@@ -208,7 +218,7 @@ def comparisons_by_size(
                 method.ssim_weight,
                 method.automask_stereo,
                 hint_transform,
-                hint_depths,
+                sweep,
             )
         return cache[size]
 
@@ -222,11 +232,19 @@ def check_hint_weight(value: object) -> float:
     return float(value)
 
 
-def hint_limits(depth_range: object, output: OutputRange) -> tuple[float, float]:
-    """Depths the stereo hint sweeps: the data's expected ``depth_range`` when given, else the output's range."""
+def checked_hint_sweep(depth_range: object, output: OutputRange, window: str, lr_check_px: object) -> HintSweep:
+    """How a method sweeps its stereo hint: over the data's expected ``depth_range`` when given, else the output's
+    range, with the SSIM ``window`` (``model.hint_window``) and the left-right check's tolerance
+    (``model.hint_lr_check_px``), both checked here."""
+    if window not in HINT_WINDOWS:
+        raise ValueError(f"hint_window must be one of {HINT_WINDOWS}, got {window!r}")
+    if isinstance(lr_check_px, bool) or not isinstance(lr_check_px, (int, float)) or not 0 <= lr_check_px < 1e3:
+        raise ValueError(f"hint_lr_check_px must be a number >= 0 (0: no left-right check), got {lr_check_px!r}")
     if depth_range is not None:
-        return parse_depth_range(depth_range, "model.depth_range")
-    return (output.min_depth, output.max_depth)
+        depths = parse_depth_range(depth_range, "model.depth_range")
+    else:
+        depths = (output.min_depth, output.max_depth)
+    return HintSweep(depths, window, float(lr_check_px))
 
 
 def check_hint_sources(uses_hint: bool, sources: dict[str, torch.Tensor]) -> None:

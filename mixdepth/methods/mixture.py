@@ -39,9 +39,9 @@ from mixdepth.methods.common import (
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
+    checked_hint_sweep,
     comparisons_by_size,
     compiled,
-    hint_limits,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -135,6 +135,7 @@ class MixtureMethod(nn.Module):
             nearer the hint (one-hot) instead of ``alpha_target``'s: the selection learns from the sweep's sharp
             decision where the components' photometric errors barely differ. Computes the hint even with
             ``hint_weight=0``; needs the stereo source.
+        hint_window, hint_lr_check_px: how the hint is swept (see :class:`~mixdepth.methods.BaselineMethod`).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -169,6 +170,8 @@ class MixtureMethod(nn.Module):
         loser_pixels: str = "all",
         loss_resolution: str = "full",
         hint_weight: float = 0.0,
+        hint_window: str = "centred",
+        hint_lr_check_px: float = 0.0,
         hint_component: str = "gate",
         hint_alpha: bool = False,
     ) -> None:
@@ -211,7 +214,7 @@ class MixtureMethod(nn.Module):
         self.variance = variance if variance is not None else VarianceModel()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
-        self.hint_depths = hint_limits(depth_range, self.output_range)
+        self.hint_sweep = checked_hint_sweep(depth_range, self.output_range, hint_window, hint_lr_check_px)
         # The shared start's offset; with init_spread > 1 each component has its own, in component_offsets.
         self.logit_offset = self.output_range.logit_offset
         self.component_offsets = component_logit_offsets(self.output_range, init_spread)

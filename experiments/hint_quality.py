@@ -1,0 +1,96 @@
+"""How right is the stereo hint at boundaries, and what does a left-right consistency check keep?
+
+For validation samples of the synthetic preset (64x320 unless told otherwise; never the test split) this computes
+``mixdepth.losses.depth_hints.stereo_hint`` as training does (target view against its stereo partner, the data's
+depth range, the SSIM window ``--window``) and again with its left-right check of ``--lr-px`` pixels (the partner
+swept against the target too; the hint dropped where the two disagree). Per kind of GT discontinuity pixel (object /
+structure boundary, near / far side, as in ``boundary_sides.py``) and for all pixels it prints how often the hint
+lies on its own side, flies, or lies on the other side, before and after the check, and how many pixels the check
+keeps. No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
+
+    python experiments/hint_quality.py [--samples 16] [--window centred|shiftable] [--lr-px 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+from boundary_breakdown import _flying, _near_side, _other_side, _window_any, object_mask
+
+from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
+from mixdepth.losses.depth_hints import HINT_WINDOWS, stereo_hint
+from mixdepth.losses.reprojection import INVALID_ERROR
+
+DEPTH_RANGE = (3.0, 75.0)  # conf/data/synthetic.yaml's depth_range, which the hint sweeps in training
+KINDS = ("object near", "object far", "structure near", "structure far", "all boundary", "all pixels")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--samples", type=int, default=16)
+    parser.add_argument("--lr-px", type=float, default=1.0)
+    parser.add_argument("--height", type=int, default=64)
+    parser.add_argument("--width", type=int, default=320)
+    parser.add_argument("--window", choices=HINT_WINDOWS, default="centred")
+    args = parser.parse_args()
+    dataset = SyntheticDataset("val", args.samples, args.height, args.width, ("s",))
+    counts = {
+        kind: dict.fromkeys(("pixels", "own", "flying", "other", "kept", "kept own", "kept other"), 0) for kind in KINDS
+    }
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        left, right = sample["frames"]["0"][None], sample["frames"]["s"][None]
+        K, T = sample["K"][None], sample["T_stereo"][None]
+        with torch.no_grad():
+            hint_left = stereo_hint(right, left, K, T, DEPTH_RANGE, window=args.window)
+            checked = stereo_hint(right, left, K, T, DEPTH_RANGE, window=args.window, lr_check_px=args.lr_px)
+        kept = checked.error[0, 0] < INVALID_ERROR
+        depth = 1.0 / hint_left.disp[0, 0]
+        gt = sample["depth_gt"][0]
+        disc, fg, bg = depth_discontinuities(gt)
+        near = _near_side(gt, fg, bg)
+        at_object = _window_any(object_mask(dataset, index))
+        masks = {
+            "object near": disc & at_object & near,
+            "object far": disc & at_object & ~near,
+            "structure near": disc & ~at_object & near,
+            "structure far": disc & ~at_object & ~near,
+            "all boundary": disc,
+        }
+        for kind, where in masks.items():
+            flying = _flying(depth, where, fg, bg)
+            other = _other_side(depth, where, fg, bg, near)
+            own = where & ~flying & ~other
+            row = counts[kind]
+            row["pixels"] += int(where.sum())
+            row["own"] += int(own.sum())
+            row["flying"] += int(flying.sum())
+            row["other"] += int(other.sum())
+            row["kept"] += int((where & kept).sum())
+            row["kept own"] += int((own & kept).sum())
+            row["kept other"] += int((other & kept).sum())
+        # Every pixel: "own" is within 10 % of the GT depth, "flying" anything else.
+        right_depth = (depth - gt).abs() <= 0.1 * gt
+        row = counts["all pixels"]
+        row["pixels"] += gt.numel()
+        row["own"] += int(right_depth.sum())
+        row["flying"] += int((~right_depth).sum())
+        row["kept"] += int(kept.sum())
+        row["kept own"] += int((right_depth & kept).sum())
+    setting = f"window {args.window}, left-right check {args.lr_px:g} px"
+    print(f"{len(dataset)} validation samples, {args.height}x{args.width}, {setting}")
+    print("| pixels | count | own / flying / other (%) | kept by the check (%) | own / other among kept (%) |")
+    print("|---|---|---|---|---|")
+    for kind, row in counts.items():
+        n, k = max(row["pixels"], 1), max(row["kept"], 1)
+        print(
+            f"| {kind} | {row['pixels']} | {100 * row['own'] / n:.1f} / {100 * row['flying'] / n:.1f} / "
+            f"{100 * row['other'] / n:.1f} | {100 * row['kept'] / n:.1f} | "
+            f"{100 * row['kept own'] / k:.1f} / {100 * row['kept other'] / k:.1f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
