@@ -293,6 +293,9 @@ def test_loser_pixels_occluding_trains_the_loser_only_where_it_is_nearer_and_dec
     torch.testing.assert_close(out["loss/mu"], winner + epsilon * loser)
     with pytest.raises(ValueError, match="loser_pixels"):
         MixtureMethod(loser_pixels="some")
+    # Restricting a term whose weight is zero would change nothing: refused rather than silently ignored.
+    with pytest.raises(ValueError, match="no effect without loser_weight"):
+        MixtureMethod(loser_pixels="occluding")
 
 
 def _shifted_stereo_pair(height: int, width: int, shift_px: float) -> tuple[torch.Tensor, torch.Tensor]:

@@ -25,6 +25,7 @@ __all__ = [
     "image_at",
     "LOSS_RESOLUTIONS",
     "ComparisonImages",
+    "check_choice",
     "check_loss_resolution",
     "check_hint_sources",
     "check_hint_weight",
@@ -223,6 +224,13 @@ def comparisons_by_size(
         return cache[size]
 
     return at
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices``, else a ``ValueError`` naming the option ``name``."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+    return value
 
 
 def check_hint_weight(value: object) -> float:

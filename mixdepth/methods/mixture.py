@@ -36,6 +36,7 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
+    check_choice,
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
@@ -178,39 +179,27 @@ class MixtureMethod(nn.Module):
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
         self.hint_weight = check_hint_weight(hint_weight)
-        if hint_component not in ("gate", "nearest"):
-            raise ValueError(f"hint_component must be 'gate' or 'nearest', got {hint_component!r}")
-        self.hint_component = hint_component
+        self.hint_component = check_choice("hint_component", hint_component, ("gate", "nearest"))
         if not isinstance(hint_alpha, bool):
             raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
         self.hint_alpha = hint_alpha
         if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
             raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
         self.loser_weight = float(loser_weight)
-        if loser_pixels not in ("all", "occluding"):
-            raise ValueError(f"loser_pixels must be 'all' or 'occluding', got {loser_pixels!r}")
-        self.loser_pixels = loser_pixels
-        if sigma_loss not in ("paper", "variance_only"):
-            raise ValueError(f"sigma_loss must be 'paper' or 'variance_only', got {sigma_loss!r}")
-        if alpha_automasked not in ("include", "exclude"):
-            raise ValueError(f"alpha_automasked must be 'include' or 'exclude', got {alpha_automasked!r}")
-        if alpha_out_of_view not in ("include", "exclude"):
-            raise ValueError(f"alpha_out_of_view must be 'include' or 'exclude', got {alpha_out_of_view!r}")
-        self.alpha_out_of_view = alpha_out_of_view
+        self.loser_pixels = check_choice("loser_pixels", loser_pixels, ("all", "occluding"))
+        if loser_pixels != "all" and self.loser_weight == 0:
+            raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
+        check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
+        check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
+        self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
         if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
             raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
         self.alpha_threshold = float(alpha_threshold)
-        if alpha_target not in ("w", "gate"):
-            raise ValueError(f"alpha_target must be 'w' (paper eq. 13) or 'gate', got {alpha_target!r}")
-        self.alpha_target = alpha_target
-        if ssim_context not in ("component", "selected"):
-            raise ValueError(f"ssim_context must be 'component' or 'selected', got {ssim_context!r}")
-        if error_variance not in ("window", "center"):
-            raise ValueError(f"error_variance must be 'window' or 'center', got {error_variance!r}")
-        if selection not in ("cdf", "posterior"):
-            raise ValueError(f"selection must be 'cdf' or 'posterior', got {selection!r}")
-        if gate not in ("w", "alpha"):
-            raise ValueError(f"gate must be 'w' or 'alpha', got {gate!r}")
+        self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
+        check_choice("ssim_context", ssim_context, ("component", "selected"))
+        check_choice("error_variance", error_variance, ("window", "center"))
+        check_choice("selection", selection, ("cdf", "posterior"))
+        check_choice("gate", gate, ("w", "alpha"))
         self.variance = variance if variance is not None else VarianceModel()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
