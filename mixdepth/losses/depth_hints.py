@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 
 from mixdepth.core.geometry import invert_transform
-from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import INVALID_ERROR
 
@@ -161,7 +161,10 @@ def stereo_hint(
         hint = _sweep(source, target, K, T_src_from_tgt, min_depth, max_depth, count, ssim_weight, target_stats, window)
         if lr_check_px > 0:
             T_tgt_from_src = invert_transform(T_src_from_tgt.float())
-            seen = _sweep(target, source, K, T_tgt_from_src, min_depth, max_depth, count, ssim_weight, None, window)
+            partner_stats = target_window_stats(source)  # once, not per candidate
+            seen = _sweep(
+                target, source, K, T_tgt_from_src, min_depth, max_depth, count, ssim_weight, partner_stats, window
+            )
             agree = left_right_consistent(hint.disp, seen.disp, K, T_src_from_tgt, lr_check_px)
             hint = StereoHint(hint.disp, torch.where(agree, hint.error, torch.full_like(hint.error, INVALID_ERROR)))
         return hint
