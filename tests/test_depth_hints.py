@@ -160,6 +160,11 @@ def test_a_shiftable_window_keeps_both_sides_of_an_edge_where_the_centred_one_sm
         right = ((hint.disp[0, 0] * SHIFT_PER_DISP - pair["truth"]).abs() < 0.5)[ROWS]
         right_share[window] = float(right[:, edges].float().mean())
         assert right[:, inner].float().mean() > 0.95  # away from the edges both find the truth
+    # The shiftable hint's error is the training loss of the hint map itself (what "the hint wins" compares), not
+    # its lower sweep cost.
+    warped, valid = warp(pair["source"], hint.disp, pair["K"], pair["T"])
+    loss_error = photometric_error(warped, pair["target"])
+    torch.testing.assert_close(hint.error[valid], loss_error[valid], rtol=1e-5, atol=1e-6)
     assert right_share["centred"] < 0.6
     assert right_share["shiftable"] > 0.85
 

@@ -105,7 +105,9 @@ def stereo_hint(
     The winner is refined by a parabola through its neighbours' costs and its error recomputed there. Only the best
     cost and its two neighbours are kept, so memory does not grow with the number of candidates. With
     ``window="shiftable"`` a candidate's SSIM term at a pixel is the lowest of the nine 3x3 windows containing it
-    (its L1 term stays the pixel's own); the returned error is then that cost, not the training loss's. With
+    (its L1 term stays the pixel's own); that cost only chooses the disparity, and the returned error is the training
+    loss of the hint map itself (every pixel warped at its own hint). With the centred window it is the sweep's cost
+    of the winner (section 10's runs). With
     ``lr_check_px > 0`` the partner is swept against the target as well, and the error is set to
     :data:`~mixdepth.losses.reprojection.INVALID_ERROR` where :func:`left_right_consistent` fails.
 
@@ -210,7 +212,7 @@ def _sweep(
     low = torch.full((batch, 1, 1, 1), 1 / max_depth, dtype=target.dtype, device=target.device)
     step = (1 / min_depth - 1 / max_depth) / (count - 1)
 
-    def candidate_error(disp: torch.Tensor) -> torch.Tensor:
+    def candidate_error(disp: torch.Tensor, window: str = window) -> torch.Tensor:
         warped, valid = warp(source, disp, K, T_src_from_tgt)
         if window == "centred":
             error = photometric_error(warped, target, ssim_weight, target_stats)
@@ -244,7 +246,12 @@ def _sweep(
     # Keep the refinement only where it did not make the match worse.
     coarse = low + best_index.to(target.dtype) * step
     keep_coarse = best < error
-    return StereoHint(torch.where(keep_coarse, coarse, disp), torch.where(keep_coarse, best, error))
+    hint_disp = torch.where(keep_coarse, coarse, disp)
+    if window == "centred":
+        return StereoHint(hint_disp, torch.where(keep_coarse, best, error))
+    # The shiftable cost only chooses the disparity; the hint's error is the training loss's there, so that "where
+    # the hint wins" compares like with like (the shiftable cost is lower, and the hint would win nearly everywhere).
+    return StereoHint(hint_disp, candidate_error(hint_disp, "centred"))
 
 
 def hint_loss_map(disp: torch.Tensor, hint: StereoHint, error: torch.Tensor) -> torch.Tensor:
