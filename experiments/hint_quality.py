@@ -9,12 +9,16 @@ lies on its own side, flies, or lies on the other side, before and after the che
 keeps. No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
 
     python experiments/hint_quality.py [--samples 16] [--window centred|shiftable] [--lr-px 1.0]
+    python experiments/hint_quality.py --figure FILE.png [--images 0 1 2]   # the hints as pictures, no table
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+import cv2
+import numpy as np
 import torch
 from boundary_breakdown import _flying, _near_side, _other_side, _window_any, object_mask
 
@@ -22,9 +26,34 @@ from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 from mixdepth.losses.depth_hints import HINT_WINDOWS, stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
+from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
 
 DEPTH_RANGE = (3.0, 75.0)  # conf/data/synthetic.yaml's depth_range, which the hint sweeps in training
 KINDS = ("object near", "object far", "structure near", "structure far", "all boundary", "all pixels")
+
+
+def figure(dataset: SyntheticDataset, path: Path, indices: list[int], lr_px: float, zoom: int = 2) -> None:
+    """Per validation image a row: the input, the GT depth, the centred window's hint, the shiftable window's hint,
+    and the shiftable hint after the left-right check with the dropped pixels black (one colour scale per row)."""
+    rows = []
+    for index in indices:
+        sample = dataset[index]
+        left, right = sample["frames"]["0"][None], sample["frames"]["s"][None]
+        K, T = sample["K"][None], sample["T_stereo"][None]
+        with torch.no_grad():
+            hints = [stereo_hint(right, left, K, T, DEPTH_RANGE, window=window) for window in HINT_WINDOWS]
+            checked = stereo_hint(right, left, K, T, DEPTH_RANGE, window="shiftable", lr_check_px=lr_px)
+        gt = sample["depth_gt"][0]
+        depths = [1.0 / hint.disp[0, 0] for hint in hints]
+        disp_range = disparity_range([gt, *depths])
+        tiles = [to_uint8_image(sample["inputs"]["0"]), colorize_depth(gt, disp_range=disp_range)]
+        tiles += [colorize_depth(depth, disp_range=disp_range) for depth in depths]
+        dropped = colorize_depth(1.0 / checked.disp[0, 0], disp_range=disp_range)
+        dropped[(checked.error[0, 0] >= INVALID_ERROR).numpy()] = 0
+        rows.append(np.concatenate([*tiles, dropped], axis=1))
+    grid = np.concatenate(rows, axis=0).repeat(zoom, axis=0).repeat(zoom, axis=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def main() -> None:
@@ -34,8 +63,16 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=64)
     parser.add_argument("--width", type=int, default=320)
     parser.add_argument("--window", choices=HINT_WINDOWS, default="centred")
+    parser.add_argument("--figure", type=Path, default=None, help="PNG of the hints (must not exist)")
+    parser.add_argument("--images", type=int, nargs="+", default=[0, 1, 2], help="validation images of the figure")
     args = parser.parse_args()
+    if args.figure is not None and args.figure.exists():
+        raise SystemExit(f"{args.figure} exists; not overwriting")
     dataset = SyntheticDataset("val", args.samples, args.height, args.width, ("s",))
+    if args.figure is not None:
+        figure(dataset, args.figure, args.images, args.lr_px)
+        print(f"wrote {args.figure}")
+        return
     counts = {
         kind: dict.fromkeys(("pixels", "own", "flying", "other", "kept", "kept own", "kept other"), 0) for kind in KINDS
     }
