@@ -10,6 +10,13 @@ keeps. No training, no change to any run or metric: a reading aid for docs/resul
 
     python experiments/hint_quality.py [--samples 16] [--window centred|shiftable] [--lr-px 1.0]
     python experiments/hint_quality.py --figure FILE.png [--images 0 1 2]   # the hints as pictures, no table
+    python experiments/hint_quality.py --run logs/research/RUN [--window shiftable]   # where it wins against RUN
+
+With ``--run`` the table is instead about training: on the run's own validation split it compares the hint's
+error with the error of the run's (best checkpoint's) predicted depth warped the same way (the comparison
+``hint_loss_map`` makes in the loss, at the finest scale and full resolution), and prints per kind of pixel how
+often the hint wins there, and, among the pixels where it wins, where the hint lies and where the prediction lies
+(own side / flying / other side). A hint that is right at the outline but loses there never pulls the model.
 """
 
 from __future__ import annotations
@@ -21,7 +28,12 @@ import cv2
 import numpy as np
 import torch
 from boundary_breakdown import _flying, _near_side, _other_side, _window_any, object_mask
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
+from mixdepth.checkpoint import load_system
+from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
+from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 from mixdepth.losses.depth_hints import HINT_WINDOWS, stereo_hint
@@ -56,6 +68,71 @@ def figure(dataset: SyntheticDataset, path: Path, indices: list[int], lr_px: flo
     cv2.imwrite(str(path), grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
+def _kind_masks(dataset: SyntheticDataset, index: int, gt: torch.Tensor) -> tuple[dict, torch.Tensor, ...]:
+    """``(boundary masks by kind, near-side mask, fg, bg)`` of one ``(H, W)`` GT depth, as ``boundary_sides.py``."""
+    disc, fg, bg = depth_discontinuities(gt)
+    near = _near_side(gt, fg, bg)
+    at_object = _window_any(object_mask(dataset, index))
+    masks = {
+        "object near": disc & at_object & near,
+        "object far": disc & at_object & ~near,
+        "structure near": disc & ~at_object & near,
+        "structure far": disc & ~at_object & ~near,
+        "all boundary": disc,
+    }
+    return masks, near, fg, bg
+
+
+def _placement(
+    depth: torch.Tensor, where: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor, near: torch.Tensor
+) -> tuple[torch.Tensor, ...]:
+    """``(own, flying, other)`` masks of ``depth`` at the boundary pixels ``where``."""
+    flying = _flying(depth, where, fg, bg)
+    other = _other_side(depth, where, fg, bg, near)
+    return where & ~flying & ~other, flying, other
+
+
+@torch.no_grad()
+def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
+    """Print where the hint wins against ``run``'s predicted depth on the run's validation split (see the module)."""
+    system, train_cfg = load_system(run / "checkpoints" / "best.ckpt")
+    system.eval()
+    test = instantiate(OmegaConf.create(train_cfg["data"]).datamodule["test"])
+    # The validation split of the run's own data settings (never the test split).
+    dataset = SyntheticDataset(
+        "val", samples, test.height, test.width, frame_ids=("0", "s"), seed=test.seed, supersample=test.supersample,
+        stereo_baseline=test.stereo_baseline, yaw_rate_deg=test.yaw_rate_deg, layout=test.layout,
+    )  # fmt: skip
+    keys = ("pixels", "wins", *(f"{who} {place}" for who in ("hint", "pred") for place in ("own", "flying", "other")))
+    counts = {kind: dict.fromkeys(keys, 0) for kind in KINDS[:-1]}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        left, right = sample["frames"]["0"][None], sample["frames"]["s"][None]
+        K, T = sample["K"][None], sample["T_stereo"][None]
+        gt = sample["depth_gt"][0]
+        hint = stereo_hint(right, left, K, T, DEPTH_RANGE, window=window, lr_check_px=lr_px)
+        pred_depth = system.predict_depth(sample["inputs"]["0"][None], size=tuple(left.shape[-2:]))["depth"]
+        warped, valid = warp(right, 1.0 / pred_depth, K, T)
+        pred_error = torch.where(valid, photometric_error(warped, left, SSIM_WEIGHT), INVALID_ERROR)
+        wins = ((hint.error < pred_error) & (hint.error < INVALID_ERROR))[0, 0]
+        masks, near, fg, bg = _kind_masks(dataset, index, gt)
+        for kind, where in masks.items():
+            row, won = counts[kind], where & wins
+            row["pixels"] += int(where.sum())
+            row["wins"] += int(won.sum())
+            for who, depth in (("hint", 1.0 / hint.disp[0, 0]), ("pred", pred_depth[0, 0])):
+                for place, mask in zip(("own", "flying", "other"), _placement(depth, won, fg, bg, near), strict=True):
+                    row[f"{who} {place}"] += int(mask.sum())
+    print(f"{run.name}: {len(dataset)} validation samples, window {window}, left-right check {lr_px:g} px")
+    print("| pixels | count | hint wins (%) | there, hint: own / flying / other | prediction: own / flying / other |")
+    print("|---|---|---|---|---|")
+    for kind, row in counts.items():
+        n, w = max(row["pixels"], 1), max(row["wins"], 1)
+        hint_cells = " / ".join(f"{100 * row[f'hint {p}'] / w:.1f}" for p in ("own", "flying", "other"))
+        pred_cells = " / ".join(f"{100 * row[f'pred {p}'] / w:.1f}" for p in ("own", "flying", "other"))
+        print(f"| {kind} | {row['pixels']} | {100 * row['wins'] / n:.1f} | {hint_cells} | {pred_cells} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=16)
@@ -65,7 +142,11 @@ def main() -> None:
     parser.add_argument("--window", choices=HINT_WINDOWS, default="centred")
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the hints (must not exist)")
     parser.add_argument("--images", type=int, nargs="+", default=[0, 1, 2], help="validation images of the figure")
+    parser.add_argument("--run", type=Path, default=None, help="where the hint wins against this run's prediction")
     args = parser.parse_args()
+    if args.run is not None:
+        against_run(args.run, args.samples, args.window, args.lr_px)
+        return
     if args.figure is not None and args.figure.exists():
         raise SystemExit(f"{args.figure} exists; not overwriting")
     dataset = SyntheticDataset("val", args.samples, args.height, args.width, ("s",))
@@ -86,20 +167,9 @@ def main() -> None:
         kept = checked.error[0, 0] < INVALID_ERROR
         depth = 1.0 / hint_left.disp[0, 0]
         gt = sample["depth_gt"][0]
-        disc, fg, bg = depth_discontinuities(gt)
-        near = _near_side(gt, fg, bg)
-        at_object = _window_any(object_mask(dataset, index))
-        masks = {
-            "object near": disc & at_object & near,
-            "object far": disc & at_object & ~near,
-            "structure near": disc & ~at_object & near,
-            "structure far": disc & ~at_object & ~near,
-            "all boundary": disc,
-        }
+        masks, near, fg, bg = _kind_masks(dataset, index, gt)
         for kind, where in masks.items():
-            flying = _flying(depth, where, fg, bg)
-            other = _other_side(depth, where, fg, bg, near)
-            own = where & ~flying & ~other
+            own, flying, other = _placement(depth, where, fg, bg, near)
             row = counts[kind]
             row["pixels"] += int(where.sum())
             row["own"] += int(own.sum())

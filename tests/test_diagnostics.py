@@ -122,3 +122,27 @@ def test_sides_pool_the_four_sides_once_and_match_flying_points(monkeypatch):
     near_objects, far_objects = (rows[name] for name in sides.BY_OBJECT_DEPTH)
     assert near_objects["pixels"] == rows["object near"]["pixels"] + rows["object far"]["pixels"]
     assert far_objects["pixels"] == 0
+
+
+def test_depth_fit_loss_is_the_mean_over_scales_of_the_log_disparity_error_at_valid_pixels():
+    from types import SimpleNamespace
+
+    from mixdepth.methods.baseline import BaselineMethod
+
+    supervised_losses = _script("depth_fit").supervised_losses
+    method = BaselineMethod()
+    gt = torch.full((1, 1, 4, 8), 10.0)
+    gt[..., 0, :] = 0.0  # invalid: must not count
+    gt[..., 1, :] = 20.0
+    fine, coarse = torch.zeros(1, 1, 4, 8), torch.full((1, 1, 2, 4), 0.7)  # constant maps: upsampling is exact
+    system = SimpleNamespace(method=method, depth_net=lambda image: [fine, coarse])
+    losses = supervised_losses(system, {"depth_gt": gt, "inputs": {"0": torch.zeros(1, 3, 4, 8)}})
+    by_hand = []
+    for raw in (fine, coarse):
+        depth = 1.0 / method.decode(raw).flatten()[0]
+        # Valid rows: one at 20 m, two at 10 m (8 pixels each).
+        by_hand.append((abs(math.log(20.0 / depth)) + 2 * abs(math.log(10.0 / depth))) / 3)
+    assert math.isclose(float(losses["loss"]), sum(by_hand) / 2, rel_tol=1e-5)
+    assert math.isclose(float(losses["loss/supervised_finest"]), by_hand[0], rel_tol=1e-5)
+    with pytest.raises(ValueError, match="model=baseline only"):
+        supervised_losses(SimpleNamespace(method=object(), depth_net=None), {"depth_gt": gt})
