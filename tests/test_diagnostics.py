@@ -146,3 +146,17 @@ def test_depth_fit_loss_is_the_mean_over_scales_of_the_log_disparity_error_at_va
     assert math.isclose(float(losses["loss/supervised_finest"]), by_hand[0], rel_tol=1e-5)
     with pytest.raises(ValueError, match="model=baseline only"):
         supervised_losses(SimpleNamespace(method=object(), depth_net=None), {"depth_gt": gt})
+
+
+def test_flying_reference_degrades_a_step_as_its_docstring_says():
+    from mixdepth.evaluation.metrics.flying_points import flying_points_counts
+
+    gt = torch.full((4, 8), 10.0)
+    gt[:, 4:] = 20.0  # discontinuity pixels: columns 3 and 4 of the two inner rows (a full 3x3 window)
+    maps = _script("flying_reference").degraded(gt)
+    # Box blur of the disparity at column 3: (0.1 + 0.1 + 0.05) / 3 -> 12 m; at column 4 -> 15 m: both fly.
+    torch.testing.assert_close(maps["3x3 box blur"][:, 3:5], torch.tensor([[12.0, 15.0]]).expand(4, 2))
+    assert flying_points_counts(maps["3x3 box blur"], gt) == (4, 4)
+    # The sharp step one pixel off: column 4 takes the foreground's depth, nothing flies.
+    torch.testing.assert_close(maps["1 px shift"][:, 4], torch.full((4,), 10.0))
+    assert flying_points_counts(maps["1 px shift"], gt) == (0, 4)
