@@ -197,6 +197,11 @@ def figure(
             tile[(flying & ~near_object).numpy()] = (255, 220, 0)
             tiles.append(tile)
         rows.append(np.concatenate(tiles, axis=1))
+    write_grid(rows, path, zoom)
+
+
+def write_grid(rows: list[np.ndarray], path: Path, zoom: int) -> None:
+    """Stack the ``(h, w, 3)`` RGB rows of a figure, enlarge them ``zoom`` times (pixel repeat) and write a PNG."""
     grid = np.concatenate(rows, axis=0).repeat(zoom, axis=0).repeat(zoom, axis=1)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])

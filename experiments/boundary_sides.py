@@ -95,15 +95,20 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     return {side: _normalise(row) for side, row in {**totals, "all": pooled}.items()}
 
 
-@torch.no_grad()
-def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
-    system = scored.system
+def run_val_split(scored: ScoredRun, samples: int) -> SyntheticDataset:
+    """The validation split of the run's own data settings (never its test split), with the stereo partner that the
+    loss compares against."""
     data = scored.dataset
-    # The validation split of the run's own data settings, with the stereo partner that the loss compares against.
-    dataset = SyntheticDataset(
+    return SyntheticDataset(
         "val", samples, data.height, data.width, frame_ids=("0", "s"), seed=data.seed, supersample=data.supersample,
         stereo_baseline=data.stereo_baseline, yaw_rate_deg=data.yaw_rate_deg, layout=data.layout,
     )  # fmt: skip
+
+
+@torch.no_grad()
+def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
+    system = scored.system
+    dataset = run_val_split(scored, samples)
     captured = []
     original = mixture_module.selection_weights
 

@@ -24,18 +24,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
-from boundary_breakdown import _flying, _near_side, _other_side, _window_any, object_mask
-from hydra.utils import instantiate
-from omegaconf import OmegaConf
+from boundary_breakdown import ScoredRun, _flying, _other_side, write_grid
+from boundary_sides import SIDES, _sides, run_val_split
 
-from mixdepth.checkpoint import load_system
 from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 from mixdepth.losses.depth_hints import HINT_WINDOWS, stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
 from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
@@ -63,23 +59,15 @@ def figure(dataset: SyntheticDataset, path: Path, indices: list[int], lr_px: flo
         dropped = colorize_depth(1.0 / checked.disp[0, 0], disp_range=disp_range)
         dropped[(checked.error[0, 0] >= INVALID_ERROR).numpy()] = 0
         rows.append(np.concatenate([*tiles, dropped], axis=1))
-    grid = np.concatenate(rows, axis=0).repeat(zoom, axis=0).repeat(zoom, axis=1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), grid[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    write_grid(rows, path, zoom)
 
 
 def _kind_masks(dataset: SyntheticDataset, index: int, gt: torch.Tensor) -> tuple[dict, torch.Tensor, ...]:
-    """``(boundary masks by kind, near-side mask, fg, bg)`` of one ``(H, W)`` GT depth, as ``boundary_sides.py``."""
-    disc, fg, bg = depth_discontinuities(gt)
-    near = _near_side(gt, fg, bg)
-    at_object = _window_any(object_mask(dataset, index))
-    masks = {
-        "object near": disc & at_object & near,
-        "object far": disc & at_object & ~near,
-        "structure near": disc & ~at_object & near,
-        "structure far": disc & ~at_object & ~near,
-        "all boundary": disc,
-    }
+    """``(boundary masks by kind, near-side mask, fg, bg)`` of one ``(H, W)`` GT depth: ``boundary_sides.py``'s four
+    sides and all boundary pixels (their union)."""
+    by_side, near, fg, bg = _sides(dataset, index, gt, gt > 0)
+    masks = {side: by_side[side] for side in SIDES}
+    masks["all boundary"] = torch.stack(list(masks.values())).any(0)
     return masks, near, fg, bg
 
 
@@ -95,14 +83,8 @@ def _placement(
 @torch.no_grad()
 def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
     """Print where the hint wins against ``run``'s predicted depth on the run's validation split (see the module)."""
-    system, train_cfg = load_system(run / "checkpoints" / "best.ckpt")
-    system.eval()
-    test = instantiate(OmegaConf.create(train_cfg["data"]).datamodule["test"])
-    # The validation split of the run's own data settings (never the test split).
-    dataset = SyntheticDataset(
-        "val", samples, test.height, test.width, frame_ids=("0", "s"), seed=test.seed, supersample=test.supersample,
-        stereo_baseline=test.stereo_baseline, yaw_rate_deg=test.yaw_rate_deg, layout=test.layout,
-    )  # fmt: skip
+    scored = ScoredRun(run)
+    dataset = run_val_split(scored, samples)
     keys = ("pixels", "wins", *(f"{who} {place}" for who in ("hint", "pred") for place in ("own", "flying", "other")))
     counts = {kind: dict.fromkeys(keys, 0) for kind in KINDS[:-1]}
     for index in range(len(dataset)):
@@ -111,16 +93,17 @@ def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
         K, T = sample["K"][None], sample["T_stereo"][None]
         gt = sample["depth_gt"][0]
         hint = stereo_hint(right, left, K, T, DEPTH_RANGE, window=window, lr_check_px=lr_px)
-        pred_depth = system.predict_depth(sample["inputs"]["0"][None], size=tuple(left.shape[-2:]))["depth"]
+        pred_depth = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(left.shape[-2:]))["depth"]
         warped, valid = warp(right, 1.0 / pred_depth, K, T)
         pred_error = torch.where(valid, photometric_error(warped, left, SSIM_WEIGHT), INVALID_ERROR)
         wins = ((hint.error < pred_error) & (hint.error < INVALID_ERROR))[0, 0]
         masks, near, fg, bg = _kind_masks(dataset, index, gt)
+        depths = (("hint", 1.0 / hint.disp[0, 0]), ("pred", pred_depth[0, 0]))
         for kind, where in masks.items():
             row, won = counts[kind], where & wins
             row["pixels"] += int(where.sum())
             row["wins"] += int(won.sum())
-            for who, depth in (("hint", 1.0 / hint.disp[0, 0]), ("pred", pred_depth[0, 0])):
+            for who, depth in depths:
                 for place, mask in zip(("own", "flying", "other"), _placement(depth, won, fg, bg, near), strict=True):
                     row[f"{who} {place}"] += int(mask.sum())
     print(f"{run.name}: {len(dataset)} validation samples, window {window}, left-right check {lr_px:g} px")
