@@ -132,6 +132,30 @@ def test_stem_skip_gives_convnext_a_stride2_map_that_the_decoders_use(encoders, 
     assert coarsest_grad is None or coarsest_grad.abs().sum() == 0
 
 
+@pytest.mark.parametrize("kind", list(DECODERS))
+@pytest.mark.parametrize("stem_skip", [False, True])
+def test_image_skip_adds_a_full_resolution_map_that_only_the_finest_output_uses(encoders, kind, stem_skip):
+    torch.manual_seed(0)
+    encoder = TimmEncoder("convnext_atto", stem_skip=stem_skip, image_skip=True, image_channels=12)
+    encoder.model.load_state_dict(encoders["convnext_atto"].model.state_dict())
+    assert encoder.reductions == [1] + ([2] if stem_skip else []) + [4, 8, 16, 32]
+    assert encoder.channels[0] == 12
+    image = torch.rand(1, 3, HEIGHT, WIDTH)
+    features = encoder(image)
+    assert features[0].shape == (1, 12, HEIGHT, WIDTH)
+    net = DepthNet(encoder, build_decoder(kind, encoder, 5))
+    outputs = net(image)
+    assert [tuple(o.shape) for o in outputs] == [(1, 5, HEIGHT // 2**s, WIDTH // 2**s) for s in range(4)]
+    weight = encoder.image_map[0].weight
+    (finest_grad,) = torch.autograd.grad(outputs[0].sum(), weight, retain_graph=True)
+    assert finest_grad.abs().sum() > 0
+    for coarser in outputs[1:]:
+        grad = torch.autograd.grad(coarser.sum(), weight, retain_graph=True, allow_unused=True)[0]
+        assert grad is None or grad.abs().sum() == 0
+    with pytest.raises(ValueError, match="image_channels"):
+        TimmEncoder("convnext_atto", image_skip=True, image_channels=0)
+
+
 def test_stem_skip_is_ignored_where_the_backbone_has_a_stride2_map(encoders):
     encoder = TimmEncoder("resnet18", stem_skip=True)
     assert encoder.stem is None and encoder.reductions == encoders["resnet18"].reductions

@@ -7,3 +7,5 @@ weights_path: null
 # A stride-2 map from a small convolution of the image, for the decoders' stride-2 skip (ConvNeXt starts at
 # stride 4; a ResNet has one). See mixdepth.networks.TimmEncoder.
 stem_skip: false
+# A stride-1 map (two convolutions of the image) joined at the decoders' last, full-resolution level.
+image_skip: false

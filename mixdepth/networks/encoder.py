@@ -70,6 +70,12 @@ class TimmEncoder(nn.Module):
             nothing finer than stride 4, and depth and alpha cannot follow an image edge to the pixel. Ignored
             (no extra map) for a backbone that has a stride-2 map.
         stem_channels: width of that map.
+        image_skip: add a stride-1 map, two 3x3 convolutions of the image at full resolution (``image_channels``,
+            trained from scratch), that the decoders concatenate at their last, full-resolution level. Every other
+            map is at least stride 2 (stride 4 for ConvNeXt), so without it the full-resolution output must place
+            a depth step between the pixels of a coarser grid from features that do not see where the image edge
+            is.
+        image_channels: width of that map.
 
     Attributes:
         channels: channel count of each returned feature map, shallowest first.
@@ -87,6 +93,8 @@ class TimmEncoder(nn.Module):
         weights_path: str | None = None,
         stem_skip: bool = False,
         stem_channels: int = 32,
+        image_skip: bool = False,
+        image_channels: int = 16,
     ) -> None:
         super().__init__()
         self.name = name
@@ -110,6 +118,18 @@ class TimmEncoder(nn.Module):
             )
             self.channels.insert(0, stem_channels)
             self.reductions.insert(0, 2)
+        if not isinstance(image_channels, int) or image_channels <= 0:
+            raise ValueError(f"image_channels must be a positive integer, got {image_channels!r}")
+        self.image_map: nn.Module | None = None
+        if image_skip:
+            self.image_map = nn.Sequential(
+                nn.Conv2d(3, image_channels, kernel_size=3, padding=1, padding_mode="reflect"),
+                nn.ELU(inplace=True),
+                nn.Conv2d(image_channels, image_channels, kernel_size=3, padding=1, padding_mode="reflect"),
+                nn.ELU(inplace=True),
+            )
+            self.channels.insert(0, image_channels)
+            self.reductions.insert(0, 1)
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         check_image(image, "image")
@@ -117,4 +137,6 @@ class TimmEncoder(nn.Module):
         features = list(self.model(normalized))
         if self.stem is not None:
             features.insert(0, self.stem(normalized))
+        if self.image_map is not None:
+            features.insert(0, self.image_map(normalized))
         return features

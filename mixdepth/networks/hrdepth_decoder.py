@@ -14,7 +14,8 @@ resolution. Outputs: scale 0 from that last level, scale ``s >= 1`` from the dia
 Encoders without a stride-2 feature (ConvNeXt starts at stride 4) get one synthesised: the shallowest feature is
 upsampled x2 (nearest) and passed through a 3x3 conv + ELU. This keeps the grid identical for both encoder families
 at the cost of one cheap convolution; the synthesised node carries no new image detail, the finest real detail then
-comes from the stride-4 feature.
+comes from the stride-4 feature. A stride-1 encoder map (the encoder's ``image_skip``) is concatenated at the last
+level, after its upsampling.
 """
 
 from __future__ import annotations
@@ -102,7 +103,12 @@ class HRDepthDecoder(nn.Module):
     ) -> None:
         super().__init__()
         check_encoder_spec(encoder_channels, encoder_reductions)
-        reductions = list(encoder_reductions)
+        # A stride-1 map skips the grid (whose finest row is stride 2) and joins the last level.
+        self.full_resolution_channels = encoder_channels[0] if encoder_reductions[0] == 1 else 0
+        self.encoder_channels = list(encoder_channels)
+        self.encoder_reductions = list(encoder_reductions)
+        grid_start = 1 if self.full_resolution_channels else 0
+        encoder_channels, reductions = list(encoder_channels)[grid_start:], list(encoder_reductions)[grid_start:]
         expected = [2**k for k in range(reductions[0].bit_length() - 1, NUM_ROWS + 1)]
         if reductions != expected:
             raise ValueError(
@@ -116,21 +122,19 @@ class HRDepthDecoder(nn.Module):
             raise ValueError(f"out_channels must be a positive integer, got {out_channels!r}")
         if not isinstance(num_scales, int) or not 1 <= num_scales <= 5:
             raise ValueError(f"num_scales must be an integer in [1, 5], got {num_scales!r}")
-        self.encoder_channels = list(encoder_channels)
-        self.encoder_reductions = reductions
         self.out_channels = out_channels
         self.num_scales = num_scales
 
         # Row i (stride 2^(i+1)) width; the stride-32 row only ever holds the encoder feature.
-        row_width = decoder_channels[1:] + [self.encoder_channels[-1]]
+        row_width = decoder_channels[1:] + [encoder_channels[-1]]
         self.num_synthesised = NUM_ROWS - len(reductions)
         # Synthesised rows, built from the coarsest missing one down to stride 2.
         self.synthesis = nn.ModuleList()
-        in_channels = self.encoder_channels[0]
+        in_channels = encoder_channels[0]
         for row in reversed(range(self.num_synthesised)):
             self.synthesis.append(ConvELU(in_channels, row_width[row]))
             in_channels = row_width[row]
-        column0 = [row_width[row] for row in range(self.num_synthesised)] + self.encoder_channels
+        column0 = [row_width[row] for row in range(self.num_synthesised)] + encoder_channels
 
         self.up_convs = nn.ModuleDict()
         self.fusions = nn.ModuleDict()
@@ -144,11 +148,13 @@ class HRDepthDecoder(nn.Module):
                 else:
                     self.fusions[f"{i}_{j}"] = ConvELU(fused_in, row_width[i])
         self.final_pre = ConvELU(row_width[0], decoder_channels[0])
-        self.final_post = ConvELU(decoder_channels[0], decoder_channels[0])
+        self.final_post = ConvELU(decoder_channels[0] + self.full_resolution_channels, decoder_channels[0])
         self.output_convs = nn.ModuleList(conv3x3(decoder_channels[s], out_channels) for s in range(num_scales))
 
     def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
         check_features(features, self.encoder_channels, self.encoder_reductions)
+        full_resolution = features[0] if self.full_resolution_channels else None
+        features = features[1:] if self.full_resolution_channels else features
         synthesised: list[torch.Tensor] = []
         x = features[0]
         for conv in self.synthesis:
@@ -164,7 +170,8 @@ class HRDepthDecoder(nn.Module):
         outputs: list[torch.Tensor] = []
         for s in range(self.num_scales):
             if s == 0:
-                node = self.final_post(upsample2x(self.final_pre(grid[0][NUM_ROWS - 1])))
+                x = upsample2x(self.final_pre(grid[0][NUM_ROWS - 1]))
+                node = self.final_post(x if full_resolution is None else torch.cat([x, full_resolution], dim=1))
             else:
                 # Diagonal node at stride 2^s: row s-1, column NUM_ROWS - s.
                 node = grid[s - 1][NUM_ROWS - s]

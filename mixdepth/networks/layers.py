@@ -67,8 +67,8 @@ def check_image(image: object, name: str = "image", multiple: int = DEEPEST_REDU
 def check_encoder_spec(channels: Sequence[int], reductions: Sequence[int]) -> None:
     """Validate encoder feature channels and strides given to a decoder.
 
-    Strides must be strictly increasing powers of two, at least 2, ending at 32 (e.g. ConvNeXt ``[4, 8, 16, 32]``,
-    ResNet ``[2, 4, 8, 16, 32]``).
+    Strides must be strictly increasing powers of two ending at 32 (e.g. ConvNeXt ``[4, 8, 16, 32]``, ResNet
+    ``[2, 4, 8, 16, 32]``); a leading stride 1 is the encoder's full-resolution image map (``image_skip``).
     """
     channels, reductions = list(channels), list(reductions)
     if len(channels) == 0 or len(channels) != len(reductions):
@@ -79,8 +79,8 @@ def check_encoder_spec(channels: Sequence[int], reductions: Sequence[int]) -> No
     if any(not isinstance(c, int) or c <= 0 for c in channels):
         raise ValueError(f"encoder_channels must be positive integers, got {channels}")
     for r in reductions:
-        if not isinstance(r, int) or r < 2 or r & (r - 1):
-            raise ValueError(f"encoder_reductions must be powers of two >= 2, got {reductions}")
+        if not isinstance(r, int) or r < 1 or r & (r - 1):
+            raise ValueError(f"encoder_reductions must be powers of two, got {reductions}")
     if any(b <= a for a, b in zip(reductions, reductions[1:], strict=False)):
         raise ValueError(f"encoder_reductions must be strictly increasing, got {reductions}")
     if reductions[-1] != DEEPEST_REDUCTION:
