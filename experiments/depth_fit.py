@@ -10,9 +10,17 @@ size, as the photometric loss compares them). The FlyingPoints of that run bound
 network and budget: if the ground truth itself does not give sharp outlines, the benchmark cannot reward a method
 that gives them.
 
-A capacity check on synthetic data with dense ground truth, never a recipe (the model=baseline method only):
+With ``model=mixture`` the same check is run for the two-component output under a selection told the truth:
+per pixel and scale each component's error ``e_k = |log mu_k - log(1 / depth_gt)|``, the nearer component trains
+(``L_mu = (1 - LOSER_SHARE) * min_k e_k + LOSER_SHARE * mean_k e_k``: a relaxed winner-take-all, so that the other
+component is not left untrained where it never wins) and alpha learns which one is nearer (binary cross-entropy,
+weighted by the config's ``model.alpha_weight``). Inference is the method's own (the component alpha selects). Its
+FlyingPoints bound what the mixture's mechanism can give with this network and budget when the selection is right.
+
+A capacity check on synthetic data with dense ground truth, never a recipe:
 
     python experiments/depth_fit.py experiment=synthetic_repro model=baseline mode=S hydra.run.dir=logs/research/NAME
+    python experiments/depth_fit.py experiment=synthetic_repro model=mixture mode=S hydra.run.dir=logs/research/NAME
 """
 
 from __future__ import annotations
@@ -24,13 +32,19 @@ import torch.nn.functional as F
 
 from mixdepth.cli import train as train_cli
 from mixdepth.methods.baseline import BaselineMethod
+from mixdepth.methods.mixture import MixtureMethod
 from mixdepth.system import DepthSystem
+
+# Share of the mean over both components in the mixture's L_mu (see the module docstring).
+LOSER_SHARE = 0.05
 
 
 def supervised_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
     """The loss of this check in place of :meth:`DepthSystem.compute_losses` (see the module docstring)."""
+    if isinstance(self.method, MixtureMethod):
+        return supervised_mixture_losses(self, batch)
     if not isinstance(self.method, BaselineMethod):
-        raise ValueError(f"depth_fit.py trains model=baseline only, got {type(self.method).__name__}")
+        raise ValueError(f"depth_fit.py trains model=baseline or model=mixture, got {type(self.method).__name__}")
     if "depth_gt" not in batch:
         raise KeyError("depth_fit.py needs ground-truth depth ('depth_gt') in the training batches (synthetic data)")
     gt = batch["depth_gt"]
@@ -42,6 +56,38 @@ def supervised_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, tor
         per_scale.append((disp.clamp(min=1e-12).log() - log_disp_gt).abs()[valid].mean())
     loss = torch.stack(per_scale).mean()
     return {"loss": loss, "loss/supervised": loss.detach(), "loss/supervised_finest": per_scale[0].detach()}
+
+
+def supervised_mixture_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The mixture's loss of this check: relaxed winner-take-all ``L_mu`` and ``L_alpha`` (module docstring)."""
+    if "depth_gt" not in batch:
+        raise KeyError("depth_fit.py needs ground-truth depth ('depth_gt') in the training batches (synthetic data)")
+    gt = batch["depth_gt"]
+    valid = (gt > 0).expand(-1, 2, -1, -1)
+    log_disp_gt = -gt.clamp(min=1e-6).log()
+    size = tuple(gt.shape[-2:])
+    mu_losses, alpha_losses, second_wins = [], [], []
+    for raw in self.depth_net(batch["inputs"]["0"]):
+        params = self.method.decode(raw)
+        mu = F.interpolate(params.mu, size=size, mode="bilinear", align_corners=False)
+        alpha = F.interpolate(params.alpha, size=size, mode="bilinear", align_corners=False)
+        errors = torch.where(valid, (mu.clamp(min=1e-12).log() - log_disp_gt).abs(), torch.zeros_like(mu))
+        nearest = errors.min(dim=1, keepdim=True).values
+        mu_losses.append(
+            ((1 - LOSER_SHARE) * nearest + LOSER_SHARE * errors.mean(dim=1, keepdim=True))[valid[:, :1]].mean()
+        )
+        second = (errors[:, 1:2] < errors[:, 0:1]).float()
+        bce = F.binary_cross_entropy(alpha.clamp(1e-6, 1 - 1e-6), second, reduction="none")
+        alpha_losses.append(bce[valid[:, :1]].mean())
+        second_wins.append(second[valid[:, :1]].mean())
+    loss_mu, loss_alpha = torch.stack(mu_losses).mean(), torch.stack(alpha_losses).mean()
+    loss = loss_mu + self.method.alpha_weight * loss_alpha
+    return {
+        "loss": loss,
+        "loss/supervised": loss_mu.detach(),
+        "loss/alpha": loss_alpha.detach(),
+        "stats/second_wins": second_wins[0].detach(),
+    }
 
 
 if __name__ == "__main__":

@@ -144,12 +144,44 @@ def test_depth_fit_loss_is_the_mean_over_scales_of_the_log_disparity_error_at_va
         by_hand.append((abs(math.log(20.0 / depth)) + 2 * abs(math.log(10.0 / depth))) / 3)
     assert math.isclose(float(losses["loss"]), sum(by_hand) / 2, rel_tol=1e-5)
     assert math.isclose(float(losses["loss/supervised_finest"]), by_hand[0], rel_tol=1e-5)
-    with pytest.raises(ValueError, match="model=baseline only"):
+    with pytest.raises(ValueError, match="model=baseline or model=mixture"):
         supervised_losses(SimpleNamespace(method=object(), depth_net=None), {"depth_gt": gt})
 
 
-def test_flying_reference_degrades_a_step_as_its_docstring_says():
+def test_depth_fit_mixture_loss_trains_the_nearer_component_and_teaches_alpha_which_one_it_is():
+    from types import SimpleNamespace
+
+    from mixdepth.core.distribution import VarianceModel
+    from mixdepth.methods.mixture import MixtureMethod
+
+    script = _script("depth_fit")
+    method = MixtureMethod(VarianceModel())
+    gt = torch.full((1, 1, 2, 4), 10.0)
+    gt[..., :, 2:] = 40.0  # the right half is far
+    raw = torch.zeros(1, 5, 2, 4)
+    raw[:, 0], raw[:, 1], raw[:, 4] = 0.5, -1.5, 1.0  # component 1 nearer than component 2, alpha = sigmoid(1)
+    system = SimpleNamespace(method=method, depth_net=lambda image: [raw])
+    losses = script.supervised_losses(system, {"depth_gt": gt, "inputs": {"0": torch.zeros(1, 3, 2, 4)}})
+    depth1, depth2 = (1.0 / float(d) for d in method.decode(raw).mu[0, :, 0, 0])
+    assert depth1 < depth2
+    share = script.LOSER_SHARE
+    loss_mu, bce = 0.0, 0.0
+    alpha = 1 / (1 + math.exp(-1.0))
+    for target in (10.0, 40.0):  # half of the pixels each
+        e1, e2 = abs(math.log(target / depth1)), abs(math.log(target / depth2))
+        loss_mu += ((1 - share) * min(e1, e2) + share * (e1 + e2) / 2) / 2
+        bce += -(math.log(alpha) if e2 < e1 else math.log(1 - alpha)) / 2
+    assert math.isclose(float(losses["loss/supervised"]), loss_mu, rel_tol=1e-5)
+    assert math.isclose(float(losses["loss/alpha"]), bce, rel_tol=1e-5)
+    assert math.isclose(float(losses["loss"]), loss_mu + method.alpha_weight * bce, rel_tol=1e-5)
+    # Which component wins depends on the half: the test must have one pixel set of each.
+    assert 0.0 < float(losses["stats/second_wins"]) < 1.0
+
+
+def test_flying_reference_degrades_a_step_as_its_docstring_says(monkeypatch):
     from mixdepth.evaluation.metrics.flying_points import flying_points_counts
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # flying_reference imports boundary_breakdown
 
     gt = torch.full((4, 8), 10.0)
     gt[:, 4:] = 20.0  # discontinuity pixels: columns 3 and 4 of the two inner rows (a full 3x3 window)
@@ -160,3 +192,23 @@ def test_flying_reference_degrades_a_step_as_its_docstring_says():
     # The sharp step one pixel off: column 4 takes the foreground's depth, nothing flies.
     torch.testing.assert_close(maps["1 px shift"][:, 4], torch.full((4,), 10.0))
     assert flying_points_counts(maps["1 px shift"], gt) == (0, 4)
+    # A fifth of the box blur in the disparity: background side 1 / (0.8 * 0.05 + 0.2 / 15) = 18.75 m, below
+    # 20 - 1 m, flies; the foreground side 1 / (0.8 * 0.1 + 0.2 / 12) = 10.34 m, below 10 + 1 m, does not.
+    leak = maps["20% of the box blur in the disparity"]
+    torch.testing.assert_close(leak[:, 3:5], torch.tensor([[1 / (0.08 + 0.2 / 12), 18.75]]).expand(4, 2))
+    counts = _script("flying_reference").side_counts(leak, gt)
+    assert counts == {"foreground side": (0, 2), "background side": (2, 2), "both": flying_points_counts(leak, gt)}
+
+
+def test_overfit_fit_places_each_side_of_a_step_in_its_gap_interval(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # overfit_fit imports boundary_breakdown and depth_fit
+    gap_positions = _script("overfit_fit").gap_positions
+    gt = torch.full((1, 1, 4, 8), 10.0)
+    gt[..., 4:] = 20.0  # discontinuity pixels: column 3 (foreground side) and 4 (background side), rows 1-2
+    pred = gt.clone()
+    pred[..., 3] = 10.5  # t = 0.05: within the margin of the foreground
+    pred[..., 4] = 17.0  # t = 0.7: flying, nearer the background
+    shares = gap_positions(pred, gt)
+    assert shares == {"foreground side": [100.0, 0.0, 0.0, 0.0], "background side": [0.0, 0.0, 100.0, 0.0]}
+    pred[..., 4] = 25.0  # beyond the background: clipped to t = 1, the last interval
+    assert gap_positions(pred, gt)["background side"] == [0.0, 0.0, 0.0, 100.0]

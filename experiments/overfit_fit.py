@@ -1,0 +1,162 @@
+"""Can the depth network draw a sharp step at all? Fit a few synthetic training images to their ground truth.
+
+Section 12 of docs/results/synthetic.md found the network of the reproduction preset flying at 57-64 % of the
+outline pixels on the test split even when it is trained on the ground truth (``experiments/depth_fit.py``). That
+mixes three causes: the network cannot represent a step (architecture), it has not been trained long enough
+(budget), or what it learnt on the training scenes does not carry to the test scenes (generalisation). This script
+takes the first causes apart: it fits a handful of training images (no augmentation, the whole set in every step,
+Adam) with the same supervised loss as ``depth_fit.py`` and reports, every ``--eval-every`` steps, FlyingPoints and
+AbsRel *on those same images*. If they stay high here, the network cannot draw the steps however it is trained.
+At the end it prints where the prediction lies at the discontinuity pixels, as the fraction ``t = (pred - fg) /
+(bg - fg)`` of the gap (FlyingPoints counts ``0.1 < t < 0.9``), for the pixels of the foreground side and of the
+background side apart, and ``--figure`` writes the images, their ground truth and the fitted depth with the
+discontinuity pixels marked (red: flying, green: not).
+
+The network is built from the training config (Hydra overrides as positional arguments) exactly as the training
+task builds it. ``--upsample bilinear`` swaps the MD2 decoder's nearest-neighbour x2 upsampling for bilinear one
+(a diagnostic switch, not a config option). Prints one Markdown row per evaluation; writes nothing but the figure.
+
+    python experiments/overfit_fit.py experiment=synthetic_repro model=baseline mode=S [--images 8] [--steps 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from boundary_breakdown import _flying, _near_side, write_grid
+from depth_fit import supervised_losses
+from hydra.utils import instantiate
+
+from mixdepth.config import compose_config
+from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.evaluation.metrics.flying_points import depth_discontinuities, flying_points_counts
+from mixdepth.networks import md2_decoder
+from mixdepth.system import DepthSystem
+from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
+
+T_BINS = (0.0, 0.1, 0.5, 0.9, 1.0)
+
+
+def bilinear2x(x: torch.Tensor) -> torch.Tensor:
+    """``(B, C, H, W)`` -> ``(B, C, 2H, 2W)`` bilinear (the ``--upsample bilinear`` replacement)."""
+    return F.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False)
+
+
+@torch.no_grad()
+def score(system: DepthSystem, images: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
+    """Pooled FlyingPoints (%) and mean AbsRel (%) of the prediction for ``images`` ``(N, 3, H, W)`` against
+    ``gt`` ``(N, 1, H, W)`` (no median scaling: the fit is metric)."""
+    system.eval()
+    depth = system.predict_depth(images)["depth"]
+    system.train()
+    flying = pixels = 0
+    abs_rel = []
+    for pred_i, gt_i in zip(depth[:, 0], gt[:, 0], strict=True):
+        f, p = flying_points_counts(pred_i, gt_i)
+        flying, pixels = flying + f, pixels + p
+        valid = gt_i > 0
+        abs_rel.append(((pred_i[valid] - gt_i[valid]).abs() / gt_i[valid]).mean())
+    return 100.0 * flying / max(pixels, 1), 100.0 * float(torch.stack(abs_rel).mean())
+
+
+@torch.no_grad()
+def gap_positions(depth: torch.Tensor, gt: torch.Tensor) -> dict[str, list[float]]:
+    """Share (%) of the discontinuity pixels of each side whose prediction lies in each ``T_BINS`` interval of
+    ``t = (pred - fg) / (bg - fg)`` (clipped to [0, 1]); ``depth`` and ``gt`` ``(N, 1, H, W)``."""
+    positions: dict[str, list[torch.Tensor]] = {"foreground side": [], "background side": []}
+    for pred_i, gt_i in zip(depth[:, 0], gt[:, 0], strict=True):
+        mask, fg, bg = depth_discontinuities(gt_i)
+        t = ((pred_i.double() - fg) / (bg - fg)).clamp(0.0, 1.0)
+        near = _near_side(gt_i, fg, bg)
+        positions["foreground side"].append(t[mask & near])
+        positions["background side"].append(t[mask & ~near])
+    edges = torch.tensor(T_BINS, dtype=torch.float64)
+    shares = {}
+    for side, values in positions.items():
+        t = torch.cat(values)
+        counts = torch.histogram(t, bins=edges).hist
+        shares[side] = (100.0 * counts / max(len(t), 1)).tolist()
+    return shares
+
+
+def write_figure(path: Path, images: torch.Tensor, depth: torch.Tensor, gt: torch.Tensor) -> None:
+    """Per image a row: the input, the ground truth, the fitted depth with its discontinuity pixels marked."""
+    rows = []
+    for image, pred_i, gt_i in zip(images, depth[:, 0], gt[:, 0], strict=True):
+        disp_range = disparity_range([gt_i, pred_i])
+        mask, fg, bg = depth_discontinuities(gt_i)
+        flying = _flying(pred_i, mask, fg, bg)
+        tile = colorize_depth(pred_i, disp_range=disp_range)
+        tile[(mask & ~flying).numpy()] = (0, 200, 0)
+        tile[flying.numpy()] = (230, 0, 0)
+        rows.append(np.concatenate([to_uint8_image(image), colorize_depth(gt_i, disp_range=disp_range), tile], 1))
+    write_grid(rows, path, zoom=2)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of the training config")
+    parser.add_argument("--images", type=int, default=8, help="training images fitted (all in every step)")
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--lr", type=float, default=None, help="default: the config's optimizer.lr")
+    parser.add_argument("--eval-every", type=int, default=100)
+    parser.add_argument("--upsample", choices=("nearest", "bilinear"), default="nearest")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--figure", type=Path, default=None, help="PNG of the first images' fit (must not exist)")
+    parser.add_argument("--figure-images", type=int, default=2)
+    args = parser.parse_intermixed_args()
+    if args.images < 1 or args.steps < 1 or args.eval_every < 1:
+        parser.error("--images, --steps and --eval-every must be positive")
+    if args.figure is not None and args.figure.exists():
+        parser.error(f"{args.figure} exists; not overwriting")
+
+    cfg = compose_config("train", args.overrides)
+    if args.upsample == "bilinear":
+        md2_decoder.upsample2x = bilinear2x
+    torch.manual_seed(args.seed)
+    system: DepthSystem = instantiate(cfg.system)
+    DepthSystem.compute_losses = supervised_losses
+    dataset = SyntheticDataset("train", args.images, cfg.data.height, cfg.data.width, ("s",))
+    samples = [dataset[i] for i in range(len(dataset))]
+    images = torch.stack([s["inputs"]["0"] for s in samples])
+    gt = torch.stack([s["depth_gt"] for s in samples])
+    optimiser = torch.optim.Adam(system.depth_net.parameters(), lr=args.lr or float(cfg.optimizer.lr))
+    print(f"{args.images} training images, {cfg.data.height}x{cfg.data.width}, upsample={args.upsample}")
+    print("| step | loss | FlyingPoints | AbsRel | s |")
+    print("|---|---|---|---|---|")
+    start = time.perf_counter()
+    loss = torch.tensor(float("nan"))
+    for step in range(args.steps + 1):
+        if step % args.eval_every == 0 or step == args.steps:
+            flying, abs_rel = score(system, images, gt)
+            seconds = time.perf_counter() - start
+            print(f"| {step} | {float(loss.detach()):.4f} | {flying:.1f} | {abs_rel:.1f} | {seconds:.0f} |")
+        if step == args.steps:
+            break
+        loss = system.compute_losses({"inputs": {"0": images}, "depth_gt": gt})["loss"]
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+
+    system.eval()
+    with torch.no_grad():
+        depth = system.predict_depth(images)["depth"]
+    header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+    print("\nwhere the prediction lies in the gap, t = (pred - fg) / (bg - fg), % of the side's pixels")
+    print(f"| side | {header} |")
+    print("|---" * (len(T_BINS)) + "|")
+    for side, shares in gap_positions(depth, gt).items():
+        print(f"| {side} | " + " | ".join(f"{share:.1f}" for share in shares) + " |")
+    if args.figure is not None:
+        count = min(args.figure_images, len(images))
+        write_figure(args.figure, images[:count], depth[:count], gt[:count])
+        print(f"wrote {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
