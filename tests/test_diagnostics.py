@@ -212,3 +212,24 @@ def test_overfit_fit_places_each_side_of_a_step_in_its_gap_interval(monkeypatch)
     assert shares == {"foreground side": [100.0, 0.0, 0.0, 0.0], "background side": [0.0, 0.0, 100.0, 0.0]}
     pred[..., 4] = 25.0  # beyond the background: clipped to t = 1, the last interval
     assert gap_positions(pred, gt)["background side"] == [0.0, 0.0, 0.0, 100.0]
+
+
+def test_train_test_flying_scores_the_runs_own_scenes_and_refuses_other_data(monkeypatch, tmp_path):
+    from omegaconf import OmegaConf
+
+    from mixdepth.data.synthetic import SyntheticDataset
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # train_test_flying imports overfit_fit
+    split_images = _script("train_test_flying").split_images
+    with pytest.raises(FileNotFoundError, match="config.yaml"):
+        split_images(tmp_path, "train", 1)
+    train = {"_target_": "mixdepth.data.synthetic.SyntheticDataset", "seed": 7}
+    OmegaConf.save({"data": {"height": 32, "width": 64, "datamodule": {"train": train}}}, tmp_path / "config.yaml")
+    images, depth = split_images(tmp_path, "train", 1)
+    assert images.shape == (1, 3, 32, 64) and depth.shape == (1, 1, 32, 64)
+    torch.testing.assert_close(depth[0], SyntheticDataset("train", 1, 32, 64, ("s",), seed=7)[0]["depth_gt"])
+    assert not torch.equal(depth[0], SyntheticDataset("train", 1, 32, 64, ("s",), seed=0)[0]["depth_gt"])
+    train["_target_"] = "mixdepth.data.kitti.KittiDataset"
+    OmegaConf.save({"data": {"height": 32, "width": 64, "datamodule": {"train": train}}}, tmp_path / "config.yaml")
+    with pytest.raises(ValueError, match="not trained on synthetic data"):
+        split_images(tmp_path, "train", 1)
