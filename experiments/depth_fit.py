@@ -39,17 +39,21 @@ from mixdepth.system import DepthSystem
 LOSER_SHARE = 0.05
 
 
+def log_disparity_target(batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The batch's ground-truth depth, its valid mask and ``log(1 / depth_gt)``, each ``(B, 1, H, W)``."""
+    if "depth_gt" not in batch:
+        raise KeyError("depth_fit.py needs ground-truth depth ('depth_gt') in the training batches (synthetic data)")
+    gt = batch["depth_gt"]
+    return gt, gt > 0, -gt.clamp(min=1e-6).log()
+
+
 def supervised_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
     """The loss of this check in place of :meth:`DepthSystem.compute_losses` (see the module docstring)."""
     if isinstance(self.method, MixtureMethod):
         return supervised_mixture_losses(self, batch)
     if not isinstance(self.method, BaselineMethod):
         raise ValueError(f"depth_fit.py trains model=baseline or model=mixture, got {type(self.method).__name__}")
-    if "depth_gt" not in batch:
-        raise KeyError("depth_fit.py needs ground-truth depth ('depth_gt') in the training batches (synthetic data)")
-    gt = batch["depth_gt"]
-    valid = gt > 0
-    log_disp_gt = -gt.clamp(min=1e-6).log()
+    gt, valid, log_disp_gt = log_disparity_target(batch)
     per_scale = []
     for raw in self.depth_net(batch["inputs"]["0"]):
         disp = F.interpolate(self.method.decode(raw), size=tuple(gt.shape[-2:]), mode="bilinear", align_corners=False)
@@ -60,11 +64,8 @@ def supervised_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, tor
 
 def supervised_mixture_losses(self: DepthSystem, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
     """The mixture's loss of this check: relaxed winner-take-all ``L_mu`` and ``L_alpha`` (module docstring)."""
-    if "depth_gt" not in batch:
-        raise KeyError("depth_fit.py needs ground-truth depth ('depth_gt') in the training batches (synthetic data)")
-    gt = batch["depth_gt"]
-    valid = (gt > 0).expand(-1, 2, -1, -1)
-    log_disp_gt = -gt.clamp(min=1e-6).log()
+    gt, valid, log_disp_gt = log_disparity_target(batch)
+    valid = valid.expand(-1, 2, -1, -1)
     size = tuple(gt.shape[-2:])
     mu_losses, alpha_losses, second_wins = [], [], []
     for raw in self.depth_net(batch["inputs"]["0"]):

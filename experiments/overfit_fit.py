@@ -48,12 +48,18 @@ def bilinear2x(x: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def score(system: DepthSystem, images: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
-    """Pooled FlyingPoints (%) and mean AbsRel (%) of the prediction for ``images`` ``(N, 3, H, W)`` against
-    ``gt`` ``(N, 1, H, W)`` (no median scaling: the fit is metric)."""
-    system.eval()
-    depth = system.predict_depth(images)["depth"]
-    system.train()
+def predict(system: DepthSystem, images: torch.Tensor) -> torch.Tensor:
+    """Depth ``(N, 1, H, W)`` of ``system`` for ``images`` ``(N, 3, H, W)``, in eval mode (its mode restored)."""
+    training = system.training
+    depth = system.eval().predict_depth(images)["depth"]
+    system.train(training)
+    return depth
+
+
+@torch.no_grad()
+def score(depth: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
+    """Pooled FlyingPoints (%) and mean AbsRel (%) of ``depth`` against ``gt``, both ``(N, 1, H, W)`` (no median
+    scaling: the fit is metric)."""
     flying = pixels = 0
     abs_rel = []
     for pred_i, gt_i in zip(depth[:, 0], gt[:, 0], strict=True):
@@ -133,7 +139,8 @@ def main() -> None:
     loss = torch.tensor(float("nan"))
     for step in range(args.steps + 1):
         if step % args.eval_every == 0 or step == args.steps:
-            flying, abs_rel = score(system, images, gt)
+            depth = predict(system, images)  # the one after the final step also feeds the gap table and figure
+            flying, abs_rel = score(depth, gt)
             seconds = time.perf_counter() - start
             print(f"| {step} | {float(loss.detach()):.4f} | {flying:.1f} | {abs_rel:.1f} | {seconds:.0f} |")
         if step == args.steps:
@@ -143,9 +150,6 @@ def main() -> None:
         loss.backward()
         optimiser.step()
 
-    system.eval()
-    with torch.no_grad():
-        depth = system.predict_depth(images)["depth"]
     header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
     print("\nwhere the prediction lies in the gap, t = (pred - fg) / (bg - fg), % of the side's pixels")
     print(f"| side | {header} |")

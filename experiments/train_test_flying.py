@@ -2,9 +2,10 @@
 
 Section 13 of docs/results/synthetic.md separates not fitting from not generalising: it scores a run's checkpoint
 on the first ``--images`` of its own training scenes (the run's data seed and size, without augmentation) and on
-its test split, with ``overfit_fit.score`` (pooled FlyingPoints and mean AbsRel, no median scaling: for the metric
-runs of mode S; the test numbers equal the run's ``metrics.json`` for them) and ``overfit_fit.gap_positions`` (where
-the prediction lies in the gap on each side of a step). Prints one line per run and split; writes nothing.
+its test split, predicting once per split (``overfit_fit.predict``) and scoring it with ``overfit_fit.score``
+(pooled FlyingPoints and mean AbsRel, no median scaling: for the metric runs of mode S; the test numbers equal the
+run's ``metrics.json`` for them) and ``overfit_fit.gap_positions`` (where the prediction lies in the gap on each
+side of a step). Prints one line per run and split; writes nothing.
 
     python experiments/train_test_flying.py logs/research/RUN [...] [--checkpoint best|last] [--images 64]
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
-from overfit_fit import T_BINS, gap_positions, score
+from overfit_fit import T_BINS, gap_positions, predict, score
 
 from mixdepth.checkpoint import load_system
 from mixdepth.data.synthetic import SyntheticDataset
@@ -48,12 +49,11 @@ def main() -> None:
     print(f"| run | split | FlyingPoints | AbsRel | t, foreground side ({intervals}) | t, background side |")
     print("|---|---|---|---|---|---|")
     for run in args.runs:
-        system = load_system(run / "checkpoints" / f"{args.checkpoint}.ckpt")[0].eval()
+        system = load_system(run / "checkpoints" / f"{args.checkpoint}.ckpt")[0]
         for split in ("train", "test"):
             images, gt = split_images(run, split, args.images)
-            with torch.no_grad():
-                depth = system.eval().predict_depth(images)["depth"]
-            flying, abs_rel = score(system, images, gt)
+            depth = predict(system, images)
+            flying, abs_rel = score(depth, gt)
             sides = [" / ".join(f"{share:.1f}" for share in shares) for shares in gap_positions(depth, gt).values()]
             print(f"| `{run.name}` | {split} | {flying:.1f} | {abs_rel:.1f} | {sides[0]} | {sides[1]} |", flush=True)
 
