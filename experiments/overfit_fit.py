@@ -7,9 +7,13 @@ mixes three causes: the network cannot represent a step (architecture), it has n
 takes the first causes apart: it fits a handful of training images (no augmentation, the whole set in every step,
 Adam) with the same supervised loss as ``depth_fit.py`` and reports, every ``--eval-every`` steps, FlyingPoints and
 AbsRel *on those same images*. If they stay high here, the network cannot draw the steps however it is trained.
+``--loss self`` fits the same images with the method's own self-supervised training loss instead (the config's
+model and mode, its stereo partner or frames, no augmentation), the check of whether the self-supervised selection
+draws the outlines a network told the truth draws when both fit the same few scenes.
 At the end it prints where the prediction lies at the discontinuity pixels, as the fraction ``t = (pred - fg) /
 (bg - fg)`` of the gap (FlyingPoints counts ``0.1 < t < 0.9``), for the pixels of the foreground side and of the
-background side apart, and ``--figure`` writes the images, their ground truth and the fitted depth with the
+background side apart (the background side also split by whether the stereo partner sees it,
+:func:`partner_visibility`), and ``--figure`` writes the images, their ground truth and the fitted depth with the
 discontinuity pixels marked (red: flying, green: not).
 
 The network is built from the training config (Hydra overrides as positional arguments) exactly as the training
@@ -24,6 +28,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,6 +36,8 @@ import torch.nn.functional as F
 from boundary_breakdown import _flying, _near_side, write_grid
 from depth_fit import supervised_losses
 from hydra.utils import instantiate
+from omegaconf import DictConfig
+from torch.utils.data import default_collate
 
 from mixdepth.config import compose_config
 from mixdepth.data.synthetic import SyntheticDataset
@@ -70,17 +77,71 @@ def score(depth: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
     return 100.0 * flying / max(pixels, 1), 100.0 * float(torch.stack(abs_rel).mean())
 
 
+# Where the stereo partner sees a pixel (partner_visibility's codes) and the row names of the split gap table.
+SEEN, HIDDEN, OUT_OF_VIEW = 0, 1, 2
+BACKGROUND_ROWS = {
+    SEEN: "background side, seen by the partner",
+    HIDDEN: "background side, hidden behind the foreground",
+    OUT_OF_VIEW: "background side, out of the partner's view",
+}
+
+
 @torch.no_grad()
-def gap_positions(depth: torch.Tensor, gt: torch.Tensor) -> dict[str, list[float]]:
+def partner_visibility(gt: torch.Tensor, K: torch.Tensor, T_stereo: torch.Tensor) -> torch.Tensor:
+    """Where a rectified stereo partner sees each pixel of the target, from the target's ground-truth depth.
+
+    The pixel at column ``u`` lands at ``u' = u + fx t_x / depth`` in the partner (``T_stereo = T_src_from_tgt``, a
+    pure translation ``t_x``). It is hidden when a pixel on the side the partner moves towards lands less than half a
+    pixel to the right of it (for ``t_x < 0``, the right camera: ``min_{q > u} u'(q) < u'(u) + 0.5``, the ordering
+    violated, so a nearer surface covers it), and out of view when ``u'`` leaves ``[-0.5, W - 0.5]``.
+
+    Args:
+        gt: ``(H, W)`` depth in metres, positive.
+        K: ``(3, 3)`` intrinsics.
+        T_stereo: ``(4, 4)`` target-to-partner transform, a translation along x only.
+
+    Returns:
+        ``(H, W)`` long: ``SEEN`` (0), ``HIDDEN`` (1) or ``OUT_OF_VIEW`` (2).
+    """
+    if gt.ndim != 2 or not bool((gt > 0).all()):
+        raise ValueError(f"gt must be an (H, W) map of positive depths, got shape {tuple(gt.shape)}")
+    T = T_stereo.double()
+    tx = float(T[0, 3])
+    rectified = torch.allclose(T[:3, :3], torch.eye(3, dtype=T.dtype)) and float(T[1:3, 3].abs().max()) < 1e-9
+    if not rectified or tx == 0:
+        raise ValueError(f"T_stereo must be a translation along x only (a rectified pair), got {T.tolist()}")
+    width = gt.shape[-1]
+    landing = torch.arange(width, dtype=torch.float64) + float(K[0, 0]) * tx / gt.double()
+    if tx > 0:  # a partner on the left: mirror the rows so that the occluders again lie to the right
+        landing = (width - 1) - landing.flip(-1)
+    # min over q > u of landing(q): a reversed running minimum, shifted by one column
+    after = landing.flip(-1).cummin(dim=-1).values.flip(-1)
+    after = torch.cat([after[:, 1:], torch.full_like(after[:, :1], torch.inf)], dim=-1)
+    codes = torch.where(after < landing + 0.5, HIDDEN, SEEN)
+    codes = torch.where((landing < -0.5) | (landing > width - 0.5), OUT_OF_VIEW, codes)
+    return codes.flip(-1) if tx > 0 else codes
+
+
+@torch.no_grad()
+def gap_positions(
+    depth: torch.Tensor, gt: torch.Tensor, visibility: torch.Tensor | None = None
+) -> dict[str, list[float]]:
     """Share (%) of the discontinuity pixels of each side whose prediction lies in each ``T_BINS`` interval of
-    ``t = (pred - fg) / (bg - fg)`` (clipped to [0, 1]); ``depth`` and ``gt`` ``(N, 1, H, W)``."""
+    ``t = (pred - fg) / (bg - fg)`` (clipped to [0, 1]); ``depth`` and ``gt`` ``(N, 1, H, W)``. With
+    ``visibility`` (``(N, H, W)``, :func:`partner_visibility`'s codes) the background side is also split by where
+    the stereo partner sees it (``BACKGROUND_ROWS``)."""
     positions: dict[str, list[torch.Tensor]] = {"foreground side": [], "background side": []}
-    for pred_i, gt_i in zip(depth[:, 0], gt[:, 0], strict=True):
+    if visibility is not None:
+        positions.update({row: [] for row in BACKGROUND_ROWS.values()})
+    for i, (pred_i, gt_i) in enumerate(zip(depth[:, 0], gt[:, 0], strict=True)):
         mask, fg, bg = depth_discontinuities(gt_i)
         t = ((pred_i.double() - fg) / (bg - fg)).clamp(0.0, 1.0)
         near = _near_side(gt_i, fg, bg)
         positions["foreground side"].append(t[mask & near])
         positions["background side"].append(t[mask & ~near])
+        if visibility is not None:
+            for code, row in BACKGROUND_ROWS.items():
+                positions[row].append(t[mask & ~near & (visibility[i] == code)])
     edges = torch.tensor(T_BINS, dtype=torch.float64)
     shares = {}
     for side, values in positions.items():
@@ -88,6 +149,38 @@ def gap_positions(depth: torch.Tensor, gt: torch.Tensor) -> dict[str, list[float
         counts = torch.histogram(t, bins=edges).hist
         shares[side] = (100.0 * counts / max(len(t), 1)).tolist()
     return shares
+
+
+@torch.no_grad()
+def background_visibility_shares(gt: torch.Tensor, visibility: torch.Tensor) -> dict[str, float]:
+    """Share (%) of the background-side discontinuity pixels in each ``BACKGROUND_ROWS`` class; ``gt`` ``(N, 1, H,
+    W)``, ``visibility`` ``(N, H, W)``."""
+    counts = dict.fromkeys(BACKGROUND_ROWS.values(), 0)
+    for gt_i, visibility_i in zip(gt[:, 0], visibility, strict=True):
+        mask, fg, bg = depth_discontinuities(gt_i)
+        background = mask & ~_near_side(gt_i, fg, bg)
+        for code, row in BACKGROUND_ROWS.items():
+            counts[row] += int((background & (visibility_i == code)).sum())
+    total = max(sum(counts.values()), 1)
+    return {row: 100.0 * count / total for row, count in counts.items()}
+
+
+def fit_batch(cfg: DictConfig, count: int, loss: str) -> dict[str, Any]:
+    """The first ``count`` training scenes of the synthetic dataset's default seed as one batch, without
+    augmentation: with the stereo partner for ``loss="gt"`` (unused), the config's mode's sources for ``"self"``."""
+    frame_ids = tuple(cfg.mode.source_ids) if loss == "self" else ("s",)
+    dataset = SyntheticDataset("train", count, cfg.data.height, cfg.data.width, frame_ids)
+    return default_collate([dataset[i] for i in range(len(dataset))])
+
+
+def training_loss(system: DepthSystem, batch: dict[str, Any], loss: str) -> torch.Tensor:
+    """``loss="gt"``: ``depth_fit.py``'s supervised loss; ``"self"``: the method's own training loss, which never
+    reads ``batch["depth_gt"]``."""
+    if loss == "gt":
+        return supervised_losses(system, batch)["loss"]
+    if loss == "self":
+        return system.compute_losses(batch)["loss"]
+    raise ValueError(f"loss must be 'gt' or 'self', got {loss!r}")
 
 
 def write_figure(path: Path, images: torch.Tensor, depth: torch.Tensor, gt: torch.Tensor) -> None:
@@ -112,6 +205,12 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=None, help="default: the config's optimizer.lr")
     parser.add_argument("--eval-every", type=int, default=100)
     parser.add_argument("--upsample", choices=("nearest", "bilinear"), default="nearest")
+    parser.add_argument(
+        "--loss",
+        choices=("gt", "self"),
+        default="gt",
+        help="gt: depth_fit.py's supervised loss; self: the method's own self-supervised training loss",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the first images' fit (must not exist)")
     parser.add_argument("--figure-images", type=int, default=2)
@@ -122,17 +221,20 @@ def main() -> None:
         parser.error(f"{args.figure} exists; not overwriting")
 
     cfg = compose_config("train", args.overrides)
+    if args.loss == "self" and "s" not in cfg.mode.source_ids:
+        # Scored without median scaling: only a stereo partner makes the self-supervised depth metric.
+        parser.error(f"--loss self needs a mode with the stereo partner (S or MS), got sources {cfg.mode.source_ids}")
     if args.upsample == "bilinear":
         md2_decoder.upsample2x = bilinear2x
     torch.manual_seed(args.seed)
     system: DepthSystem = instantiate(cfg.system)
-    DepthSystem.compute_losses = supervised_losses
-    dataset = SyntheticDataset("train", args.images, cfg.data.height, cfg.data.width, ("s",))
-    samples = [dataset[i] for i in range(len(dataset))]
-    images = torch.stack([s["inputs"]["0"] for s in samples])
-    gt = torch.stack([s["depth_gt"] for s in samples])
-    optimiser = torch.optim.Adam(system.depth_net.parameters(), lr=args.lr or float(cfg.optimizer.lr))
-    print(f"{args.images} training images, {cfg.data.height}x{cfg.data.width}, upsample={args.upsample}")
+    batch = fit_batch(cfg, args.images, args.loss)
+    images, gt = batch["inputs"]["0"], batch["depth_gt"]
+    trainable = [p for p in system.parameters() if p.requires_grad]  # the pose net too in modes M and MS
+    optimiser = torch.optim.Adam(trainable, lr=args.lr or float(cfg.optimizer.lr))
+    print(
+        f"{args.images} training images, {cfg.data.height}x{cfg.data.width}, upsample={args.upsample}, loss={args.loss}"
+    )
     print("| step | loss | FlyingPoints | AbsRel | s |")
     print("|---|---|---|---|---|")
     start = time.perf_counter()
@@ -145,17 +247,23 @@ def main() -> None:
             print(f"| {step} | {float(loss.detach()):.4f} | {flying:.1f} | {abs_rel:.1f} | {seconds:.0f} |")
         if step == args.steps:
             break
-        loss = system.compute_losses({"inputs": {"0": images}, "depth_gt": gt})["loss"]
+        system.apply_rule_schedule(step)
+        loss = training_loss(system, batch, args.loss)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
 
+    visibility = torch.stack(
+        [partner_visibility(g[0], k, T) for g, k, T in zip(gt, batch["K"], batch["T_stereo"], strict=True)]
+    )
     header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
     print("\nwhere the prediction lies in the gap, t = (pred - fg) / (bg - fg), % of the side's pixels")
     print(f"| side | {header} |")
     print("|---" * (len(T_BINS)) + "|")
-    for side, shares in gap_positions(depth, gt).items():
+    for side, shares in gap_positions(depth, gt, visibility).items():
         print(f"| {side} | " + " | ".join(f"{share:.1f}" for share in shares) + " |")
+    split = ", ".join(f"{row}: {share:.1f} %" for row, share in background_visibility_shares(gt, visibility).items())
+    print(f"background-side pixels: {split}")
     if args.figure is not None:
         count = min(args.figure_images, len(images))
         write_figure(args.figure, images[:count], depth[:count], gt[:count])

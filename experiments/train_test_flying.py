@@ -5,7 +5,8 @@ on the first ``--images`` of its own training scenes (the run's data seed and si
 its test split, predicting once per split (``overfit_fit.predict``) and scoring it with ``overfit_fit.score``
 (pooled FlyingPoints and mean AbsRel, no median scaling: for the metric runs of mode S; the test numbers equal the
 run's ``metrics.json`` for them) and ``overfit_fit.gap_positions`` (where the prediction lies in the gap on each
-side of a step). Prints one line per run and split; writes nothing.
+side of a step, the background side also split by where the stereo partner sees it, ``overfit_fit.partner_visibility``).
+Prints one line per run and split; writes nothing.
 
     python experiments/train_test_flying.py logs/research/RUN [...] [--checkpoint best|last] [--images 64]
 """
@@ -17,14 +18,24 @@ from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
-from overfit_fit import T_BINS, gap_positions, predict, score
+from overfit_fit import (
+    BACKGROUND_ROWS,
+    HIDDEN,
+    T_BINS,
+    background_visibility_shares,
+    gap_positions,
+    partner_visibility,
+    predict,
+    score,
+)
 
 from mixdepth.checkpoint import load_system
 from mixdepth.data.synthetic import SyntheticDataset
 
 
-def split_images(run: Path, split: str, count: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The first ``count`` images ``(N, 3, H, W)`` and depths ``(N, 1, H, W)`` of ``run``'s synthetic ``split``."""
+def split_images(run: Path, split: str, count: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The first ``count`` images ``(N, 3, H, W)``, depths ``(N, 1, H, W)`` and stereo-partner visibility codes
+    ``(N, H, W)`` (``overfit_fit.partner_visibility``) of ``run``'s synthetic ``split``."""
     config = run / "config.yaml"
     if not config.is_file():
         raise FileNotFoundError(f"{config} not found: {run} is not a training run directory")
@@ -34,7 +45,9 @@ def split_images(run: Path, split: str, count: int) -> tuple[torch.Tensor, torch
         raise ValueError(f"{run} was not trained on synthetic data (data.datamodule.train: {train.get('_target_')})")
     dataset = SyntheticDataset(split, count, int(data.height), int(data.width), ("s",), seed=int(train.seed))
     samples = [dataset[i] for i in range(count)]
-    return torch.stack([s["inputs"]["0"] for s in samples]), torch.stack([s["depth_gt"] for s in samples])
+    visibility = [partner_visibility(s["depth_gt"][0], s["K"], s["T_stereo"]) for s in samples]
+    images, depth = torch.stack([s["inputs"]["0"] for s in samples]), torch.stack([s["depth_gt"] for s in samples])
+    return images, depth, torch.stack(visibility)
 
 
 def main() -> None:
@@ -46,16 +59,22 @@ def main() -> None:
     if args.images < 1:
         parser.error("--images must be positive")
     intervals = " / ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
-    print(f"| run | split | FlyingPoints | AbsRel | t, foreground side ({intervals}) | t, background side |")
-    print("|---|---|---|---|---|---|")
+    background = " | ".join(f"t, {row}" for row in BACKGROUND_ROWS.values())
+    print(
+        f"| run | split | FlyingPoints | AbsRel | t, foreground side ({intervals}) | t, background side | "
+        f"{background} | hidden, % of the background side |"
+    )
+    print("|---" * 10 + "|")
     for run in args.runs:
         system = load_system(run / "checkpoints" / f"{args.checkpoint}.ckpt")[0]
         for split in ("train", "test"):
-            images, gt = split_images(run, split, args.images)
+            images, gt, visibility = split_images(run, split, args.images)
             depth = predict(system, images)
             flying, abs_rel = score(depth, gt)
-            sides = [" / ".join(f"{share:.1f}" for share in shares) for shares in gap_positions(depth, gt).values()]
-            print(f"| `{run.name}` | {split} | {flying:.1f} | {abs_rel:.1f} | {sides[0]} | {sides[1]} |", flush=True)
+            positions = gap_positions(depth, gt, visibility).values()
+            sides = " | ".join(" / ".join(f"{share:.1f}" for share in shares) for shares in positions)
+            hidden = background_visibility_shares(gt, visibility)[BACKGROUND_ROWS[HIDDEN]]
+            print(f"| `{run.name}` | {split} | {flying:.1f} | {abs_rel:.1f} | {sides} | {hidden:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

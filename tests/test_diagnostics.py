@@ -225,11 +225,77 @@ def test_train_test_flying_scores_the_runs_own_scenes_and_refuses_other_data(mon
         split_images(tmp_path, "train", 1)
     train = {"_target_": "mixdepth.data.synthetic.SyntheticDataset", "seed": 7}
     OmegaConf.save({"data": {"height": 32, "width": 64, "datamodule": {"train": train}}}, tmp_path / "config.yaml")
-    images, depth = split_images(tmp_path, "train", 1)
-    assert images.shape == (1, 3, 32, 64) and depth.shape == (1, 1, 32, 64)
+    images, depth, visibility = split_images(tmp_path, "train", 1)
+    assert images.shape == (1, 3, 32, 64) and depth.shape == (1, 1, 32, 64) and visibility.shape == (1, 32, 64)
+    assert (visibility[0, :, 0] == 2).all()  # the right partner does not see the left border
     torch.testing.assert_close(depth[0], SyntheticDataset("train", 1, 32, 64, ("s",), seed=7)[0]["depth_gt"])
     assert not torch.equal(depth[0], SyntheticDataset("train", 1, 32, 64, ("s",), seed=0)[0]["depth_gt"])
     train["_target_"] = "mixdepth.data.kitti.KittiDataset"
     OmegaConf.save({"data": {"height": 32, "width": 64, "datamodule": {"train": train}}}, tmp_path / "config.yaml")
     with pytest.raises(ValueError, match="not trained on synthetic data"):
         split_images(tmp_path, "train", 1)
+
+
+def test_overfit_fit_self_supervised_loss_is_the_methods_own_and_never_reads_the_ground_truth(monkeypatch):
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    overfit_fit = _script("overfit_fit")
+    overrides = ["experiment=synthetic_repro", "model=mixture", "mode=S", "data.height=64", "data.width=64"]
+    cfg = compose_config("train", overrides)
+    batch = overfit_fit.fit_batch(cfg, 2, "self")
+    assert sorted(batch["frames"]) == ["0", "s"] and batch["T_stereo"].shape == (2, 4, 4)
+    assert torch.equal(batch["inputs"]["0"], batch["frames"]["0"])  # no colour augmentation
+    torch.manual_seed(0)
+    system = instantiate(cfg.system)
+    loss = overfit_fit.training_loss(system, batch, "self")
+    torch.testing.assert_close(loss, system.compute_losses(batch)["loss"])
+    poisoned = {**batch, "depth_gt": torch.full_like(batch["depth_gt"], float("nan"))}
+    torch.testing.assert_close(overfit_fit.training_loss(system, poisoned, "self"), loss)
+    assert torch.isnan(overfit_fit.training_loss(system, poisoned, "gt"))  # the supervised loss does read it
+    with pytest.raises(ValueError, match="'gt' or 'self'"):
+        overfit_fit.training_loss(system, batch, "photometric")
+
+
+def test_partner_visibility_hides_the_strip_a_nearer_object_covers_in_the_stereo_partner(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    overfit_fit = _script("overfit_fit")
+    # fx = 1, partner 1 m to the right: a pixel lands at u - 1 / depth. Background at 1 m moves 1 px, an object
+    # at 0.25 m in columns 5-7 moves 4 px and lands on 1..3, covering the background of columns 2-4 (its
+    # disparity minus the background's: 3 px); column 0 lands at -1, outside the partner's image.
+    depth = torch.ones(2, 10)
+    depth[:, 5:8] = 0.25
+    K = torch.eye(3)
+    right = torch.eye(4)
+    right[0, 3] = -1.0
+    seen, hidden, out = overfit_fit.SEEN, overfit_fit.HIDDEN, overfit_fit.OUT_OF_VIEW
+    expected = torch.tensor([out, seen, hidden, hidden, hidden, seen, seen, seen, seen, seen]).expand(2, 10)
+    assert torch.equal(overfit_fit.partner_visibility(depth, K, right), expected)
+    left = right.clone()
+    left[0, 3] = 1.0  # the mirrored scene seen with a partner on the left
+    assert torch.equal(overfit_fit.partner_visibility(depth.flip(-1), K, left), expected.flip(-1))
+    rotated = right.clone()
+    rotated[:3, :3] = pose_vec_to_matrix(torch.tensor([[0.0, 0.1, 0.0]]), torch.zeros(1, 3))[0, :3, :3]
+    with pytest.raises(ValueError, match="rectified"):
+        overfit_fit.partner_visibility(depth, K, rotated)
+
+    # The gap table splits the background side by these classes.
+    gt = torch.full((1, 1, 4, 8), 10.0)
+    gt[..., 4:] = 20.0  # background-side discontinuity pixels: column 4, rows 1-2
+    pred = gt.clone()
+    pred[..., 1, 4] = 17.0  # t = 0.7
+    visibility = torch.zeros(1, 4, 8, dtype=torch.long)
+    visibility[0, 1, 4] = hidden
+    shares = overfit_fit.gap_positions(pred, gt, visibility)
+    assert shares["background side"] == [0.0, 0.0, 50.0, 50.0]
+    assert shares[overfit_fit.BACKGROUND_ROWS[hidden]] == [0.0, 0.0, 100.0, 0.0]
+    assert shares[overfit_fit.BACKGROUND_ROWS[seen]] == [0.0, 0.0, 0.0, 100.0]
+    assert shares[overfit_fit.BACKGROUND_ROWS[out]] == [0.0, 0.0, 0.0, 0.0]
+    split = overfit_fit.background_visibility_shares(gt, visibility)
+    assert split == {
+        overfit_fit.BACKGROUND_ROWS[seen]: 50.0,
+        overfit_fit.BACKGROUND_ROWS[hidden]: 50.0,
+        overfit_fit.BACKGROUND_ROWS[out]: 0.0,
+    }
