@@ -18,7 +18,9 @@ No training, no change to any run or metric: a reading aid for docs/results/synt
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -28,6 +30,7 @@ import torch.nn.functional as F
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+import mixdepth.methods.mixture as mixture_module
 from mixdepth.checkpoint import load_system
 from mixdepth.data.synthetic_render import render_view
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
@@ -36,6 +39,25 @@ from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_ima
 
 # GT depth bins of the object-interior AbsRel: does resolving an object depend on its distance (i.e. its size)?
 DEPTH_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 1000.0))
+
+
+@contextlib.contextmanager
+def captured_selection_weights() -> Iterator[list[torch.Tensor]]:
+    """Within the block, every ``(B, 2, H, W)`` selection weight the mixture's loss computes is appended to the
+    yielded list (one per scale and loss call, in order); the loss itself is unchanged."""
+    captured: list[torch.Tensor] = []
+    original = mixture_module.selection_weights
+
+    def capture(*args, **kwargs):
+        weights = original(*args, **kwargs)
+        captured.append(weights)
+        return weights
+
+    mixture_module.selection_weights = capture
+    try:
+        yield captured
+    finally:
+        mixture_module.selection_weights = original
 
 
 def object_mask(dataset, index: int) -> torch.Tensor:

@@ -30,9 +30,16 @@ import json
 from pathlib import Path
 
 import torch
-from boundary_breakdown import ScoredRun, _flying, _near_side, _other_side, _window_any, object_mask
+from boundary_breakdown import (
+    ScoredRun,
+    _flying,
+    _near_side,
+    _other_side,
+    _window_any,
+    captured_selection_weights,
+    object_mask,
+)
 
-import mixdepth.methods.mixture as mixture_module
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 
@@ -109,17 +116,8 @@ def run_val_split(scored: ScoredRun, samples: int) -> SyntheticDataset:
 def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
     system = scored.system
     dataset = run_val_split(scored, samples)
-    captured = []
-    original = mixture_module.selection_weights
-
-    def capture(*args, **kwargs):
-        weights = original(*args, **kwargs)
-        captured.append(weights)
-        return weights
-
     totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
-    mixture_module.selection_weights = capture
-    try:
+    with captured_selection_weights() as captured:
         for index in range(len(dataset)):
             sample = dataset[index]
             captured.clear()
@@ -139,8 +137,6 @@ def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, fl
                 row["w2 > 0.8"] = row.get("w2 > 0.8", 0) + int((w2[where] > 0.8).sum())
                 row["w2 < 0.2"] = row.get("w2 < 0.2", 0) + int((w2[where] < 0.2).sum())
                 row["alpha"] = row.get("alpha", 0.0) + float(alpha[where].sum())
-    finally:
-        mixture_module.selection_weights = original
     return {side: _normalise(row) for side, row in totals.items()}
 
 

@@ -299,3 +299,23 @@ def test_partner_visibility_hides_the_strip_a_nearer_object_covers_in_the_stereo
         overfit_fit.BACKGROUND_ROWS[hidden]: 50.0,
         overfit_fit.BACKGROUND_ROWS[out]: 0.0,
     }
+
+
+def test_true_depth_weights_raw_output_decodes_to_the_given_disparities(monkeypatch):
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    true_depth_weights = _script("true_depth_weights")
+    overrides = ["experiment=synthetic_repro", "model=mixture", "mode=S", "model.init_spread=2.236"]
+    method = instantiate(compose_config("train", overrides).system).method
+    depth = torch.tensor([4.0, 10.0, 30.0, 70.0]).view(1, 1, 1, 4).expand(2, 2, 3, 4).clone()
+    depth[:, 1] *= 1.5  # the two components differ; init_spread gives them different logit offsets
+    params = method.decode(true_depth_weights.raw_for(method, 1.0 / depth))
+    torch.testing.assert_close(params.mu, 1.0 / depth)
+    torch.testing.assert_close(params.alpha, torch.full_like(params.alpha, 0.5))
+    floor = math.exp(method.variance.min_log_var)
+    assert float(params.var.max()) < 1.01 * floor  # held at the variance model's floor
+    with pytest.raises(ValueError, match="output range"):
+        true_depth_weights.raw_for(method, torch.full((1, 2, 1, 1), 1.0 / (0.9 * method.min_depth)))
