@@ -83,6 +83,15 @@ def _near_side(gt: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Te
     return gt.double() < (fg + bg) / 2
 
 
+def step_sides(gt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(near, far, fg, bg)`` of a ground-truth depth ``(H, W)``: its discontinuity pixels on the foreground side
+    and on the background side (``_near_side``), and the 3x3 window's foreground and background depths
+    (``depth_discontinuities``)."""
+    mask, fg, bg = depth_discontinuities(gt)
+    near = _near_side(gt, fg, bg)
+    return mask & near, mask & ~near, fg, bg
+
+
 def _other_side(
     depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor, near: bool | torch.Tensor
 ) -> torch.Tensor:

@@ -19,10 +19,9 @@ import argparse
 
 import torch
 import torch.nn.functional as F
-from boundary_breakdown import _flying, _near_side
+from boundary_breakdown import _flying, step_sides
 
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 
 SIDES = ("foreground side", "background side", "both")
 
@@ -43,10 +42,10 @@ def degraded(gt: torch.Tensor) -> dict[str, torch.Tensor]:
 
 def side_counts(depth: torch.Tensor, gt: torch.Tensor) -> dict[str, tuple[int, int]]:
     """``(flying, discontinuity pixels)`` of ``depth`` against ``gt`` (both ``(H, W)``) on each of ``SIDES``."""
-    mask, fg, bg = depth_discontinuities(gt)
+    near, far, fg, bg = step_sides(gt)
+    mask = near | far
     flying = _flying(depth, mask, fg, bg)
-    near = _near_side(gt, fg, bg)
-    sides = (mask & near, mask & ~near, mask)
+    sides = (near, far, mask)
     return {side: (int((flying & where).sum()), int(where.sum())) for side, where in zip(SIDES, sides, strict=True)}
 
 

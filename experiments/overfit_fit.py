@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from boundary_breakdown import _flying, _near_side, write_grid
+from boundary_breakdown import _flying, step_sides, write_grid
 from depth_fit import supervised_losses
 from hydra.utils import instantiate
 from omegaconf import DictConfig
@@ -122,6 +122,12 @@ def partner_visibility(gt: torch.Tensor, K: torch.Tensor, T_stereo: torch.Tensor
     return codes.flip(-1) if tx > 0 else codes
 
 
+def batch_visibility(gt: torch.Tensor, K: torch.Tensor, T_stereo: torch.Tensor) -> torch.Tensor:
+    """:func:`partner_visibility` of each image: ``gt`` ``(N, 1, H, W)``, ``K`` ``(N, 3, 3)``, ``T_stereo`` ``(N, 4,
+    4)`` -> ``(N, H, W)``."""
+    return torch.stack([partner_visibility(g[0], k, T) for g, k, T in zip(gt, K, T_stereo, strict=True)])
+
+
 @torch.no_grad()
 def gap_positions(
     depth: torch.Tensor, gt: torch.Tensor, visibility: torch.Tensor | None = None
@@ -134,14 +140,13 @@ def gap_positions(
     if visibility is not None:
         positions.update({row: [] for row in BACKGROUND_ROWS.values()})
     for i, (pred_i, gt_i) in enumerate(zip(depth[:, 0], gt[:, 0], strict=True)):
-        mask, fg, bg = depth_discontinuities(gt_i)
+        near, far, fg, bg = step_sides(gt_i)
         t = ((pred_i.double() - fg) / (bg - fg)).clamp(0.0, 1.0)
-        near = _near_side(gt_i, fg, bg)
-        positions["foreground side"].append(t[mask & near])
-        positions["background side"].append(t[mask & ~near])
+        positions["foreground side"].append(t[near])
+        positions["background side"].append(t[far])
         if visibility is not None:
             for code, row in BACKGROUND_ROWS.items():
-                positions[row].append(t[mask & ~near & (visibility[i] == code)])
+                positions[row].append(t[far & (visibility[i] == code)])
     edges = torch.tensor(T_BINS, dtype=torch.float64)
     shares = {}
     for side, values in positions.items():
@@ -157,8 +162,7 @@ def background_visibility_shares(gt: torch.Tensor, visibility: torch.Tensor) -> 
     W)``, ``visibility`` ``(N, H, W)``."""
     counts = dict.fromkeys(BACKGROUND_ROWS.values(), 0)
     for gt_i, visibility_i in zip(gt[:, 0], visibility, strict=True):
-        mask, fg, bg = depth_discontinuities(gt_i)
-        background = mask & ~_near_side(gt_i, fg, bg)
+        background = step_sides(gt_i)[1]
         for code, row in BACKGROUND_ROWS.items():
             counts[row] += int((background & (visibility_i == code)).sum())
     total = max(sum(counts.values()), 1)
@@ -167,7 +171,8 @@ def background_visibility_shares(gt: torch.Tensor, visibility: torch.Tensor) -> 
 
 def fit_batch(cfg: DictConfig, count: int, loss: str) -> dict[str, Any]:
     """The first ``count`` training scenes of the synthetic dataset's default seed as one batch, without
-    augmentation: with the stereo partner for ``loss="gt"`` (unused), the config's mode's sources for ``"self"``."""
+    augmentation: with the stereo partner for ``loss="gt"`` (not trained on, its ``T_stereo`` feeds the visibility
+    split), the config's mode's sources for ``"self"``."""
     frame_ids = tuple(cfg.mode.source_ids) if loss == "self" else ("s",)
     dataset = SyntheticDataset("train", count, cfg.data.height, cfg.data.width, frame_ids)
     return default_collate([dataset[i] for i in range(len(dataset))])
@@ -253,9 +258,7 @@ def main() -> None:
         loss.backward()
         optimiser.step()
 
-    visibility = torch.stack(
-        [partner_visibility(g[0], k, T) for g, k, T in zip(gt, batch["K"], batch["T_stereo"], strict=True)]
-    )
+    visibility = batch_visibility(gt, batch["K"], batch["T_stereo"])
     header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
     print("\nwhere the prediction lies in the gap, t = (pred - fg) / (bg - fg), % of the side's pixels")
     print(f"| side | {header} |")

@@ -23,11 +23,12 @@ from overfit_fit import (
     HIDDEN,
     T_BINS,
     background_visibility_shares,
+    batch_visibility,
     gap_positions,
-    partner_visibility,
     predict,
     score,
 )
+from torch.utils.data import default_collate
 
 from mixdepth.checkpoint import load_system
 from mixdepth.data.synthetic import SyntheticDataset
@@ -45,9 +46,8 @@ def split_images(run: Path, split: str, count: int) -> tuple[torch.Tensor, torch
         raise ValueError(f"{run} was not trained on synthetic data (data.datamodule.train: {train.get('_target_')})")
     dataset = SyntheticDataset(split, count, int(data.height), int(data.width), ("s",), seed=int(train.seed))
     samples = [dataset[i] for i in range(count)]
-    visibility = [partner_visibility(s["depth_gt"][0], s["K"], s["T_stereo"]) for s in samples]
-    images, depth = torch.stack([s["inputs"]["0"] for s in samples]), torch.stack([s["depth_gt"] for s in samples])
-    return images, depth, torch.stack(visibility)
+    batch = default_collate(samples)
+    return batch["inputs"]["0"], batch["depth_gt"], batch_visibility(batch["depth_gt"], batch["K"], batch["T_stereo"])
 
 
 def main() -> None:

@@ -20,12 +20,11 @@ import argparse
 
 import torch
 import torch.nn.functional as F
-from boundary_breakdown import _near_side, captured_selection_weights
+from boundary_breakdown import captured_selection_weights, step_sides
 from hydra.utils import instantiate
-from overfit_fit import BACKGROUND_ROWS, fit_batch, partner_visibility
+from overfit_fit import BACKGROUND_ROWS, batch_visibility, fit_batch
 
 from mixdepth.config import compose_config
-from mixdepth.evaluation.metrics.flying_points import depth_discontinuities
 from mixdepth.methods.mixture import MixtureMethod
 
 # A raw log-variance far below the variance model's floor: the smooth clamp holds it at ``min_log_var``.
@@ -77,13 +76,12 @@ def main() -> None:
     w2 = truth_weights(system.method, batch)
     print("| background side | pixels | mean w2 (the truth) | w2 > 0.5, % |")
     print("|---|---|---|---|")
+    visibility = batch_visibility(batch["depth_gt"], batch["K"], batch["T_stereo"])
     totals = {row: [] for row in BACKGROUND_ROWS.values()}
-    for i, gt_i in enumerate(batch["depth_gt"][:, 0]):
-        mask, fg, bg = depth_discontinuities(gt_i)
-        background = mask & ~_near_side(gt_i, fg, bg)
-        visibility = partner_visibility(gt_i, batch["K"][i], batch["T_stereo"][i])
+    for w2_i, gt_i, visibility_i in zip(w2, batch["depth_gt"][:, 0], visibility, strict=True):
+        background = step_sides(gt_i)[1]
         for code, row in BACKGROUND_ROWS.items():
-            totals[row].append(w2[i][background & (visibility == code)])
+            totals[row].append(w2_i[background & (visibility_i == code)])
     for row, values in totals.items():
         w = torch.cat(values)
         if len(w):
