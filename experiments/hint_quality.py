@@ -11,6 +11,12 @@ keeps. No training, no change to any run or metric: a reading aid for docs/resul
     python experiments/hint_quality.py [--samples 16] [--window centred|shiftable] [--lr-px 1.0]
     python experiments/hint_quality.py --figure FILE.png [--images 0 1 2]   # the hints as pictures, no table
     python experiments/hint_quality.py --run logs/research/RUN [--window shiftable]   # where it wins against RUN
+    python experiments/hint_quality.py --fit-images 2   # on overfit_fit.py's fitted images, both windows
+
+With ``--fit-images N`` it prints, for the first ``N`` training scenes that ``overfit_fit.py`` fits (a training
+split, as that script), where each window's hint lies in the gap at the discontinuity pixels, in
+``overfit_fit.gap_positions``' table (its background side split by where the stereo partner sees it): the hint a
+hinted fit of those images is pulled towards.
 
 With ``--run`` the table is instead about training: on the run's own validation split it compares the hint's
 error with the error of the run's (best checkpoint's) predicted depth warped the same way (the comparison
@@ -116,6 +122,27 @@ def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
         print(f"| {kind} | {row['pixels']} | {100 * row['wins'] / n:.1f} | {hint_cells} | {pred_cells} |")
 
 
+def fit_images_table(count: int) -> None:
+    """The ``--fit-images`` report (module docstring)."""
+    # overfit_fit's batch (and so its images) comes from the training config's synthetic preset.
+    from overfit_fit import T_BINS, batch_visibility, fit_batch, gap_positions
+
+    from mixdepth.config import compose_config
+
+    batch = fit_batch(compose_config("train", ["experiment=synthetic_repro", "mode=S"]), count, "self")
+    visibility = batch_visibility(batch["depth_gt"], batch["K"], batch["T_stereo"])
+    header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+    print(f"{count} training images of overfit_fit.py; where the hint lies in the gap, % of the row's pixels")
+    print(f"| window | row | {header} |")
+    print("|---" * (len(T_BINS) + 1) + "|")
+    for window in HINT_WINDOWS:
+        with torch.no_grad():
+            hint = stereo_hint(batch["frames"]["s"], batch["frames"]["0"], batch["K"], batch["T_stereo"],
+                               DEPTH_RANGE, window=window)  # fmt: skip
+        for row, shares in gap_positions(1.0 / hint.disp, batch["depth_gt"], visibility).items():
+            print(f"| {window} | {row} | " + " | ".join(f"{share:.1f}" for share in shares) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=16)
@@ -126,7 +153,13 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the hints (must not exist)")
     parser.add_argument("--images", type=int, nargs="+", default=[0, 1, 2], help="validation images of the figure")
     parser.add_argument("--run", type=Path, default=None, help="where the hint wins against this run's prediction")
+    parser.add_argument("--fit-images", type=int, default=None, help="the hint on overfit_fit.py's fitted images")
     args = parser.parse_args()
+    if args.fit_images is not None:
+        if args.fit_images < 1:
+            parser.error("--fit-images must be positive")
+        fit_images_table(args.fit_images)
+        return
     if args.run is not None:
         against_run(args.run, args.samples, args.window, args.lr_px)
         return

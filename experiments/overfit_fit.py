@@ -13,12 +13,14 @@ draws the outlines a network told the truth draws when both fit the same few sce
 At the end it prints where the prediction lies at the discontinuity pixels, as the fraction ``t = (pred - fg) /
 (bg - fg)`` of the gap (FlyingPoints counts ``0.1 < t < 0.9``), for the pixels of the foreground side and of the
 background side apart (the background side also split by whether the stereo partner sees it,
-:func:`partner_visibility`), and ``--figure`` writes the images, their ground truth and the fitted depth with the
-discontinuity pixels marked (red: flying, green: not).
+:func:`partner_visibility`); for a mixture also what its two components hold there, which one inference selects
+and which one the training loss's selection weight favours (:func:`component_roles`). ``--figure`` writes the
+images, their ground truth and the fitted depth with the discontinuity pixels marked (red: flying, green: not).
 
 The network is built from the training config (Hydra overrides as positional arguments) exactly as the training
 task builds it. ``--upsample bilinear`` swaps the MD2 decoder's nearest-neighbour x2 upsampling for bilinear one
-(a diagnostic switch, not a config option). Prints one Markdown row per evaluation; writes nothing but the figure.
+(a diagnostic switch, not a config option). Prints one Markdown row per evaluation; writes nothing but the figure and
+``--save-state``'s file.
 
     python experiments/overfit_fit.py experiment=synthetic_repro model=baseline mode=S [--images 8] [--steps 1000]
 """
@@ -33,7 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from boundary_breakdown import _flying, step_sides, write_grid
+from boundary_breakdown import _flying, captured_selection_weights, step_sides, write_grid
 from depth_fit import supervised_losses
 from hydra.utils import instantiate
 from omegaconf import DictConfig
@@ -42,6 +44,7 @@ from torch.utils.data import default_collate
 from mixdepth.config import compose_config
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.evaluation.metrics.flying_points import depth_discontinuities, flying_points_counts
+from mixdepth.methods.mixture import MixtureMethod
 from mixdepth.networks import md2_decoder
 from mixdepth.system import DepthSystem
 from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
@@ -169,6 +172,107 @@ def background_visibility_shares(gt: torch.Tensor, visibility: torch.Tensor) -> 
     return {row: 100.0 * count / total for row, count in counts.items()}
 
 
+COMPONENT_COLUMNS = (
+    "background held",
+    "foreground held",
+    "farther selected",
+    "w favours farther",
+    "selection follows w",
+    "farther selected, where background held",
+    "w favours farther, where background held",
+)
+
+
+@torch.no_grad()
+def component_roles(
+    components: torch.Tensor,
+    selected: torch.Tensor,
+    w2: torch.Tensor,
+    gt: torch.Tensor,
+    visibility: torch.Tensor | None = None,
+) -> dict[str, list[float]]:
+    """What the mixture's two components hold at each side of the outlines, which one inference selects and which
+        one the training loss's selection weight favours.
+
+        Per pixel of each side (rows as :func:`gap_positions`) the components' gap positions ``t_k = (depth_k - fg) /
+        (bg - fg)`` (clipped to [0, 1]) name the *farther* component (the larger ``t``). Columns (``COMPONENT_COLUMNS``,
+        % of the row's pixels): a component within a tenth of the gap of the background (``max t > 0.9``) / of the
+        foreground (``min t < 0.1``); inference selects the farther one; the weight ``w`` of the farther one exceeds
+        0.5; the selected component is the one ``w`` favours; the third and fourth again, as shares of the pixels where
+    the background is held (0 where it is held nowhere). On the background side a pixel needs the farther component
+        at the background, selected; if it is held but not selected, the selection fails, if it is not held, the
+        components do.
+
+        Args:
+            components: ``(N, 2, H, W)`` depth of each component.
+            selected: ``(N, H, W)`` long, the component inference selects (0 or 1).
+            w2: ``(N, H, W)`` training selection weight of component 2 (index 1).
+            gt: ``(N, 1, H, W)`` ground-truth depth.
+            visibility: optional ``(N, H, W)`` :func:`partner_visibility` codes.
+
+        Returns:
+            row name -> the ``COMPONENT_COLUMNS`` shares, and ``"<row> pixels"`` -> ``[the row's pixel count]``.
+    """
+    n, _, h, w = components.shape
+    if components.shape[1] != 2 or selected.shape != (n, h, w) or w2.shape != (n, h, w) or gt.shape != (n, 1, h, w):
+        raise ValueError(
+            f"components (N, 2, H, W), selected and w2 (N, H, W), gt (N, 1, H, W) expected, got "
+            f"{tuple(components.shape)}, {tuple(selected.shape)}, {tuple(w2.shape)}, {tuple(gt.shape)}"
+        )
+    rows: dict[str, list[torch.Tensor]] = {"foreground side": [], "background side": []}
+    if visibility is not None:
+        rows.update({row: [] for row in BACKGROUND_ROWS.values()})
+    for i in range(n):
+        near, far, fg, bg = step_sides(gt[i, 0])
+        t = ((components[i].double() - fg) / (bg - fg)).clamp(0.0, 1.0)  # (2, H, W)
+        farther = (t[1] > t[0]).long()
+        w_farther = torch.where(farther == 1, w2[i].double(), 1.0 - w2[i].double())
+        favoured = (w2[i] > 0.5).long()
+        columns = torch.stack(
+            [
+                t.max(0).values > 0.9,
+                t.min(0).values < 0.1,
+                selected[i] == farther,
+                w_farther > 0.5,
+                selected[i] == favoured,
+            ]
+        )  # (5, H, W); the conditional columns are formed from the first, third and fourth below
+        rows["foreground side"].append(columns[:, near])
+        rows["background side"].append(columns[:, far])
+        if visibility is not None:
+            for code, row in BACKGROUND_ROWS.items():
+                rows[row].append(columns[:, far & (visibility[i] == code)])
+    shares = {}
+    for row, values in rows.items():
+        flags = torch.cat(values, dim=1).double()
+        held = flags[0]
+        conditional = 100.0 * (flags[2:4] * held).sum(1) / max(float(held.sum()), 1.0)
+        shares[row] = (100.0 * flags.sum(1) / max(flags.shape[1], 1)).tolist() + conditional.tolist()
+        shares[f"{row} pixels"] = [float(flags.shape[1])]
+    return shares
+
+
+@torch.no_grad()
+def mixture_state(system: DepthSystem, batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The mixture's components ``(N, 2, H, W)`` (depth), selected component ``(N, H, W)`` and the training loss's
+    finest-scale selection weight of component 2 ``(N, H, W)`` for ``batch``, all in eval mode (its mode restored)."""
+    training = system.training
+    system.eval()
+    try:
+        outputs = system.predict_depth(batch["inputs"]["0"])
+        components = 1.0 / outputs["mu"]
+        selected = outputs["second"][:, 0].long()
+        with captured_selection_weights() as captured:
+            system.compute_losses(batch)
+        w2 = captured[0][:, 1]
+    finally:
+        system.train(training)
+    if w2.shape != selected.shape:
+        shapes = f"{tuple(w2.shape)} against {tuple(selected.shape)}"
+        raise RuntimeError(f"the finest-scale selection weights do not match the prediction: {shapes}")
+    return components, selected, w2
+
+
 def fit_batch(cfg: DictConfig, count: int, loss: str) -> dict[str, Any]:
     """The first ``count`` training scenes of the synthetic dataset's default seed as one batch, without
     augmentation: with the stereo partner for ``loss="gt"`` (not trained on, its ``T_stereo`` feeds the visibility
@@ -219,11 +323,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the first images' fit (must not exist)")
     parser.add_argument("--figure-images", type=int, default=2)
+    parser.add_argument(
+        "--save-state",
+        type=Path,
+        default=None,
+        help="torch file (must not exist): the fitted weights, the batch's ground truth and visibility and, for a "
+        "mixture, its components, selection and training weights, for later analysis",
+    )
     args = parser.parse_intermixed_args()
     if args.images < 1 or args.steps < 1 or args.eval_every < 1:
         parser.error("--images, --steps and --eval-every must be positive")
-    if args.figure is not None and args.figure.exists():
-        parser.error(f"{args.figure} exists; not overwriting")
+    for path in (args.figure, args.save_state):
+        if path is not None and path.exists():
+            parser.error(f"{path} exists; not overwriting")
 
     cfg = compose_config("train", args.overrides)
     if args.loss == "self" and "s" not in cfg.mode.source_ids:
@@ -267,6 +379,22 @@ def main() -> None:
         print(f"| {side} | " + " | ".join(f"{share:.1f}" for share in shares) + " |")
     split = ", ".join(f"{row}: {share:.1f} %" for row, share in background_visibility_shares(gt, visibility).items())
     print(f"background-side pixels: {split}")
+    state = {"state_dict": system.state_dict(), "overrides": args.overrides, "depth": depth, "depth_gt": gt}
+    state["visibility"] = visibility
+    if isinstance(system.method, MixtureMethod):
+        components, selected, w2 = mixture_state(system, batch)
+        state.update(components=components, selected=selected, w2=w2)
+        roles = component_roles(components, selected, w2, gt, visibility)
+        print("\nthe components at the discontinuity pixels (% of the row's pixels; farther = the larger t)")
+        print(f"| row | pixels | {' | '.join(COMPONENT_COLUMNS)} |")
+        print("|---" * (len(COMPONENT_COLUMNS) + 2) + "|")
+        for row, shares in roles.items():
+            if not row.endswith(" pixels"):
+                count = int(roles[f"{row} pixels"][0])
+                print(f"| {row} | {count} | " + " | ".join(f"{share:.1f}" for share in shares) + " |")
+    if args.save_state is not None:
+        torch.save(state, args.save_state)
+        print(f"wrote {args.save_state}")
     if args.figure is not None:
         count = min(args.figure_images, len(images))
         write_figure(args.figure, images[:count], depth[:count], gt[:count])

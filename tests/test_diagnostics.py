@@ -319,3 +319,102 @@ def test_true_depth_weights_raw_output_decodes_to_the_given_disparities(monkeypa
     assert float(params.var.max()) < 1.01 * floor  # held at the variance model's floor
     with pytest.raises(ValueError, match="output range"):
         true_depth_weights.raw_for(method, torch.full((1, 2, 1, 1), 1.0 / (0.9 * method.min_depth)))
+
+
+def test_overfit_fit_component_roles_name_the_farther_component_and_whether_selection_and_w_pick_it(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    overfit_fit = _script("overfit_fit")
+    gt = torch.full((1, 1, 4, 8), 10.0)
+    gt[..., 4:] = 20.0  # foreground side: column 3, background side: column 4, rows 1-2
+    components = gt.expand(1, 2, 4, 8).clone()
+    components[0, 0, :, 4] = 10.0  # background side: component 1 carries the foreground (t = 0) ...
+    components[0, 1, :, 3] = 16.0  # ... foreground side: component 2 flies at t = 0.6
+    selected = torch.zeros(1, 4, 8, dtype=torch.long)
+    selected[0, 1, 4] = 1  # background side, row 1: the background component selected; row 2: the foreground one
+    w2 = torch.full((1, 4, 8), 0.2)
+    w2[0, :, 4] = 0.9  # the loss favours the background component on the whole background side
+    visibility = torch.zeros(1, 4, 8, dtype=torch.long)
+    visibility[0, 2, 4] = overfit_fit.HIDDEN
+    roles = overfit_fit.component_roles(components, selected, w2, gt, visibility)
+    # the last two columns: "farther selected" and "w favours farther" where the background is held (nowhere: 0)
+    assert roles["foreground side"] == [0.0, 100.0, 0.0, 0.0, 100.0, 0.0, 0.0]
+    assert roles["background side"] == [100.0, 100.0, 50.0, 100.0, 50.0, 50.0, 100.0]
+    assert roles[overfit_fit.BACKGROUND_ROWS[overfit_fit.SEEN]] == [100.0, 100.0, 100.0, 100.0, 100.0, 100.0, 100.0]
+    assert roles[overfit_fit.BACKGROUND_ROWS[overfit_fit.HIDDEN]] == [100.0, 100.0, 0.0, 100.0, 0.0, 0.0, 100.0]
+    assert roles["background side pixels"] == [2.0] and roles[
+        overfit_fit.BACKGROUND_ROWS[overfit_fit.HIDDEN] + " pixels"
+    ] == [1.0]
+    # "farther" is a role, not an index: swapping the components (and what selects and weighs them) changes nothing
+    swapped = overfit_fit.component_roles(components.flip(1), 1 - selected, 1.0 - w2, gt, visibility)
+    assert swapped == roles
+    components[0, 1, 2, 4] = 17.0  # row 2's background component pulled to t = 0.7: held at row 1 only
+    held_once = overfit_fit.component_roles(components, selected, w2, gt)["background side"]
+    assert held_once == [50.0, 100.0, 50.0, 100.0, 50.0, 100.0, 100.0]
+    with pytest.raises(ValueError, match="components"):
+        overfit_fit.component_roles(components[:, :1], selected, w2, gt)
+
+
+def test_overfit_fit_mixture_state_reads_inference_selection_and_the_finest_training_weights(monkeypatch):
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    overfit_fit = _script("overfit_fit")
+    cfg = compose_config(
+        "train", ["experiment=synthetic_repro", "model=mixture", "mode=S", "data.height=64", "data.width=64"]
+    )
+    batch = overfit_fit.fit_batch(cfg, 2, "self")
+    torch.manual_seed(0)
+    system = instantiate(cfg.system).train()
+    components, selected, w2 = overfit_fit.mixture_state(system, batch)
+    assert system.training  # its mode restored
+    with torch.no_grad():
+        params = system.eval().method.decode(system.depth_net(batch["inputs"]["0"])[0])
+    torch.testing.assert_close(components, 1.0 / params.mu)
+    assert torch.equal(selected, (params.alpha[:, 0] >= system.method.alpha_threshold).long())
+    assert w2.shape == (2, 64, 64) and bool(((w2 >= 0) & (w2 <= 1)).all()) and 0.0 < float(w2.std())
+
+
+def test_true_depth_weights_state_pairs_paste_only_at_the_background_side(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    true_depth_weights = _script("true_depth_weights")
+    gt = torch.full((1, 1, 4, 8), 10.0)
+    gt[..., 4:] = 20.0
+    components = torch.stack([gt[:, 0] * 1.1, gt[:, 0] * 0.9], dim=1)  # component 2 is the nearer everywhere
+    components[0, 0, :, 6] = 5.0  # ... except in column 6
+    background = torch.zeros(1, 4, 8, dtype=torch.bool)
+    background[0, :, 4] = True
+    pairs = true_depth_weights.state_pairs(gt, components, background)
+    assert tuple(pairs) == true_depth_weights.STATE_PAIRS
+    nearer, farther = components.min(1, keepdim=True).values, components.max(1, keepdim=True).values
+    assert float(nearer[0, 0, 0, 6]) == 5.0 and float(farther[0, 0, 0, 6]) == 18.0
+    carried = gt.clone()
+    carried[..., 4] = 10.0  # the 3x3 minimum carries the foreground one column over the step
+    torch.testing.assert_close(pairs["carried foreground / truth"][0], carried)
+    torch.testing.assert_close(pairs["fitted nearer / fitted farther"][0], nearer)
+    torch.testing.assert_close(pairs["fitted nearer / fitted farther"][1], farther)
+    pasted = pairs["carried foreground / truth, fitted farther at the background side"][1]
+    assert torch.equal(pasted[..., 4], farther[..., 4]) and torch.equal(pasted[..., :4], gt[..., :4])
+    context = pairs["carried foreground / fitted farther, truth at the background side"][1]
+    assert torch.equal(context[..., 4], gt[..., 4]) and torch.equal(context[..., 5:], farther[..., 5:])
+
+
+def test_true_depth_weights_pair_weights_are_even_for_equal_hypotheses_and_favour_the_truth(monkeypatch):
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    true_depth_weights = _script("true_depth_weights")
+    overfit_fit = _script("overfit_fit")
+    cfg = compose_config("train", ["experiment=synthetic_repro", "model=mixture", "mode=S"])
+    batch = overfit_fit.fit_batch(cfg, 1, "self")
+    method = instantiate(cfg.system).method
+    gt = batch["depth_gt"]
+    torch.testing.assert_close(true_depth_weights.pair_weights(method, batch, gt, gt), torch.full_like(gt[:, 0], 0.5))
+    w2 = true_depth_weights.pair_weights(method, batch, 1.5 * gt, gt)  # a wrong depth against the truth
+    assert float((w2 > 0.5).double().mean()) > 0.7
+    carried = true_depth_weights.carried_foreground(gt)
+    expected = true_depth_weights.pair_weights(method, batch, carried, gt)
+    torch.testing.assert_close(true_depth_weights.truth_weights(method, batch), expected)

@@ -351,3 +351,46 @@ def test_loss_resolution_full_is_the_default_and_scale_changes_only_coarse_scale
     two_full = full([raw, coarse], target, {"s": source}, {"s": _stereo()}, K)["loss"]
     two_scale = scale([raw, coarse], target, {"s": source}, {"s": _stereo()}, K)["loss"]
     assert not torch.isclose(two_full, two_scale)
+
+
+def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_error(monkeypatch):
+    import mixdepth.methods.mixture as mixture_module
+    from mixdepth.core.propagation import warp
+
+    height, width = 12, 16
+    target, source, K = _textured_pair(height, width, seed=10)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
+    captured = []
+    original = mixture_module.selection_weights
+
+    def capture(*args, **kwargs):
+        captured.append(original(*args, **kwargs))
+        return captured[-1]
+
+    monkeypatch.setattr(mixture_module, "selection_weights", capture)
+    transform = _stereo(0.02)
+    method = MixtureMethod(automask=False, selection_error="pixel").double()
+    out = method([raw], target, {"s": source}, {"s": transform}, K)
+    pixel_w2 = captured[-1][:, 1]
+    MixtureMethod(automask=False).double()([raw], target, {"s": source}, {"s": transform}, K)
+    loss_w2 = captured[-1][:, 1]
+    # By hand: each component's warped colour against the target, channel-mean absolute difference.
+    params = method.decode(raw)
+    l1, valids = [], []
+    for k in range(2):
+        color, valid = warp(source, params.mu[:, k : k + 1], K, transform)
+        l1.append((color - target).abs().mean(1))
+        valids.append(valid[:, 0])
+    both = valids[0] & valids[1]
+    assert float(both.double().mean()) > 0.8
+    decided = both & ((l1[0] - l1[1]).abs() > 1e-6)
+    assert bool(((pixel_w2 > 0.5) == (l1[1] < l1[0]))[decided].all())
+    assert bool(((loss_w2 > 0.5) != (l1[1] < l1[0]))[decided].any())  # the SSIM + L1 comparison differs somewhere
+    # L_mu still trains the SSIM + L1 error of the component the pixel weights pick (the valid one where only one is).
+    _, mean, _, valid = _component_errors(method, raw, target, source, transform, K)
+    second = torch.where(both, (pixel_w2 > 0.5).to(mean.dtype), valid[:, 1].to(mean.dtype))[:, None]
+    trained = mean[:, :1] * (1 - second) + mean[:, 1:] * second
+    usable = valid.any(dim=1, keepdim=True)
+    torch.testing.assert_close(out["loss/mu"], trained[usable].mean())
+    with pytest.raises(ValueError, match="selection_error"):
+        MixtureMethod(selection_error="ssim")

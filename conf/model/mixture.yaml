@@ -51,6 +51,9 @@ loser_weight: 0.0
 # Where loser_weight applies: all (wherever both warps are valid) or occluding (only where the loser is nearer than
 # the winner and decisively worse: a foreground carried over an occlusion edge).
 loser_pixels: all
+# What the selection weights w compare: loss (the paper: the SSIM + L1 error) or pixel (the per-pixel L1 term alone, so
+# that an SSIM window reaching over an outline does not decide a background-side pixel; L_mu still uses SSIM + L1).
+selection_error: loss
 # full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
 # resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
 loss_resolution: full

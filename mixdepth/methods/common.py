@@ -10,11 +10,12 @@ import torch
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
-from mixdepth.core.distribution import OutputRange, parse_depth_range
+from mixdepth.core.distribution import MixtureParams, OutputRange, parse_depth_range
 from mixdepth.core.geometry import scale_intrinsics
-from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
+from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
+from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
-from mixdepth.losses.reprojection import identity_errors
+from mixdepth.losses.reprojection import identity_errors, min_over_sources
 
 LOSS_RESOLUTIONS = ("full", "scale")
 
@@ -291,3 +292,61 @@ def out_of_view_fraction(valids: list[torch.Tensor]) -> torch.Tensor:
     """
     with torch.no_grad():
         return 1.0 - torch.stack([valid.float() for valid in valids]).mean()
+
+
+def components_to_batch(x: torch.Tensor) -> torch.Tensor:
+    """``(B, 2, H, W)`` -> ``(2B, 1, H, W)``, component-major, so both components warp in one call."""
+    batch, _, height, width = x.shape
+    return x.transpose(0, 1).reshape(2 * batch, 1, height, width)
+
+
+def batch_to_components(x: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`components_to_batch` for ``(2B, 1, H, W)`` maps."""
+    double, _, height, width = x.shape
+    return x.reshape(2, double // 2, height, width).transpose(0, 1)
+
+
+@torch.no_grad()
+def pixel_selection_moments(
+    params: MixtureParams,
+    targets: torch.Tensor,
+    images: ComparisonImages,
+    transforms: dict[str, torch.Tensor],
+    valids: list[torch.Tensor],
+    automasked: torch.Tensor,
+    loss_mean: torch.Tensor,
+    loss_var: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mixture's selection errors with ``selection_error="pixel"``: each component's per-pixel L1 error (the
+    photometric error with SSIM weight 0) and its propagated variance, so that ``w`` compares the components by the
+    pixel's own warped colour alone, not by an SSIM window whose neighbours may lie on the other side of an outline.
+
+    Per component the source with the lowest L1 error is taken (identity candidates left out); wherever the loss's
+    minimum picked an identity error for a component, the loss's own moments are kept (both errors are then the
+    same unwarped comparison). Detached: the weights are gradient-stopped anyway. Costs one more warp per source.
+
+    Args:
+        params: the :class:`~mixdepth.core.distribution.MixtureParams` at the comparison resolution.
+        targets: ``(2B, 3, H, W)`` the target repeated once per component.
+        images: the comparison's :class:`ComparisonImages` (sources and ``K``).
+        transforms: ``T_src_from_tgt`` ``(B, 4, 4)`` by frame id.
+        valids: per source, ``(B, 2, H, W)`` validity of the loss's warps.
+        automasked: ``(B, 2, H, W)`` where an identity error won the loss's minimum.
+        loss_mean: ``(B, 2, H, W)`` the loss's error means; ``loss_var`` its variances.
+
+    Returns:
+        ``(mean, var)``, both ``(B, 2, H, W)``.
+    """
+    mu, var = components_to_batch(params.mu), components_to_batch(params.var)
+    twice = (2, 1, 1, 1)
+    means, variances = [], []
+    for name, source in images.sources.items():
+        color, sensitivity, _ = warp_with_sensitivity(
+            source.repeat(twice), mu, images.K.repeat(2, 1, 1), transforms[name].repeat(2, 1, 1)
+        )
+        mean, error_var = error_moments(color, sensitivity, var, targets, "window", 0.0)
+        means.append(batch_to_components(mean))
+        variances.append(batch_to_components(error_var))
+    mean, error_var, _, _ = min_over_sources(means, variances, valids)
+    keep_loss = automasked.any(dim=1, keepdim=True)
+    return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, error_var)

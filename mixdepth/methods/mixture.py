@@ -36,6 +36,7 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     ComparisonImages,
+    batch_to_components,
     check_choice,
     check_hint_weight,
     check_loss_inputs,
@@ -43,25 +44,15 @@ from mixdepth.methods.common import (
     checked_hint_sweep,
     comparisons_by_size,
     compiled,
+    components_to_batch,
     image_at,
     masked_mean,
     out_of_view_fraction,
+    pixel_selection_moments,
     recomputed,
 )
 
 __all__ = ["MixtureMethod"]
-
-
-def _components_to_batch(x: torch.Tensor) -> torch.Tensor:
-    """``(B, 2, H, W)`` -> ``(2B, 1, H, W)``, component-major, so both components warp in one call."""
-    batch, _, height, width = x.shape
-    return x.transpose(0, 1).reshape(2 * batch, 1, height, width)
-
-
-def _batch_to_components(x: torch.Tensor) -> torch.Tensor:
-    """Inverse of :func:`_components_to_batch` for ``(2B, 1, H, W)`` maps."""
-    double, _, height, width = x.shape
-    return x.reshape(2, double // 2, height, width).transpose(0, 1)
 
 
 class MixtureMethod(nn.Module):
@@ -132,6 +123,12 @@ class MixtureMethod(nn.Module):
             (``"nearest"``: a stable assignment, which the gate's flips between components are not), where the
             hint's error is lower than that component's, so it supplies a
             hypothesis without forcing both components onto it.
+        selection_error: what ``w`` (paper eqs. 8-10) compares: ``"loss"`` (the paper: the training loss's SSIM + L1
+            error) or ``"pixel"`` (the per-pixel L1 term alone, with its propagated variance; ``L_mu`` and
+            ``L_sigma`` still train on SSIM + L1). An option of this project: at an outline the SSIM window of a
+            background-side pixel reaches over the foreground, so a component holding the background there loses
+            the comparison when its neighbours are wrong (``docs/results/synthetic.md``, section 15); see
+            :func:`~mixdepth.methods.common.pixel_selection_moments`.
         hint_alpha: ``L_alpha``'s target, wherever the hint sweep found a match, is the component whose mean is
             nearer the hint (one-hot) instead of ``alpha_target``'s: the selection learns from the sweep's sharp
             decision where the components' photometric errors barely differ. Computes the hint even with
@@ -175,6 +172,7 @@ class MixtureMethod(nn.Module):
         hint_lr_check_px: float = 0.0,
         hint_component: str = "gate",
         hint_alpha: bool = False,
+        selection_error: str = "loss",
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
@@ -197,6 +195,7 @@ class MixtureMethod(nn.Module):
         self.alpha_threshold = float(alpha_threshold)
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
+        self.selection_error = check_choice("selection_error", selection_error, ("loss", "pixel"))
         check_choice("error_variance", error_variance, ("window", "center"))
         check_choice("selection", selection, ("cdf", "posterior"))
         check_choice("gate", gate, ("w", "alpha"))
@@ -249,7 +248,7 @@ class MixtureMethod(nn.Module):
         ``targets`` is the target repeated for both components (``(2B, 3, H, W)``) and ``target_stats`` its window
         statistics, computed once per loss call.
         """
-        mu, var = _components_to_batch(params.mu), _components_to_batch(params.var)
+        mu, var = components_to_batch(params.mu), components_to_batch(params.var)
         twice = (2, 1, 1, 1)
         color, sensitivity, valid = warp_with_sensitivity(
             source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
@@ -271,7 +270,7 @@ class MixtureMethod(nn.Module):
             # No propagation (const_color): the error variance is the variant's learned constant.
             mean = photometric_error(color, targets, self.ssim_weight, target_stats)
             error_var = self.variance.error_variance(mean)
-        return _batch_to_components(mean), _batch_to_components(error_var), _batch_to_components(valid)
+        return batch_to_components(mean), batch_to_components(error_var), batch_to_components(valid)
 
     def forward(
         self,
@@ -331,7 +330,12 @@ class MixtureMethod(nn.Module):
             ]
             means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
             mean, var, usable, automasked = min_over_sources(means, variances, valids, at.identity)
-            weights = selection_weights(mean, var, full.alpha, self.selection)
+            select_mean, select_var = mean, var
+            if self.selection_error == "pixel":
+                select_mean, select_var = pixel_selection_moments(
+                    full, targets, at, transforms, valids, automasked, mean, var
+                )
+            weights = selection_weights(select_mean, select_var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
             both_usable = usable.all(dim=1, keepdim=True)
             # A component whose every candidate warp is invalid must not be trained; use the other one there.
