@@ -125,16 +125,16 @@ def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
 def fit_images_table(count: int) -> None:
     """The ``--fit-images`` report (module docstring)."""
     # overfit_fit's batch (and so its images) comes from the training config's synthetic preset.
-    from overfit_fit import T_BINS, batch_visibility, fit_batch, gap_positions
+    from overfit_fit import GAP_INTERVALS, batch_visibility, fit_batch, gap_positions
 
     from mixdepth.config import compose_config
 
     batch = fit_batch(compose_config("train", ["experiment=synthetic_repro", "mode=S"]), count, "self")
     visibility = batch_visibility(batch["depth_gt"], batch["K"], batch["T_stereo"])
-    header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+    header = " | ".join(GAP_INTERVALS)
     print(f"{count} training images of overfit_fit.py; where the hint lies in the gap, % of the row's pixels")
     print(f"| window | row | {header} |")
-    print("|---" * (len(T_BINS) + 1) + "|")
+    print("|---" * (len(GAP_INTERVALS) + 2) + "|")
     for window in HINT_WINDOWS:
         with torch.no_grad():
             hint = stereo_hint(batch["frames"]["s"], batch["frames"]["0"], batch["K"], batch["T_stereo"],

@@ -50,6 +50,14 @@ from mixdepth.system import DepthSystem
 from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
 
 T_BINS = (0.0, 0.1, 0.5, 0.9, 1.0)
+# The intervals' labels, the column names of every gap table ("0-0.1", ...).
+GAP_INTERVALS = tuple(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+
+
+def gap_fraction(depth: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Tensor:
+    """Where ``depth`` lies in an outline's gap, ``t = (depth - fg) / (bg - fg)`` clipped to [0, 1], in float64
+    (``fg``, ``bg``: the window's foreground and background depths, broadcast against ``depth``)."""
+    return ((depth.double() - fg) / (bg - fg)).clamp(0.0, 1.0)
 
 
 def bilinear2x(x: torch.Tensor) -> torch.Tensor:
@@ -144,7 +152,7 @@ def gap_positions(
         positions.update({row: [] for row in BACKGROUND_ROWS.values()})
     for i, (pred_i, gt_i) in enumerate(zip(depth[:, 0], gt[:, 0], strict=True)):
         near, far, fg, bg = step_sides(gt_i)
-        t = ((pred_i.double() - fg) / (bg - fg)).clamp(0.0, 1.0)
+        t = gap_fraction(pred_i, fg, bg)
         positions["foreground side"].append(t[near])
         positions["background side"].append(t[far])
         if visibility is not None:
@@ -224,7 +232,7 @@ def component_roles(
         rows.update({row: [] for row in BACKGROUND_ROWS.values()})
     for i in range(n):
         near, far, fg, bg = step_sides(gt[i, 0])
-        t = ((components[i].double() - fg) / (bg - fg)).clamp(0.0, 1.0)  # (2, H, W)
+        t = gap_fraction(components[i], fg, bg)  # (2, H, W)
         farther = (t[1] > t[0]).long()
         w_farther = torch.where(farther == 1, w2[i].double(), 1.0 - w2[i].double())
         favoured = (w2[i] > 0.5).long()
@@ -371,7 +379,7 @@ def main() -> None:
         optimiser.step()
 
     visibility = batch_visibility(gt, batch["K"], batch["T_stereo"])
-    header = " | ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+    header = " | ".join(GAP_INTERVALS)
     print("\nwhere the prediction lies in the gap, t = (pred - fg) / (bg - fg), % of the side's pixels")
     print(f"| side | {header} |")
     print("|---" * (len(T_BINS)) + "|")

@@ -20,8 +20,8 @@ import torch
 from omegaconf import OmegaConf
 from overfit_fit import (
     BACKGROUND_ROWS,
+    GAP_INTERVALS,
     HIDDEN,
-    T_BINS,
     background_visibility_shares,
     batch_visibility,
     gap_positions,
@@ -58,7 +58,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.images < 1:
         parser.error("--images must be positive")
-    intervals = " / ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(T_BINS, T_BINS[1:], strict=False))
+    intervals = " / ".join(GAP_INTERVALS)
     background = " | ".join(f"t, {row}" for row in BACKGROUND_ROWS.values())
     print(
         f"| run | split | FlyingPoints | AbsRel | t, foreground side ({intervals}) | t, background side | "

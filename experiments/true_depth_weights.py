@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from boundary_breakdown import captured_selection_weights, step_sides
 from hydra.utils import instantiate
-from overfit_fit import BACKGROUND_ROWS, SEEN, batch_visibility, fit_batch
+from overfit_fit import BACKGROUND_ROWS, SEEN, batch_visibility, fit_batch, gap_fraction
 
 from mixdepth.config import compose_config
 from mixdepth.methods.mixture import MixtureMethod
@@ -124,9 +124,8 @@ def print_state_pairs(path: Path) -> None:
         raise ValueError(f"--state {path}: its images are not the dataset's first {len(gt)} training scenes")
     sides = [step_sides(g[0]) for g in gt]
     background = torch.stack([side[1] for side in sides])
-    fg, bg = (torch.stack([side[k] for side in sides]).double() for k in (2, 3))
-    farther = components.max(1).values.double()
-    held = (farther - fg) / (bg - fg) > 0.9
+    fg, bg = (torch.stack([side[k] for side in sides]) for k in (2, 3))
+    held = gap_fraction(components.max(1).values, fg, bg) > 0.9
     seen = background & (state["visibility"] == SEEN)
     # The per-pixel L1 term alone: no window neighbours in the comparison (a fresh method: its error function is
     # bound to it, so a copy of ``method`` would still read the original's weight).
