@@ -17,7 +17,8 @@ does not give the background side a component that holds the background there: i
 background one (the truth, the fitted farther component, or one pasted into the other at the background-side
 pixels only), and prints the share of the seen background-side pixels where the background hypothesis wins, over
 all of them and where the fitted farther component holds the background (``t > 0.9``), with the training loss's
-SSIM + L1 error and with its per-pixel L1 term alone. Pasting separates the pixel's own depth from its SSIM
+SSIM + L1 error, with its per-pixel L1 term alone and with the SSIM + L1 of the best 3x3 window containing the pixel
+(``model.selection_error=shiftable``). Pasting separates the pixel's own depth from its SSIM
 window's neighbours.
 
     python experiments/true_depth_weights.py experiment=synthetic_repro model=mixture mode=S [--images 16]
@@ -131,13 +132,17 @@ def print_state_pairs(path: Path) -> None:
     # bound to it, so a copy of ``method`` would still read the original's weight).
     l1_only = instantiate(cfg.system).method
     l1_only.ssim_weight = 0.0
+    # The loss's SSIM + L1 from the best 3x3 window containing the pixel (model.selection_error=shiftable).
+    shiftable = instantiate(cfg.system).method
+    shiftable.selection_error = "shiftable"
     print(f"seen background-side pixels: {int(seen.sum())}, the fitted farther component at the background at "
           f"{int((seen & held).sum())}; % where the background hypothesis wins")  # fmt: skip
-    print("| foreground / background hypothesis | SSIM + L1: all | where held | L1 alone: all | where held |")
-    print("|---|---|---|---|---|")
+    print("| foreground / background hypothesis | SSIM + L1: all | where held | L1 alone: all | where held "
+          "| shiftable window: all | where held |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for name, (first, second) in state_pairs(gt, components, background).items():
         cells = []
-        for error in (method, l1_only):
+        for error in (method, l1_only, shiftable):
             wins = pair_weights(error, batch, first, second) > 0.5
             cells += [100.0 * float(wins[where].double().mean()) for where in (seen, seen & held)]
         print(f"| {name} | " + " | ".join(f"{cell:.1f}" for cell in cells) + " |")

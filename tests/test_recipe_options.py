@@ -353,13 +353,10 @@ def test_loss_resolution_full_is_the_default_and_scale_changes_only_coarse_scale
     assert not torch.isclose(two_full, two_scale)
 
 
-def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_error(monkeypatch):
+def captured_selection_weights(monkeypatch) -> list[torch.Tensor]:
+    """Every ``(B, 2, H, W)`` selection weight the mixture's loss computes from now on, appended in order."""
     import mixdepth.methods.mixture as mixture_module
-    from mixdepth.core.propagation import warp
 
-    height, width = 12, 16
-    target, source, K = _textured_pair(height, width, seed=10)
-    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
     captured = []
     original = mixture_module.selection_weights
 
@@ -368,6 +365,16 @@ def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_er
         return captured[-1]
 
     monkeypatch.setattr(mixture_module, "selection_weights", capture)
+    return captured
+
+
+def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_error(monkeypatch):
+    from mixdepth.core.propagation import warp
+
+    height, width = 12, 16
+    target, source, K = _textured_pair(height, width, seed=10)
+    raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
+    captured = captured_selection_weights(monkeypatch)
     transform = _stereo(0.02)
     method = MixtureMethod(automask=False, selection_error="pixel").double()
     out = method([raw], target, {"s": source}, {"s": transform}, K)

@@ -17,6 +17,10 @@ compile: false
 # full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
 # resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
 loss_resolution: full
+# The photometric error at a pixel, for the selection and the losses alike: centred (paper eq. 7, Monodepth2: the SSIM
+# window centred on the pixel), shiftable (the best of the nine 3x3 windows containing it, which need not reach over
+# an outline) or shiftable_ssim (that window's SSIM term plus the pixel's own L1 term).
+error_window: centred
 # Stereo depth hints (Watson et al. 2019; 0 = off, the paper): a winner-take-all disparity sweep of the stereo partner
 # over depth_range supervises |log disp - log disp_hint| wherever the hint's photometric error beats the prediction's
 # (mixdepth.losses.depth_hints; mode S or MS). For the mixture it pulls the component the gate trains.

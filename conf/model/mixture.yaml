@@ -51,9 +51,14 @@ loser_weight: 0.0
 # Where loser_weight applies: all (wherever both warps are valid) or occluding (only where the loser is nearer than
 # the winner and decisively worse: a foreground carried over an occlusion edge).
 loser_pixels: all
-# What the selection weights w compare: loss (the paper: the SSIM + L1 error) or pixel (the per-pixel L1 term alone, so
-# that an SSIM window reaching over an outline does not decide a background-side pixel; L_mu still uses SSIM + L1).
+# What the selection weights w compare: loss (the paper: the SSIM + L1 error), pixel (the per-pixel L1 term alone) or
+# shiftable (each component's error from the best 3x3 window containing the pixel), so that an SSIM window reaching
+# over an outline does not decide a background-side pixel; L_mu still uses the loss's SSIM + L1.
 selection_error: loss
+# The photometric error at a pixel, for the selection and the losses alike: centred (paper eq. 7, Monodepth2: the SSIM
+# window centred on the pixel), shiftable (the best of the nine 3x3 windows containing it, which need not reach over
+# an outline) or shiftable_ssim (that window's SSIM term plus the pixel's own L1 term).
+error_window: centred
 # full: every scale compared at the input resolution (Monodepth2, the paper); scale: each scale at its own
 # resolution against downsampled images (Monodepth, SfMLearner), whose photometric basin is wider.
 loss_resolution: full

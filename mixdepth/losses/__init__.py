@@ -1,12 +1,14 @@
 """Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness, stereo depth hints."""
 
 from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
-from mixdepth.losses.reprojection import identity_errors, min_over_sources
+from mixdepth.losses.reprojection import best_ssim_window_errors, best_window_errors, identity_errors, min_over_sources
 from mixdepth.losses.selection import component_gate, mixture_loss_maps, occluding_loser, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
     "StereoHint",
+    "best_ssim_window_errors",
+    "best_window_errors",
     "component_gate",
     "edge_aware_smoothness",
     "hint_loss_map",

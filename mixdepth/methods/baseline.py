@@ -9,9 +9,10 @@ from mixdepth.core.distribution import disparity_from_logits, output_range, upsa
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.losses.depth_hints import hint_loss_map
-from mixdepth.losses.reprojection import min_over_sources
+from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors, best_window_errors, min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
+    check_choice,
     check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
@@ -74,10 +75,12 @@ class BaselineMethod(nn.Module):
         hint_weight: float = 0.0,
         hint_window: str = "centred",
         hint_lr_check_px: float = 0.0,
+        error_window: str = "centred",
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
         self.hint_weight = check_hint_weight(hint_weight)
+        self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.hint_sweep = checked_hint_sweep(depth_range, self.output_range, hint_window, hint_lr_check_px)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
@@ -98,7 +101,11 @@ class BaselineMethod(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Photometric error ``(B, 1, H, W)`` and validity of one source view warped with ``disp``."""
         warped, valid = warp(source, disp, K, transform)
-        return photometric_error(warped, target, self.ssim_weight, target_stats), valid
+        error = photometric_error(warped, target, self.ssim_weight, target_stats)
+        if self.error_window == "shiftable_ssim":
+            l1_term = (1 - self.ssim_weight) * (warped - target).abs().mean(1, keepdim=True)
+            error, _ = best_ssim_window_errors(error, None, l1_term, valid)
+        return error, valid
 
     @property
     def uses_hint(self) -> bool:
@@ -147,6 +154,8 @@ class BaselineMethod(nn.Module):
                 errors.append(error)
                 valids.append(valid)
             error, _, usable, automasked = min_over_sources(errors, None, valids, at.identity)
+            if self.error_window == "shiftable":
+                error, _ = best_window_errors(error, None, automasked)
             photometric = masked_mean(error, usable)
             parts = {
                 "loss": photometric + self.smoothness_weight * smooth,

@@ -15,9 +15,11 @@ from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
-from mixdepth.losses.reprojection import identity_errors, min_over_sources
+from mixdepth.losses.reprojection import best_window_errors, identity_errors, min_over_sources
 
 LOSS_RESOLUTIONS = ("full", "scale")
+# What the mixture's selection weights compare (``MixtureMethod(selection_error=...)``).
+SELECTION_ERRORS = ("loss", "pixel", "shiftable")
 
 __all__ = [
     "check_loss_inputs",
@@ -36,6 +38,8 @@ __all__ = [
     "masked_mean",
     "out_of_view_fraction",
     "recomputed",
+    "SELECTION_ERRORS",
+    "selection_moments",
 ]
 
 
@@ -350,3 +354,33 @@ def pixel_selection_moments(
     mean, error_var, _, _ = min_over_sources(means, variances, valids)
     keep_loss = automasked.any(dim=1, keepdim=True)
     return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, error_var)
+
+
+def selection_moments(
+    choice: str,
+    params: MixtureParams,
+    targets: torch.Tensor,
+    images: ComparisonImages,
+    transforms: dict[str, torch.Tensor],
+    valids: list[torch.Tensor],
+    automasked: torch.Tensor,
+    loss_mean: torch.Tensor,
+    loss_var: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The error moments ``(mean, var)`` ``(B, 2, H, W)`` that the mixture's selection weights compare, by
+    ``choice`` (one of :data:`SELECTION_ERRORS`): the loss's own (``"loss"``, the paper), the per-pixel L1 term
+    (``"pixel"``, :func:`pixel_selection_moments`) or the best 3x3 window containing the pixel (``"shiftable"``,
+    :func:`~mixdepth.losses.reprojection.best_window_errors`, gradient stopped; a neighbour where an identity error
+    won is never the best window). Wherever the loss's minimum picked an identity error for a component, the loss's
+    moments are kept. Arguments as :func:`pixel_selection_moments`."""
+    if choice == "loss":
+        return loss_mean, loss_var
+    if choice == "pixel":
+        return pixel_selection_moments(params, targets, images, transforms, valids, automasked, loss_mean, loss_var)
+    if choice != "shiftable":
+        raise ValueError(f"selection_error must be one of {SELECTION_ERRORS}, got {choice!r}")
+    with torch.no_grad():
+        mean, var = best_window_errors(loss_mean, loss_var, automasked)
+    # Where either component was automasked both keep the loss's own (the same unwarped comparison).
+    keep_loss = automasked.any(dim=1, keepdim=True)
+    return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, var)

@@ -24,7 +24,7 @@ from mixdepth.core.photometric import (
 from mixdepth.core.photometric_context import error_moments_in_context, selected_image
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import hint_alpha_targets, mixture_hint_map
-from mixdepth.losses.reprojection import min_over_sources
+from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors, best_window_errors, min_over_sources
 from mixdepth.losses.selection import (
     GateRule,
     SelectionRule,
@@ -35,6 +35,7 @@ from mixdepth.losses.selection import (
 )
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
+    SELECTION_ERRORS,
     ComparisonImages,
     batch_to_components,
     check_choice,
@@ -48,8 +49,8 @@ from mixdepth.methods.common import (
     image_at,
     masked_mean,
     out_of_view_fraction,
-    pixel_selection_moments,
     recomputed,
+    selection_moments,
 )
 
 __all__ = ["MixtureMethod"]
@@ -123,12 +124,12 @@ class MixtureMethod(nn.Module):
             (``"nearest"``: a stable assignment, which the gate's flips between components are not), where the
             hint's error is lower than that component's, so it supplies a
             hypothesis without forcing both components onto it.
-        selection_error: what ``w`` (paper eqs. 8-10) compares: ``"loss"`` (the paper: the training loss's SSIM + L1
-            error) or ``"pixel"`` (the per-pixel L1 term alone, with its propagated variance; ``L_mu`` and
-            ``L_sigma`` still train on SSIM + L1). An option of this project: at an outline the SSIM window of a
-            background-side pixel reaches over the foreground, so a component holding the background there loses
-            the comparison when its neighbours are wrong (``docs/results/synthetic.md``, section 15); see
-            :func:`~mixdepth.methods.common.pixel_selection_moments`.
+        selection_error: what ``w`` (eqs. 8-10) compares: ``"loss"`` (the paper: the training loss's SSIM + L1),
+            ``"pixel"`` (the L1 term alone) or ``"shiftable"`` (the best 3x3 window containing the pixel); ``L_mu``,
+            ``L_sigma`` still train the loss's error (``docs/results/synthetic.md``, sections 15-16; see
+            :func:`~mixdepth.methods.common.selection_moments`).
+        error_window: the error both the selection and the losses use at a pixel: ``"centred"`` (paper eq. 7),
+            ``"shiftable"`` or ``"shiftable_ssim"`` (:mod:`mixdepth.losses.reprojection`); also a baseline option.
         hint_alpha: ``L_alpha``'s target, wherever the hint sweep found a match, is the component whose mean is
             nearer the hint (one-hot) instead of ``alpha_target``'s: the selection learns from the sweep's sharp
             decision where the components' photometric errors barely differ. Computes the hint even with
@@ -173,6 +174,7 @@ class MixtureMethod(nn.Module):
         hint_component: str = "gate",
         hint_alpha: bool = False,
         selection_error: str = "loss",
+        error_window: str = "centred",
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
@@ -195,7 +197,8 @@ class MixtureMethod(nn.Module):
         self.alpha_threshold = float(alpha_threshold)
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
-        self.selection_error = check_choice("selection_error", selection_error, ("loss", "pixel"))
+        self.selection_error = check_choice("selection_error", selection_error, SELECTION_ERRORS)
+        self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
         check_choice("error_variance", error_variance, ("window", "center"))
         check_choice("selection", selection, ("cdf", "posterior"))
         check_choice("gate", gate, ("w", "alpha"))
@@ -270,6 +273,9 @@ class MixtureMethod(nn.Module):
             # No propagation (const_color): the error variance is the variant's learned constant.
             mean = photometric_error(color, targets, self.ssim_weight, target_stats)
             error_var = self.variance.error_variance(mean)
+        if self.error_window == "shiftable_ssim":
+            l1_term = (1 - self.ssim_weight) * (color - targets).abs().mean(1, keepdim=True)
+            mean, error_var = best_ssim_window_errors(mean, error_var, l1_term, valid)
         return batch_to_components(mean), batch_to_components(error_var), batch_to_components(valid)
 
     def forward(
@@ -330,11 +336,11 @@ class MixtureMethod(nn.Module):
             ]
             means, variances, valids = (list(x) for x in zip(*per_source, strict=True))
             mean, var, usable, automasked = min_over_sources(means, variances, valids, at.identity)
-            select_mean, select_var = mean, var
-            if self.selection_error == "pixel":
-                select_mean, select_var = pixel_selection_moments(
-                    full, targets, at, transforms, valids, automasked, mean, var
-                )
+            if self.error_window == "shiftable":
+                mean, var = best_window_errors(mean, var, automasked)
+            select_mean, select_var = selection_moments(
+                self.selection_error, full, targets, at, transforms, valids, automasked, mean, var
+            )
             weights = selection_weights(select_mean, select_var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
             both_usable = usable.all(dim=1, keepdim=True)
