@@ -118,7 +118,8 @@ def print_state_pairs(path: Path) -> None:
     if "components" not in state:
         raise ValueError(f"--state {path} holds no mixture components (fitted with model=baseline?)")
     cfg = compose_config("train", list(state["overrides"]))
-    method = instantiate(cfg.system).method
+    # The method alone (no networks); each comparison is its own method built with the option changed.
+    method = instantiate(cfg.model)
     gt, components = state["depth_gt"], state["components"]
     batch = fit_batch(cfg, len(gt), "self")
     if not torch.equal(batch["depth_gt"], gt):
@@ -128,13 +129,10 @@ def print_state_pairs(path: Path) -> None:
     fg, bg = (torch.stack([side[k] for side in sides]) for k in (2, 3))
     held = gap_fraction(components.max(1).values, fg, bg) > 0.9
     seen = background & (state["visibility"] == SEEN)
-    # The per-pixel L1 term alone: no window neighbours in the comparison (a fresh method: its error function is
-    # bound to it, so a copy of ``method`` would still read the original's weight).
-    l1_only = instantiate(cfg.system).method
-    l1_only.ssim_weight = 0.0
-    # The loss's SSIM + L1 from the best 3x3 window containing the pixel (model.selection_error=shiftable).
-    shiftable = instantiate(cfg.system).method
-    shiftable.selection_error = "shiftable"
+    # The per-pixel L1 term alone (no window neighbours in the comparison), and the loss's SSIM + L1 from the best
+    # 3x3 window containing the pixel (model.selection_error=shiftable).
+    l1_only = instantiate(cfg.model, ssim_weight=0.0)
+    shiftable = instantiate(cfg.model, selection_error="shiftable")
     print(f"seen background-side pixels: {int(seen.sum())}, the fitted farther component at the background at "
           f"{int((seen & held).sum())}; % where the background hypothesis wins")  # fmt: skip
     print("| foreground / background hypothesis | SSIM + L1: all | where held | L1 alone: all | where held "

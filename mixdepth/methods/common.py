@@ -317,17 +317,14 @@ def pixel_selection_moments(
     images: ComparisonImages,
     transforms: dict[str, torch.Tensor],
     valids: list[torch.Tensor],
-    automasked: torch.Tensor,
-    loss_mean: torch.Tensor,
-    loss_var: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The mixture's selection errors with ``selection_error="pixel"``: each component's per-pixel L1 error (the
     photometric error with SSIM weight 0) and its propagated variance, so that ``w`` compares the components by the
     pixel's own warped colour alone, not by an SSIM window whose neighbours may lie on the other side of an outline.
 
-    Per component the source with the lowest L1 error is taken (identity candidates left out); wherever the loss's
-    minimum picked an identity error for a component, the loss's own moments are kept (both errors are then the
-    same unwarped comparison). Detached: the weights are gradient-stopped anyway. Costs one more warp per source.
+    Per component the source with the lowest L1 error is taken (identity candidates left out; where one won the
+    loss's minimum, :func:`selection_moments` keeps the loss's moments). Detached: the weights are gradient-stopped
+    anyway. Costs one more warp per source.
 
     Args:
         params: the :class:`~mixdepth.core.distribution.MixtureParams` at the comparison resolution.
@@ -335,8 +332,6 @@ def pixel_selection_moments(
         images: the comparison's :class:`ComparisonImages` (sources and ``K``).
         transforms: ``T_src_from_tgt`` ``(B, 4, 4)`` by frame id.
         valids: per source, ``(B, 2, H, W)`` validity of the loss's warps.
-        automasked: ``(B, 2, H, W)`` where an identity error won the loss's minimum.
-        loss_mean: ``(B, 2, H, W)`` the loss's error means; ``loss_var`` its variances.
 
     Returns:
         ``(mean, var)``, both ``(B, 2, H, W)``.
@@ -352,8 +347,7 @@ def pixel_selection_moments(
         means.append(batch_to_components(mean))
         variances.append(batch_to_components(error_var))
     mean, error_var, _, _ = min_over_sources(means, variances, valids)
-    keep_loss = automasked.any(dim=1, keepdim=True)
-    return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, error_var)
+    return mean, error_var
 
 
 def selection_moments(
@@ -372,15 +366,17 @@ def selection_moments(
     (``"pixel"``, :func:`pixel_selection_moments`) or the best 3x3 window containing the pixel (``"shiftable"``,
     :func:`~mixdepth.losses.reprojection.best_window_errors`, gradient stopped; a neighbour where an identity error
     won is never the best window). Wherever the loss's minimum picked an identity error for a component, the loss's
-    moments are kept. Arguments as :func:`pixel_selection_moments`."""
+    moments are kept. Arguments as :func:`pixel_selection_moments`, plus ``automasked`` ``(B, 2, H, W)`` (where an
+    identity error won the loss's minimum) and the loss's moments ``loss_mean``, ``loss_var`` ``(B, 2, H, W)``."""
     if choice == "loss":
         return loss_mean, loss_var
     if choice == "pixel":
-        return pixel_selection_moments(params, targets, images, transforms, valids, automasked, loss_mean, loss_var)
-    if choice != "shiftable":
+        mean, var = pixel_selection_moments(params, targets, images, transforms, valids)
+    elif choice == "shiftable":
+        with torch.no_grad():
+            mean, var = best_window_errors(loss_mean, loss_var, automasked)
+    else:
         raise ValueError(f"selection_error must be one of {SELECTION_ERRORS}, got {choice!r}")
-    with torch.no_grad():
-        mean, var = best_window_errors(loss_mean, loss_var, automasked)
     # Where either component was automasked both keep the loss's own (the same unwarped comparison).
     keep_loss = automasked.any(dim=1, keepdim=True)
     return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, var)
