@@ -222,22 +222,29 @@ def test_alpha_where_only_one_component_lands_in_view(choice):
         MixtureMethod(alpha_out_of_view="sometimes")
 
 
-def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_valid():
-    # Component 2 is near enough that its warp leaves the right image at the left columns: there only component 1
-    # is usable and the loser term must not count the invalid error.
+def losses_with_one_component_partly_out_of_view(option: str, values: tuple[float, ...]):
+    """The mixture's loss terms for each value of ``option``, on a case where component 2 is near enough that its
+    warp leaves the stereo partner at the left columns (there only component 1 is usable), and, by hand, the
+    method's ``params``, error ``mean``, ``valid`` maps, usable-aware ``gate`` and where ``both`` are usable."""
     height, width = 12, 16
     target, source, K = _textured_pair(height, width, seed=6)
     raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
     raw[:, 1] += 6.0
     out = {}
-    for epsilon in (0.0, 0.2):
-        method = MixtureMethod(automask=False, loser_weight=epsilon).double()
-        out[epsilon] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
+    for value in values:
+        method = MixtureMethod(automask=False, **{option: value}).double()
+        out[value] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
     params, mean, var, valid = _component_errors(method, raw, target, source, _stereo(), K)
     gate = component_gate(selection_weights(mean, var, params.alpha, method.selection), params.alpha, method.gate)
     both = valid.all(dim=1, keepdim=True)
     assert (~both).sum() >= height and both.sum() >= height  # both cases exist
     gate = torch.where(both, gate, valid.to(gate.dtype))
+    return out, params, mean, valid, gate, both
+
+
+def test_loser_weight_keeps_the_other_component_in_l_mu_where_both_warps_are_valid():
+    # Where only component 1 is usable the loser term must not count the invalid error.
+    out, _, mean, valid, gate, both = losses_with_one_component_partly_out_of_view("loser_weight", (0.0, 0.2))
     pixels = valid.any(dim=1)
     winner = (gate * mean).sum(1)[pixels].mean()
     loser = ((1 - gate) * mean * both).sum(1)[pixels].mean()

@@ -202,3 +202,12 @@ def test_error_window_shiftable_ssim_shifts_the_ssim_term_and_keeps_the_pixels_o
     assert bool((got_mean < mean - 1e-9).any()) and bool((got_mean <= mean + 1e-12).all())
     with pytest.raises(ValueError, match="l1_term"):
         best_ssim_window_errors(mean, var, l1_parts[:, :1], valid)
+
+
+@pytest.mark.parametrize("error_window", ["shiftable", "shiftable_ssim"])
+def test_a_shiftable_selection_over_a_shifted_loss_is_refused_naming_both_options(error_window):
+    with pytest.raises(ValueError, match=f"selection_error='shiftable'.*error_window='{error_window}'"):
+        MixtureMethod(selection_error="shiftable", error_window=error_window)
+    # Each alone, and the shiftable selection over the centred loss, stay allowed.
+    MixtureMethod(selection_error="shiftable", error_window="centred")
+    MixtureMethod(selection_error="loss", error_window=error_window)

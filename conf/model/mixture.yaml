@@ -76,3 +76,12 @@ hint_lr_check_px: 0.0
 hint_component: gate
 # L_alpha's target where the hint sweep found a match: the component nearer the hint (true) or alpha_target's (false).
 hint_alpha: false
+# Neighbour-hypothesis propagation (PatchMatch-style; 0 = off, the paper): pulls the component that loses a pixel
+# towards the neighbouring winner most unlike the pixel's own, |log d_loser - log d_neighbour|, so that next to an
+# outline the loser holds the other side's surface (mixdepth.losses.hypotheses).
+propagation_weight: 0.0
+# How far that neighbour may be, in pixels of the comparison resolution.
+propagation_radius: 1
+# Only a neighbour whose winner has at least this selection weight w is propagated (0: every winner; an undecided
+# winner, w near 0.5, is often a stereo ambiguity that would otherwise become every neighbour's target).
+propagation_min_weight: 0.0

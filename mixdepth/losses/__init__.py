@@ -1,6 +1,8 @@
-"""Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness, stereo depth hints."""
+"""Loss building blocks: selection weights and mixture losses, minimum reprojection, smoothness, stereo depth hints,
+neighbour-hypothesis propagation."""
 
 from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
+from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.reprojection import best_ssim_window_errors, best_window_errors, identity_errors, min_over_sources
 from mixdepth.losses.selection import component_gate, mixture_loss_maps, occluding_loser, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
@@ -13,9 +15,11 @@ __all__ = [
     "edge_aware_smoothness",
     "hint_loss_map",
     "identity_errors",
+    "loser_propagation_map",
     "min_over_sources",
     "mixture_loss_maps",
     "nearest_to_hint",
+    "neighbour_hypothesis",
     "occluding_loser",
     "selection_weights",
     "stereo_hint",

@@ -13,9 +13,9 @@ from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors,
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     check_choice,
-    check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
+    check_weight,
     checked_hint_sweep,
     comparisons_by_size,
     compiled,
@@ -79,7 +79,7 @@ class BaselineMethod(nn.Module):
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
-        self.hint_weight = check_hint_weight(hint_weight)
+        self.hint_weight = check_weight("hint_weight", hint_weight)
         self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.hint_sweep = checked_hint_sweep(depth_range, self.output_range, hint_window, hint_lr_check_px)

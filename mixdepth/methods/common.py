@@ -31,7 +31,7 @@ __all__ = [
     "check_choice",
     "check_loss_resolution",
     "check_hint_sources",
-    "check_hint_weight",
+    "check_weight",
     "checked_hint_sweep",
     "comparison_images",
     "comparisons_by_size",
@@ -238,10 +238,10 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     return value
 
 
-def check_hint_weight(value: object) -> float:
-    """``value`` as the depth hints' weight (a number ``>= 0``; 0 = off, the paper)."""
+def check_weight(name: str, value: object) -> float:
+    """``value`` as the weight of a loss term the paper does not have (a finite number ``>= 0``; 0 = off)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
-        raise ValueError(f"hint_weight must be a number >= 0 (0: no depth hints, the paper), got {value!r}")
+        raise ValueError(f"{name} must be a number >= 0 (0: off, the paper), got {value!r}")
     return float(value)
 
 

@@ -14,17 +14,10 @@ from mixdepth.core.distribution import (
     output_range,
     predict_mixture,
 )
-from mixdepth.core.photometric import (
-    SSIM_WEIGHT,
-    ErrorVarianceMethod,
-    TargetStats,
-    error_moments,
-    photometric_error,
-)
-from mixdepth.core.photometric_context import error_moments_in_context, selected_image
-from mixdepth.core.propagation import warp_with_sensitivity
+from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
 from mixdepth.losses.depth_hints import hint_alpha_targets, mixture_hint_map
-from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors, best_window_errors, min_over_sources
+from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
+from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
 from mixdepth.losses.selection import (
     GateRule,
     SelectionRule,
@@ -37,21 +30,20 @@ from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     SELECTION_ERRORS,
     ComparisonImages,
-    batch_to_components,
     check_choice,
-    check_hint_weight,
     check_loss_inputs,
     check_loss_resolution,
+    check_weight,
     checked_hint_sweep,
     comparisons_by_size,
     compiled,
-    components_to_batch,
     image_at,
     masked_mean,
     out_of_view_fraction,
     recomputed,
     selection_moments,
 )
+from mixdepth.methods.mixture_errors import component_errors
 
 __all__ = ["MixtureMethod"]
 
@@ -135,6 +127,12 @@ class MixtureMethod(nn.Module):
             decision where the components' photometric errors barely differ. Computes the hint even with
             ``hint_weight=0``; needs the stereo source.
         hint_window, hint_lr_check_px: how the hint is swept (see :class:`~mixdepth.methods.BaselineMethod`).
+        propagation_weight: weight of a pull on the component the gate does *not* pick towards the neighbouring
+            winner most unlike the pixel's own (0 = off, the paper; :mod:`mixdepth.losses.hypotheses`): next to an
+            outline the loser then holds the other side's surface for the selection to take.
+        propagation_radius: how far that neighbour may be, in pixels of the comparison resolution (``>= 1``).
+        propagation_min_weight: only a neighbour whose winner has at least this selection weight is a candidate
+            (0: every winner; an undecided one is often a stereo ambiguity).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -175,10 +173,13 @@ class MixtureMethod(nn.Module):
         hint_alpha: bool = False,
         selection_error: str = "loss",
         error_window: str = "centred",
+        propagation_weight: float = 0.0,
+        propagation_radius: int = 1,
+        propagation_min_weight: float = 0.0,
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
-        self.hint_weight = check_hint_weight(hint_weight)
+        self.hint_weight = check_weight("hint_weight", hint_weight)
         self.hint_component = check_choice("hint_component", hint_component, ("gate", "nearest"))
         if not isinstance(hint_alpha, bool):
             raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
@@ -189,6 +190,14 @@ class MixtureMethod(nn.Module):
         self.loser_pixels = check_choice("loser_pixels", loser_pixels, ("all", "occluding"))
         if loser_pixels != "all" and self.loser_weight == 0:
             raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
+        self.propagation_weight = check_weight("propagation_weight", propagation_weight)
+        if isinstance(propagation_radius, bool) or not isinstance(propagation_radius, int) or propagation_radius < 1:
+            raise ValueError(f"propagation_radius must be an integer >= 1, got {propagation_radius!r}")
+        self.propagation_radius = propagation_radius
+        min_weight = propagation_min_weight
+        if isinstance(min_weight, bool) or not isinstance(min_weight, (int, float)) or not 0 <= min_weight < 1:
+            raise ValueError(f"propagation_min_weight must be a number in [0, 1), got {min_weight!r}")
+        self.propagation_min_weight = float(propagation_min_weight)
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
@@ -199,6 +208,13 @@ class MixtureMethod(nn.Module):
         check_choice("ssim_context", ssim_context, ("component", "selected"))
         self.selection_error = check_choice("selection_error", selection_error, SELECTION_ERRORS)
         self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
+        if self.selection_error == "shiftable" and self.error_window != "centred":
+            # The selection would shift errors that are already the best window's: a 5x5 reach, not 3x3.
+            raise ValueError(
+                f"selection_error='shiftable' shifts the loss's error_window={error_window!r} a second time; "
+                "use error_window='centred' with it, or selection_error='loss' (the selection then compares the "
+                "shifted loss)"
+            )
         check_choice("error_variance", error_variance, ("window", "center"))
         check_choice("selection", selection, ("cdf", "posterior"))
         check_choice("gate", gate, ("w", "alpha"))
@@ -237,46 +253,11 @@ class MixtureMethod(nn.Module):
         """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
         return predict_mixture(self.decode(raw), size, self.alpha_threshold)
 
-    def _component_errors(
-        self,
-        params: MixtureParams,
-        targets: torch.Tensor,
-        target_stats: TargetStats,
-        source: torch.Tensor,
-        transform: torch.Tensor,
-        K: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Error mean, variance and validity ``(B, 2, H, W)`` of both components for one source view.
-
-        ``targets`` is the target repeated for both components (``(2B, 3, H, W)``) and ``target_stats`` its window
-        statistics, computed once per loss call.
-        """
-        mu, var = components_to_batch(params.mu), components_to_batch(params.var)
-        twice = (2, 1, 1, 1)
-        color, sensitivity, valid = warp_with_sensitivity(
-            source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
-        )
-        # variance_only: the error variance sees the warp through detached copies, so L_sigma moves only var.
-        only_var = self.sigma_loss == "variance_only"
-        if self.ssim_context == "selected":
-            first, second = color.chunk(2)
-            context = selected_image(first, second, params.alpha).repeat(twice)
-            mean, error_var = error_moments_in_context(color, sensitivity, var, context, targets, self.ssim_weight)
-            if only_var:
-                detached = (color.detach(), sensitivity.detach(), var, context.detach())
-                _, error_var = error_moments_in_context(*detached, targets, self.ssim_weight)
-        elif self.variance.propagates:
-            mean, error_var = error_moments(
-                color, sensitivity, var, targets, self.error_variance, self.ssim_weight, target_stats, only_var
-            )
-        else:
-            # No propagation (const_color): the error variance is the variant's learned constant.
-            mean = photometric_error(color, targets, self.ssim_weight, target_stats)
-            error_var = self.variance.error_variance(mean)
-        if self.error_window == "shiftable_ssim":
-            l1_term = (1 - self.ssim_weight) * (color - targets).abs().mean(1, keepdim=True)
-            mean, error_var = best_ssim_window_errors(mean, error_var, l1_term, valid)
-        return batch_to_components(mean), batch_to_components(error_var), batch_to_components(valid)
+    def _component_errors(self, *comparison) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:func:`~mixdepth.methods.mixture_errors.component_errors` of ``comparison`` = ``(params, targets,
+        target_stats, source, transform, K)`` under this method's settings: both components' error mean, variance
+        and validity ``(B, 2, H, W)`` for one source view."""
+        return component_errors(self, *comparison)
 
     def forward(
         self,
@@ -372,6 +353,12 @@ class MixtureMethod(nn.Module):
             if self.hint_weight > 0:
                 hint_map = mixture_hint_map(full.mu, at.hint, mean, gate, self.hint_component)
                 terms["hint"] = masked_mean(hint_map, pixels)
+            if self.propagation_weight > 0:
+                target_hypothesis = neighbour_hypothesis(
+                    full.mu, gate, self.propagation_radius, weights, self.propagation_min_weight
+                )
+                propagation_map = loser_propagation_map(full.mu, gate, target_hypothesis)
+                terms["propagation"] = masked_mean(propagation_map, both_usable)
             if at.hint is not None:
                 with torch.no_grad():
                     accumulate(
@@ -387,6 +374,8 @@ class MixtureMethod(nn.Module):
             )
             if "hint" in terms:
                 scale_loss = scale_loss + self.hint_weight * terms["hint"]
+            if "propagation" in terms:
+                scale_loss = scale_loss + self.propagation_weight * terms["propagation"]
             accumulate("loss", scale_loss)
             for key, value in terms.items():
                 accumulate(f"loss/{key}", value.detach())

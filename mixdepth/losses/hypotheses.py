@@ -1,0 +1,91 @@
+"""Neighbour-hypothesis propagation for the component that loses a pixel (PatchMatch-style; not in the paper).
+
+Winner-take-all ``L_mu`` trains only the component the gate picks, so at an outline whose foreground has been
+carried over onto the background, neither component holds the background and no selection can cut the edge
+(``docs/results/synthetic.md``, sections 15-16). PatchMatch stereo (Bleyer et al., 2011) fills that gap by trying
+each neighbour's hypothesis at a pixel. Here the losing component is pulled towards the neighbouring winner most
+unlike the pixel's own winner: next to an outline that is the other side's surface, inside a smooth region it is the
+winner itself (both components agree where one suffices). The photometric selection then decides whether it wins.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["neighbour_hypothesis", "loser_propagation_map"]
+
+
+def _check_pair(disparity: torch.Tensor, gate: torch.Tensor) -> None:
+    if disparity.ndim != 4 or disparity.shape[1] != 2:
+        raise ValueError(f"disparity must be (B, 2, H, W), got {tuple(disparity.shape)}")
+    if gate.shape != disparity.shape:
+        raise ValueError(f"gate must be {tuple(disparity.shape)}, got {tuple(gate.shape)}")
+
+
+def neighbour_hypothesis(
+    disparity: torch.Tensor,
+    gate: torch.Tensor,
+    radius: int = 1,
+    weights: torch.Tensor | None = None,
+    min_weight: float = 0.0,
+) -> torch.Tensor:
+    """The winning disparity within ``radius`` pixels that differs most, in log disparity, from the pixel's own.
+
+    Pixels beyond the image border, pixels where the gate picks neither component (no usable warp) and, with
+    ``weights``, pixels whose winner's selection weight is below ``min_weight`` count as the pixel's own winner:
+    never chosen over a candidate that differs. (An undecided winner, ``w`` near 0.5, is often a stereo ambiguity;
+    being most unlike its neighbours, it would otherwise be every neighbour's target.) Ties go to the first
+    neighbour in row-major order. No gradient.
+
+    Args:
+        disparity: ``(B, 2, H, W)`` positive disparity means of the two components.
+        gate: ``(B, 2, H, W)`` one-hot gate (the winner at each pixel), or zero at both where neither is usable.
+        radius: the neighbourhood is ``(2 radius + 1)^2`` pixels, ``radius >= 1``.
+        weights: ``(B, 2, H, W)`` selection weights, needed for ``min_weight > 0``.
+        min_weight: a neighbour's winner is a candidate only where its weight is at least this (``0 <= min_weight
+            < 1``; 0: every winner).
+
+    Returns:
+        ``(B, 1, H, W)`` target disparity for the loser.
+    """
+    _check_pair(disparity, gate)
+    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 1:
+        raise ValueError(f"radius must be an integer >= 1, got {radius!r}")
+    if not 0 <= min_weight < 1:
+        raise ValueError(f"min_weight must be in [0, 1), got {min_weight!r}")
+    if min_weight > 0 and (weights is None or weights.shape != gate.shape):
+        shape = None if weights is None else tuple(weights.shape)
+        raise ValueError(f"min_weight > 0 needs the selection weights {tuple(gate.shape)}, got {shape}")
+    with torch.no_grad():
+        has_winner = gate.sum(1, keepdim=True) > 0
+        # Where neither component is usable the pixel is not trained: any positive placeholder serves.
+        own = torch.where(has_winner, (gate * disparity).sum(1, keepdim=True), 1.0).clamp(min=1e-12).log()
+        if min_weight > 0:
+            has_winner = has_winner & ((gate * weights).sum(1, keepdim=True) >= min_weight)
+        height, width = own.shape[-2:]
+        side = 2 * radius + 1
+        neighbours = F.unfold(F.pad(own, (radius,) * 4), side).view(own.shape[0], side * side, height, width)
+        candidates = F.pad(has_winner.to(own.dtype), (radius,) * 4)
+        inside = F.unfold(candidates, side).view_as(neighbours) > 0
+        neighbours = torch.where(inside, neighbours, own)
+        chosen = (neighbours - own).abs().argmax(1, keepdim=True)
+        return neighbours.gather(1, chosen).exp()
+
+
+def loser_propagation_map(disparity: torch.Tensor, gate: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``sum_k (1 - g_k) |log d_k - log target|``: the loser's distance to its propagated hypothesis.
+
+    Args:
+        disparity: ``(B, 2, H, W)`` positive disparity means (gradient flows into the loser's only).
+        gate: ``(B, 2, H, W)`` one-hot gate.
+        target: ``(B, 1, H, W)`` from :func:`neighbour_hypothesis` (treated as a constant).
+
+    Returns:
+        ``(B, 1, H, W)`` per-pixel loss.
+    """
+    _check_pair(disparity, gate)
+    if target.shape != (disparity.shape[0], 1, *disparity.shape[-2:]):
+        raise ValueError(f"target must be (B, 1, H, W) matching {tuple(disparity.shape)}, got {tuple(target.shape)}")
+    distance = (disparity.clamp(min=1e-12).log() - target.detach().log()).abs()
+    return ((1 - gate.detach()) * distance).sum(1, keepdim=True)
