@@ -107,6 +107,15 @@ def test_selection_moments_shiftable_keeps_the_loss_where_automasked_and_never_s
         selection_moments("window", None, None, None, {}, [], automasked, mean, var)
 
 
+def _l_mu_by_hand(errors: torch.Tensor, second_wins: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """``L_mu`` of one scale by hand: the error of component 2 where ``second_wins`` (``(B, 1, H, W)`` bool) and
+    both warps are valid, of the only usable component elsewhere, averaged over the pixels with a usable one."""
+    both = valid.all(dim=1, keepdim=True)
+    second = torch.where(both, second_wins.to(errors.dtype), valid[:, 1:].to(errors.dtype))
+    trained = errors[:, :1] * (1 - second) + errors[:, 1:] * second
+    return trained[valid.any(dim=1, keepdim=True)].mean()
+
+
 def test_selection_error_shiftable_weights_compare_the_best_windows_and_l_mu_keeps_the_loss_error(monkeypatch):
     height, width = 12, 16
     target, source, K = _textured_pair(height, width, seed=10)
@@ -122,10 +131,7 @@ def test_selection_error_shiftable_weights_compare_the_best_windows_and_l_mu_kee
     torch.testing.assert_close(shiftable_w, selection_weights(*_best_window_by_loops(loss_mean, var), params.alpha))
     assert bool(((shiftable_w[:, 1] > 0.5) != (mean[:, 1] < mean[:, 0])).any())  # differs from the loss's own
     # L_mu trains the loss's own SSIM + L1 error of the component the shifted weights pick.
-    both = valid.all(dim=1, keepdim=True)
-    second = torch.where(both, (shiftable_w[:, 1:] > 0.5).to(mean.dtype), valid[:, 1:].to(mean.dtype))
-    trained = mean[:, :1] * (1 - second) + mean[:, 1:] * second
-    torch.testing.assert_close(out["loss/mu"], trained[valid.any(dim=1, keepdim=True)].mean())
+    torch.testing.assert_close(out["loss/mu"], _l_mu_by_hand(mean, shiftable_w[:, 1:] > 0.5, valid))
 
 
 def test_error_window_shiftable_trains_the_best_windows_error_in_both_methods():
@@ -140,10 +146,7 @@ def test_error_window_shiftable_trains_the_best_windows_error_in_both_methods():
     _, mean, var, valid = _component_errors(method, raw, target, source, transform, K)
     loss_mean = torch.where(valid, mean, torch.full_like(mean, INVALID_ERROR))
     shifted, _ = _best_window_by_loops(loss_mean, var)
-    both = valid.all(dim=1, keepdim=True)
-    second = torch.where(both, (shifted[:, 1:] < shifted[:, :1]).to(mean.dtype), valid[:, 1:].to(mean.dtype))
-    trained = shifted[:, :1] * (1 - second) + shifted[:, 1:] * second
-    torch.testing.assert_close(out["loss/mu"], trained[valid.any(dim=1, keepdim=True)].mean())
+    torch.testing.assert_close(out["loss/mu"], _l_mu_by_hand(shifted, shifted[:, 1:] < shifted[:, :1], valid))
     centred = MixtureMethod(automask=False).double()([raw], target, {"s": source}, {"s": transform}, K)
     assert float(out["loss/mu"]) < float(centred["loss/mu"])
     # Baseline: the photometric term is the mean of the shifted errors.

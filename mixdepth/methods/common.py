@@ -29,6 +29,7 @@ __all__ = [
     "LOSS_RESOLUTIONS",
     "ComparisonImages",
     "check_choice",
+    "check_fraction",
     "check_loss_resolution",
     "check_hint_sources",
     "check_weight",
@@ -236,6 +237,13 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
     return value
+
+
+def check_fraction(name: str, value: object, note: str = "") -> float:
+    """``value`` as a number in ``[0, 1)``; ``note`` follows the range in the error (e.g. the paper's value)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
+        raise ValueError(f"{name} must be a number in [0, 1){note}, got {value!r}")
+    return float(value)
 
 
 def check_weight(name: str, value: object) -> float:

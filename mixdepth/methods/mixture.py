@@ -31,6 +31,7 @@ from mixdepth.methods.common import (
     SELECTION_ERRORS,
     ComparisonImages,
     check_choice,
+    check_fraction,
     check_loss_inputs,
     check_loss_resolution,
     check_weight,
@@ -184,9 +185,7 @@ class MixtureMethod(nn.Module):
         if not isinstance(hint_alpha, bool):
             raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
         self.hint_alpha = hint_alpha
-        if isinstance(loser_weight, bool) or not isinstance(loser_weight, (int, float)) or not 0 <= loser_weight < 1:
-            raise ValueError(f"loser_weight must be a number in [0, 1) (paper: 0), got {loser_weight!r}")
-        self.loser_weight = float(loser_weight)
+        self.loser_weight = check_fraction("loser_weight", loser_weight, " (paper: 0)")
         self.loser_pixels = check_choice("loser_pixels", loser_pixels, ("all", "occluding"))
         if loser_pixels != "all" and self.loser_weight == 0:
             raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
@@ -194,10 +193,7 @@ class MixtureMethod(nn.Module):
         if isinstance(propagation_radius, bool) or not isinstance(propagation_radius, int) or propagation_radius < 1:
             raise ValueError(f"propagation_radius must be an integer >= 1, got {propagation_radius!r}")
         self.propagation_radius = propagation_radius
-        min_weight = propagation_min_weight
-        if isinstance(min_weight, bool) or not isinstance(min_weight, (int, float)) or not 0 <= min_weight < 1:
-            raise ValueError(f"propagation_min_weight must be a number in [0, 1), got {min_weight!r}")
-        self.propagation_min_weight = float(propagation_min_weight)
+        self.propagation_min_weight = check_fraction("propagation_min_weight", propagation_min_weight)
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))

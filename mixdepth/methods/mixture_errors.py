@@ -53,7 +53,6 @@ def component_errors(
         transform: ``(B, 4, 4)`` ``T_src_from_tgt``.
         K: ``(B, 3, 3)`` intrinsics at ``(H, W)``.
     """
-
     mu, var = components_to_batch(params.mu), components_to_batch(params.var)
     twice = (2, 1, 1, 1)
     color, sensitivity, valid = warp_with_sensitivity(
