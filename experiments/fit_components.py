@@ -7,6 +7,7 @@ them where the other component is within 10 % (a wrong selection rather than wro
 selection weight ``w`` of the selected component there, and their share of the AbsRel sum.
 
     python experiments/fit_components.py logs/research/overfit_self3/*.pt
+    python experiments/fit_components.py STATE.pt --figure FILE.png   # also overfit_fit.py's figure of that fit
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import argparse
 from pathlib import Path
 
 import torch
-from overfit_fit import score
+from overfit_fit import fit_batch, score, write_figure
+
+from mixdepth.config import compose_config
 
 BAD, RIGHT = 0.25, 0.10  # relative error of a wrong selected depth, and of a right other component
 
@@ -67,7 +70,10 @@ def wrong_hypotheses(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("states", nargs="+", type=Path, help="overfit_fit.py --save-state files of mixtures")
+    parser.add_argument("--figure", type=Path, default=None, help="PNG of one state's fit (must not exist)")
     args = parser.parse_args()
+    if args.figure is not None and (len(args.states) != 1 or args.figure.exists()):
+        parser.error(f"--figure takes one state and a new file; got {len(args.states)} states, {args.figure}")
     columns = ("selected", "component 1", "component 2", "oracle", "> 25 % off", "other within 10 %", "median w")
     print("| fit | " + " | ".join(columns) + " | error share |")
     print("|---" * (len(columns) + 2) + "|")
@@ -84,6 +90,11 @@ def main() -> None:
         cells += [f"{wrong['bad']:.1f}", f"{wrong['other right']:.1f}", f"{wrong['median w']:.2f}"]
         cells.append(f"{wrong['error share']:.1f}")
         print(f"| {path.stem} | " + " | ".join(cells) + " |")
+        if args.figure is not None:
+            # The fitted images are the first training scenes of the state's own config (overfit_fit.fit_batch).
+            images = fit_batch(compose_config("train", state["overrides"]), len(gt), "self")["inputs"]["0"]
+            write_figure(args.figure, images, state["depth"], gt)
+            print(f"wrote {args.figure}")
 
 
 if __name__ == "__main__":

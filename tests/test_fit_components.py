@@ -53,3 +53,30 @@ def test_the_oracle_takes_the_component_nearer_the_truth(fit_components, monkeyp
     assert oracle == pytest.approx([10.0, 10.2, 14.0, 9.9])
     torch.testing.assert_close(seen[1], components[:, 0:1])
     torch.testing.assert_close(seen[2], components[:, 1:2])
+
+
+def test_figure_shows_the_fitted_training_scenes_and_is_never_overwritten(fit_components, monkeypatch, tmp_path):
+    import cv2
+
+    from mixdepth.config import compose_config
+
+    overrides = ["experiment=synthetic_repro", "model=mixture", "mode=S"]
+    images = fit_components.fit_batch(compose_config("train", overrides), 2, "self")["inputs"]["0"]
+    gt = torch.linspace(3.0, 60.0, 2 * 64 * 320).view(2, 1, 64, 320)
+    components = torch.cat([gt, 2 * gt], dim=1)
+    state = {"overrides": overrides, "depth": gt, "depth_gt": gt, "components": components}
+    state.update(selected=torch.zeros(2, 64, 320, dtype=torch.long), w2=torch.full((2, 64, 320), 0.2))
+    path, figure = tmp_path / "fit.pt", tmp_path / "fit.png"
+    torch.save(state, path)
+    monkeypatch.setattr("sys.argv", ["fit_components.py", str(path), "--figure", str(figure)])
+    fit_components.main()
+    picture = cv2.imread(str(figure))[:, :, ::-1]
+    # Two rows (one per fitted image) of input, truth and fit, each tile 64x320 drawn at zoom 2; the first tile is
+    # the fitted scene itself.
+    assert picture.shape == (2 * 2 * 64, 3 * 2 * 320, 3)
+    first = torch.from_numpy(picture[: 2 * 64 : 2, : 2 * 320 : 2].copy()).permute(2, 0, 1).float() / 255
+    assert (first - images[0]).abs().max() < 1.5 / 255
+    before = figure.read_bytes()
+    with pytest.raises(SystemExit):
+        fit_components.main()
+    assert figure.read_bytes() == before

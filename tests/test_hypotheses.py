@@ -20,10 +20,17 @@ def _one_hot(first: torch.Tensor) -> torch.Tensor:
 
 
 def _target_by_loops(
-    disparity: torch.Tensor, gate: torch.Tensor, radius: int, weights: torch.Tensor | None = None, min_weight=0.0
+    disparity: torch.Tensor,
+    gate: torch.Tensor,
+    radius: int,
+    weights: torch.Tensor | None = None,
+    min_weight=0.0,
+    min_support=1,
+    tolerance=0.1,
 ) -> torch.Tensor:
     """Each pixel's in-image neighbour with a winner (row-major, first of equals; with ``weights``, a winner whose
-    weight is at least ``min_weight``) whose winner differs most in log disparity; a pixel without such a winner is
+    weight is at least ``min_weight``; a winner that at least ``min_support`` such neighbours agree with within
+    ``tolerance`` in log disparity) whose winner differs most in log disparity; a pixel without such a winner is
     only ever its own target."""
     winner = (gate * disparity).sum(1)
     usable = gate.sum(1) > 0
@@ -36,13 +43,17 @@ def _target_by_loops(
                 own_value = winner[b, y, x] if usable[b, y, x] else torch.ones((), dtype=disparity.dtype)
                 own = math.log(own_value)
                 best, best_gap = own_value, 0.0
-                for dy in range(-radius, radius + 1):
-                    for dx in range(-radius, radius + 1):
-                        if 0 <= y + dy < height and 0 <= x + dx < width and has_winner[b, y + dy, x + dx]:
-                            value = winner[b, y + dy, x + dx]
-                            gap = abs(math.log(value) - own)
-                            if gap > best_gap:
-                                best, best_gap = value, gap
+                candidates = [
+                    winner[b, y + dy, x + dx]
+                    for dy in range(-radius, radius + 1)
+                    for dx in range(-radius, radius + 1)
+                    if 0 <= y + dy < height and 0 <= x + dx < width and has_winner[b, y + dy, x + dx]
+                ]
+                for value in candidates:
+                    support = sum(abs(math.log(other) - math.log(value)) <= tolerance for other in candidates)
+                    gap = abs(math.log(value) - own)
+                    if support >= min_support and gap > best_gap:
+                        best, best_gap = value, gap
                 target[b, 0, y, x] = best
     return target
 
@@ -75,6 +86,41 @@ def test_min_weight_keeps_undecided_winners_from_being_propagated():
     assert neighbour_hypothesis(disparity, gate).flatten().tolist() == pytest.approx([1.0, 9.0, 1.0, 9.0, 1.2])
     restricted = neighbour_hypothesis(disparity, gate, 1, weights, 0.8).flatten().tolist()
     assert restricted == pytest.approx([1.0, 1.0, 1.0, 1.2, 1.2])
+
+
+@pytest.mark.parametrize("min_support", [2, 3])
+def test_min_support_offers_only_winners_that_enough_neighbours_agree_with(min_support):
+    generator = torch.Generator().manual_seed(7)
+    # Few distinct surfaces with small jitter, so that some winners have support and some do not.
+    levels = torch.tensor([0.5, 1.0, 2.0, 4.0], dtype=torch.float64)
+    picks = torch.randint(0, 4, (2, 2, 6, 7), generator=generator)
+    disparity = levels[picks] * (1 + 0.02 * torch.rand(2, 2, 6, 7, generator=generator, dtype=torch.float64))
+    gate = _one_hot(torch.rand(2, 1, 6, 7, generator=generator) < 0.5)
+    gate[:, :, 2, 3] = 0
+    got = neighbour_hypothesis(disparity, gate, 1, min_support=min_support)
+    expected = _target_by_loops(disparity, gate, 1, min_support=min_support)
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=0)
+    assert not torch.equal(got, neighbour_hypothesis(disparity, gate, 1))
+
+
+def test_an_isolated_winner_is_not_offered_with_min_support_but_the_other_side_of_an_outline_is():
+    # Three rows: background (disparity 1) in columns 0-2, foreground (4) in columns 3-5, and one isolated winner
+    # (9, a stereo ambiguity) at row 1, column 1. Without support the 9 is offered to all eight of its neighbours;
+    # with min_support=2 it is offered to none, while each outline column still receives the other side (a whole
+    # column of neighbours agrees on it).
+    winner = torch.tensor([[1.0, 1.0, 1.0, 4.0, 4.0, 4.0]] * 3, dtype=torch.float64)
+    winner[1, 1] = 9.0
+    winner = winner.view(1, 1, 3, 6)
+    disparity = torch.cat([winner, torch.full_like(winner, 2.0)], dim=1)
+    gate = _one_hot(torch.ones_like(winner, dtype=torch.bool))
+    free = neighbour_hypothesis(disparity, gate)[0, 0]
+    supported = neighbour_hypothesis(disparity, gate, min_support=2)[0, 0]
+    assert free[:, :3].flatten().tolist() == pytest.approx([9.0, 9.0, 9.0, 9.0, 1.0, 9.0, 9.0, 9.0, 9.0])
+    assert supported.flatten().tolist() == pytest.approx([1.0, 1.0, 4.0, 1.0, 4.0, 4.0] * 3)
+    with pytest.raises(ValueError, match="min_support"):
+        neighbour_hypothesis(disparity, gate, min_support=0)
+    with pytest.raises(ValueError, match="support_tolerance"):
+        neighbour_hypothesis(disparity, gate, min_support=2, support_tolerance=0.0)
 
 
 def test_at_an_outline_the_loser_is_given_the_other_sides_surface_and_inside_a_region_its_own_winner():
@@ -124,6 +170,8 @@ def test_bad_shapes_and_radius_are_refused_by_name():
     for bad in (-0.1, 1.0, True):
         with pytest.raises(ValueError, match="propagation_min_weight"):
             MixtureMethod(propagation_weight=0.1, propagation_min_weight=bad)
+        with pytest.raises(ValueError, match="propagation_min_support"):
+            MixtureMethod(propagation_weight=0.1, propagation_min_support=bad)
     with pytest.raises(ValueError, match="selection weights"):
         neighbour_hypothesis(disparity, gate, 1, None, min_weight=0.8)
 

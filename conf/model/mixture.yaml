@@ -85,3 +85,6 @@ propagation_radius: 1
 # Only a neighbour whose winner has at least this selection weight w is propagated (0: every winner; an undecided
 # winner, w near 0.5, is often a stereo ambiguity that would otherwise become every neighbour's target).
 propagation_min_weight: 0.0
+# Only a neighbour's winner that at least this many winners of the neighbourhood agree with (within 10 % in
+# disparity, itself included) is propagated (1: any; an isolated winner is often a stereo ambiguity).
+propagation_min_support: 1

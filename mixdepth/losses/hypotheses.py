@@ -13,7 +13,11 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["neighbour_hypothesis", "loser_propagation_map"]
+__all__ = ["SUPPORT_TOLERANCE", "neighbour_hypothesis", "loser_propagation_map"]
+
+# Two winners "agree" (support each other) within 10 % in disparity: a surface's neighbouring pixels at the
+# comparison resolution differ by far less, the two sides of an outline worth a second hypothesis by far more.
+SUPPORT_TOLERANCE = 0.1
 
 
 def _check_pair(disparity: torch.Tensor, gate: torch.Tensor) -> None:
@@ -29,14 +33,18 @@ def neighbour_hypothesis(
     radius: int = 1,
     weights: torch.Tensor | None = None,
     min_weight: float = 0.0,
+    min_support: int = 1,
+    support_tolerance: float = SUPPORT_TOLERANCE,
 ) -> torch.Tensor:
     """The winning disparity within ``radius`` pixels that differs most, in log disparity, from the pixel's own.
 
-    Pixels beyond the image border, pixels where the gate picks neither component (no usable warp) and, with
-    ``weights``, pixels whose winner's selection weight is below ``min_weight`` count as the pixel's own winner:
-    never chosen over a candidate that differs. (An undecided winner, ``w`` near 0.5, is often a stereo ambiguity;
-    being most unlike its neighbours, it would otherwise be every neighbour's target.) Ties go to the first
-    neighbour in row-major order. No gradient.
+    Pixels beyond the image border, pixels where the gate picks neither component (no usable warp), with
+    ``weights`` pixels whose winner's selection weight is below ``min_weight``, and with ``min_support > 1``
+    winners that fewer than ``min_support`` candidates of the same neighbourhood (itself included) agree with, within
+    ``support_tolerance`` in log disparity, count as the pixel's own winner: never chosen over a candidate that
+    differs. (An isolated winner is often a stereo ambiguity; being most unlike its neighbours, it would otherwise
+    be every neighbour's target. A surface beside an outline is the winner of a whole row or column of neighbours.)
+    Ties go to the first neighbour in row-major order. No gradient.
 
     Args:
         disparity: ``(B, 2, H, W)`` positive disparity means of the two components.
@@ -45,15 +53,21 @@ def neighbour_hypothesis(
         weights: ``(B, 2, H, W)`` selection weights, needed for ``min_weight > 0``.
         min_weight: a neighbour's winner is a candidate only where its weight is at least this (``0 <= min_weight
             < 1``; 0: every winner).
+        min_support: a neighbour's winner is a candidate only where at least this many candidates of the pixel's
+            neighbourhood, itself included, agree with it (``>= 1``; 1: no support needed).
+        support_tolerance: agreement is ``|log d_i - log d_j| <= support_tolerance`` (``> 0``).
 
     Returns:
         ``(B, 1, H, W)`` target disparity for the loser.
     """
     _check_pair(disparity, gate)
-    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 1:
-        raise ValueError(f"radius must be an integer >= 1, got {radius!r}")
+    for name, value in (("radius", radius), ("min_support", min_support)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if not 0 <= min_weight < 1:
         raise ValueError(f"min_weight must be in [0, 1), got {min_weight!r}")
+    if not support_tolerance > 0:
+        raise ValueError(f"support_tolerance must be > 0, got {support_tolerance!r}")
     if min_weight > 0 and (weights is None or weights.shape != gate.shape):
         shape = None if weights is None else tuple(weights.shape)
         raise ValueError(f"min_weight > 0 needs the selection weights {tuple(gate.shape)}, got {shape}")
@@ -69,6 +83,12 @@ def neighbour_hypothesis(
         candidates = F.pad(has_winner.to(own.dtype), (radius,) * 4)
         inside = F.unfold(candidates, side).view_as(neighbours) > 0
         neighbours = torch.where(inside, neighbours, own)
+        if min_support > 1:
+            # agree[:, i, j]: candidate j agrees with neighbour i; support counts the candidates among them.
+            agree = (neighbours.unsqueeze(2) - neighbours.unsqueeze(1)).abs() <= support_tolerance
+            support = (agree & inside.unsqueeze(1)).sum(2)
+            inside = inside & (support >= min_support)
+            neighbours = torch.where(inside, neighbours, own)
         chosen = (neighbours - own).abs().argmax(1, keepdim=True)
         return neighbours.gather(1, chosen).exp()
 

@@ -134,6 +134,8 @@ class MixtureMethod(nn.Module):
         propagation_radius: how far that neighbour may be, in pixels of the comparison resolution (``>= 1``).
         propagation_min_weight: only a neighbour whose winner has at least this selection weight is a candidate
             (0: every winner; an undecided one is often a stereo ambiguity).
+        propagation_min_support: only a neighbour's winner that at least this many winners of the neighbourhood
+            agree with (within 10 %, itself included) is a candidate (1: any; an isolated one is often an ambiguity).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -177,6 +179,7 @@ class MixtureMethod(nn.Module):
         propagation_weight: float = 0.0,
         propagation_radius: int = 1,
         propagation_min_weight: float = 0.0,
+        propagation_min_support: int = 1,
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
@@ -190,10 +193,13 @@ class MixtureMethod(nn.Module):
         if loser_pixels != "all" and self.loser_weight == 0:
             raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
         self.propagation_weight = check_weight("propagation_weight", propagation_weight)
-        if isinstance(propagation_radius, bool) or not isinstance(propagation_radius, int) or propagation_radius < 1:
-            raise ValueError(f"propagation_radius must be an integer >= 1, got {propagation_radius!r}")
         self.propagation_radius = propagation_radius
         self.propagation_min_weight = check_fraction("propagation_min_weight", propagation_min_weight)
+        counts = {"propagation_radius": propagation_radius, "propagation_min_support": propagation_min_support}
+        for name, value in counts.items():
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        self.propagation_min_support = propagation_min_support
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
@@ -351,7 +357,12 @@ class MixtureMethod(nn.Module):
                 terms["hint"] = masked_mean(hint_map, pixels)
             if self.propagation_weight > 0:
                 target_hypothesis = neighbour_hypothesis(
-                    full.mu, gate, self.propagation_radius, weights, self.propagation_min_weight
+                    full.mu,
+                    gate,
+                    self.propagation_radius,
+                    weights,
+                    self.propagation_min_weight,
+                    self.propagation_min_support,
                 )
                 propagation_map = loser_propagation_map(full.mu, gate, target_hypothesis)
                 terms["propagation"] = masked_mean(propagation_map, both_usable)
