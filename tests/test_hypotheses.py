@@ -152,6 +152,17 @@ def test_the_pull_moves_only_the_loser_with_the_derivative_of_its_log_distance()
     assert difference.item() == pytest.approx(1 / 1.5, rel=1e-5)
 
 
+def test_the_method_offers_the_loser_only_supported_hypotheses_with_propagation_min_support():
+    out, params, _, _, gate, both = losses_with_one_component_partly_out_of_view(
+        "propagation_min_support", (1, 4), propagation_weight=0.3
+    )
+    for support in (1, 4):
+        target = _target_by_loops(params.mu, gate, 1, min_support=support)
+        expected = loser_propagation_map(params.mu, gate, target)[both].mean()
+        torch.testing.assert_close(out[support]["loss/propagation"], expected)
+    assert not torch.equal(out[1]["loss/propagation"], out[4]["loss/propagation"])
+
+
 def test_bad_shapes_and_radius_are_refused_by_name():
     disparity = torch.ones(1, 2, 3, 3)
     gate = _one_hot(torch.ones(1, 1, 3, 3, dtype=torch.bool)).float()

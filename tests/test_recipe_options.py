@@ -222,17 +222,18 @@ def test_alpha_where_only_one_component_lands_in_view(choice):
         MixtureMethod(alpha_out_of_view="sometimes")
 
 
-def losses_with_one_component_partly_out_of_view(option: str, values: tuple[float, ...]):
-    """The mixture's loss terms for each value of ``option``, on a case where component 2 is near enough that its
-    warp leaves the stereo partner at the left columns (there only component 1 is usable), and, by hand, the
-    method's ``params``, error ``mean``, ``valid`` maps, usable-aware ``gate`` and where ``both`` are usable."""
+def losses_with_one_component_partly_out_of_view(option: str, values: tuple[float, ...], **fixed):
+    """The mixture's loss terms for each value of ``option`` (the other options ``fixed``), on a case where
+    component 2 is near enough that its warp leaves the stereo partner at the left columns (there only component 1
+    is usable), and, by hand, the method's ``params``, error ``mean``, ``valid`` maps, usable-aware ``gate`` and
+    where ``both`` are usable."""
     height, width = 12, 16
     target, source, K = _textured_pair(height, width, seed=6)
     raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
     raw[:, 1] += 6.0
     out = {}
     for value in values:
-        method = MixtureMethod(automask=False, **{option: value}).double()
+        method = MixtureMethod(automask=False, **fixed, **{option: value}).double()
         out[value] = method([raw], target, {"s": source}, {"s": _stereo()}, K)
     params, mean, var, valid = _component_errors(method, raw, target, source, _stereo(), K)
     gate = component_gate(selection_weights(mean, var, params.alpha, method.selection), params.alpha, method.gate)
