@@ -29,6 +29,7 @@ __all__ = [
     "LOSS_RESOLUTIONS",
     "ComparisonImages",
     "check_choice",
+    "check_count",
     "check_fraction",
     "check_loss_resolution",
     "check_hint_sources",
@@ -236,6 +237,13 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     """``value`` if it is one of ``choices``, else a ``ValueError`` naming the option ``name``."""
     if value not in choices:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+def check_count(name: str, value: object) -> int:
+    """``value`` as an integer ``>= 1`` (a radius, a number of pixels)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return value
 
 

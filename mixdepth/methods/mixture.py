@@ -31,6 +31,7 @@ from mixdepth.methods.common import (
     SELECTION_ERRORS,
     ComparisonImages,
     check_choice,
+    check_count,
     check_fraction,
     check_loss_inputs,
     check_loss_resolution,
@@ -193,13 +194,9 @@ class MixtureMethod(nn.Module):
         if loser_pixels != "all" and self.loser_weight == 0:
             raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
         self.propagation_weight = check_weight("propagation_weight", propagation_weight)
-        self.propagation_radius = propagation_radius
+        self.propagation_radius = check_count("propagation_radius", propagation_radius)
         self.propagation_min_weight = check_fraction("propagation_min_weight", propagation_min_weight)
-        counts = {"propagation_radius": propagation_radius, "propagation_min_support": propagation_min_support}
-        for name, value in counts.items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        self.propagation_min_support = propagation_min_support
+        self.propagation_min_support = check_count("propagation_min_support", propagation_min_support)
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
