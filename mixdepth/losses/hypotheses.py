@@ -13,11 +13,18 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SUPPORT_TOLERANCE", "neighbour_hypothesis", "loser_propagation_map"]
+__all__ = ["SUPPORT_TOLERANCE", "check_count", "neighbour_hypothesis", "loser_propagation_map"]
 
 # Two winners "agree" (support each other) within 10 % in disparity: a surface's neighbouring pixels at the
 # comparison resolution differ by far less, the two sides of an outline worth a second hypothesis by far more.
 SUPPORT_TOLERANCE = 0.1
+
+
+def check_count(name: str, value: object) -> int:
+    """``value`` as an integer ``>= 1`` (a radius, a number of pixels); ``methods.common`` re-exports it."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
 
 
 def _check_pair(disparity: torch.Tensor, gate: torch.Tensor) -> None:
@@ -61,9 +68,8 @@ def neighbour_hypothesis(
         ``(B, 1, H, W)`` target disparity for the loser.
     """
     _check_pair(disparity, gate)
-    for name, value in (("radius", radius), ("min_support", min_support)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    check_count("radius", radius)
+    check_count("min_support", min_support)
     if not 0 <= min_weight < 1:
         raise ValueError(f"min_weight must be in [0, 1), got {min_weight!r}")
     if not support_tolerance > 0:

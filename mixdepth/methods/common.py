@@ -15,6 +15,7 @@ from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
+from mixdepth.losses.hypotheses import check_count
 from mixdepth.losses.reprojection import best_window_errors, identity_errors, min_over_sources
 
 LOSS_RESOLUTIONS = ("full", "scale")
@@ -237,13 +238,6 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     """``value`` if it is one of ``choices``, else a ``ValueError`` naming the option ``name``."""
     if value not in choices:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-    return value
-
-
-def check_count(name: str, value: object) -> int:
-    """``value`` as an integer ``>= 1`` (a radius, a number of pixels)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return value
 
 
