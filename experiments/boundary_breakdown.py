@@ -8,6 +8,9 @@ facade ends, the far wall). For each run this prints, on the test split and with
 * FlyingPoints at each kind, for the selected depth and (mixtures) the per-pixel oracle component;
 * AbsRel inside the objects (object pixels whose 3x3 window is all object) against the rest: whether the model
   resolves the objects at all. If it does not, no selection can remove their flying points.
+* for mixtures, away from the objects: AbsRel of the per-pixel oracle and of each component, the share of pixels
+  where the components differ by more than 10 % of the GT depth, and how often the selection takes the worse one
+  there: whether the mixture's price away from objects is its choice or its components.
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md.
 
@@ -143,11 +146,15 @@ class ScoredRun:
         """``(gt, scored prediction, valid, oracle component or None)`` for test sample ``index``, each ``(H, W)``."""
         scored = self.scored_components(index)
         gt, components = scored["gt"], scored["components"]
-        if components is None:
-            return gt, scored["pred"], scored["valid"], None
-        reference = gt.double()
-        nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
-        return gt, scored["pred"], scored["valid"], torch.where(nearer_first, components[0], components[1])
+        oracle = None if components is None else oracle_component(components, gt)
+        return gt, scored["pred"], scored["valid"], oracle
+
+
+def oracle_component(components: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """``(H, W)``: per pixel the one of the ``(2, H, W)`` component depths nearer the GT depth ``(H, W)``."""
+    reference = gt.double()
+    nearer_first = (components[0] - reference).abs() <= (components[1] - reference).abs()
+    return torch.where(nearer_first, components[0], components[1])
 
 
 def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
@@ -159,7 +166,9 @@ def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
         counts[key] = counts.get(key, 0.0) + float(value)
 
     for index in range(len(dataset)):
-        gt, pred, valid, oracle = scored.predict(index)
+        prediction = scored.scored_components(index)
+        gt, pred, valid, components = (prediction[key] for key in ("gt", "pred", "valid", "components"))
+        oracle = None if components is None else oracle_component(components, gt)
         disc, fg, bg = depth_discontinuities(gt, valid)
         objects = object_mask(dataset, index)
         near_object = _window_any(objects)
@@ -179,6 +188,15 @@ def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
             add(f"interior_abs_rel_{low_m:g}-{high_m:g}m", relative[in_bin].sum())
         add("rest_pixels", rest.sum())
         add("rest_abs_rel", relative[rest].sum())
+        if components is not None:
+            # Away from objects: is the mixture's price its choice (oracle far better than the selection) or its
+            # components (both off)? "decisive" pixels: the components differ by more than 10 % of the GT depth.
+            add("rest_oracle_abs_rel", ((oracle - gt).abs() / gt)[rest].sum())
+            for k in range(2):
+                add(f"rest_component{k + 1}_abs_rel", ((components[k] - gt).abs() / gt)[rest].sum())
+            decisive = rest & ((components[0] - components[1]).abs() > 0.1 * gt)
+            add("rest_decisive", decisive.sum())
+            add("rest_decisive_wrong", (decisive & ((pred - oracle).abs() > 1e-6 * gt)).sum())
 
     result = {}
     total = counts["object_disc"] + counts["structure_disc"]
@@ -195,6 +213,13 @@ def breakdown(run: Path, checkpoint: str) -> dict[str, float]:
         result[f"share_of_object_interior_{name}"] = 100.0 * pixels / counts["interior_pixels"]
         result[f"AbsRel_object_interior_{name}"] = 100.0 * counts[f"interior_abs_rel_{name}"] / max(pixels, 1.0)
     result["AbsRel_away_from_objects"] = 100.0 * counts["rest_abs_rel"] / counts["rest_pixels"]
+    if "rest_oracle_abs_rel" in counts:
+        for name in ("oracle", "component1", "component2"):
+            result[f"AbsRel_away_from_objects_{name}"] = 100.0 * counts[f"rest_{name}_abs_rel"] / counts["rest_pixels"]
+        result["away_from_objects_decisive_share"] = 100.0 * counts["rest_decisive"] / counts["rest_pixels"]
+        result["away_from_objects_decisive_wrong_choice"] = (
+            100.0 * counts["rest_decisive_wrong"] / max(counts["rest_decisive"], 1.0)
+        )
     return result
 
 

@@ -87,6 +87,77 @@ def test_other_side_counts_a_near_pixel_given_the_background_and_a_far_pixel_giv
     assert not (flying & other).any() and flying.tolist() == [False, True, False, True]
 
 
+def test_breakdown_away_from_objects_separates_the_choice_from_the_components(monkeypatch):
+    """A 12x12 scene: an object at 5 m in columns 0-3, a wall at 20 m and from column 9 on at 40 m (a structure step).
+    Away from the object (columns 5-11) component 1 is the truth and component 2 is 50 % too far; the selection takes
+    component 2 in the top six rows. Hand-worked: oracle and component 1 0 %, component 2 50 %, selected 25 %, every
+    pixel decisive, half of them wrong."""
+    breakdown_script = _script("boundary_breakdown")
+    gt = torch.full((12, 12), 20.0)
+    gt[:, :4] = 5.0
+    gt[:, 9:] = 40.0
+    box = torch.zeros(12, 12, dtype=torch.bool)
+    box[:, :4] = True
+    components = torch.stack([gt.clone(), 1.5 * gt])
+    pred = gt.clone()
+    pred[:6] = components[1, :6]
+
+    class Scored:
+        dataset = [None]
+
+        def __init__(self, run, checkpoint):
+            pass
+
+        def scored_components(self, index):
+            return {"gt": gt, "pred": pred, "valid": torch.ones_like(box), "components": components, "alpha": None}
+
+    monkeypatch.setattr(breakdown_script, "ScoredRun", Scored)
+    monkeypatch.setattr(breakdown_script, "object_mask", lambda dataset, index: box)
+    result = breakdown_script.breakdown(Path("unused"), "best")
+    assert result["AbsRel_away_from_objects"] == pytest.approx(25.0)
+    assert result["AbsRel_away_from_objects_oracle"] == pytest.approx(0.0)
+    assert result["AbsRel_away_from_objects_component1"] == pytest.approx(0.0)
+    assert result["AbsRel_away_from_objects_component2"] == pytest.approx(50.0)
+    assert result["away_from_objects_decisive_share"] == pytest.approx(100.0)
+    assert result["away_from_objects_decisive_wrong_choice"] == pytest.approx(50.0)
+
+
+def test_choice_counts_by_hand(monkeypatch):
+    """Four pixels: two decisive with a hint that is right at both but which alpha contradicts at both, one whose
+    components agree within 10 %, one decisive without a hint match, where alpha is right."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # selection_diagnosis imports boundary_breakdown and others
+    diagnosis = _script("selection_diagnosis")
+    components = torch.tensor([[10.0, 10.0, 10.0, 30.0], [20.0, 20.0, 10.5, 15.0]]).view(2, 1, 4)
+    gt = torch.tensor([[10.0, 20.0, 10.0, 15.0]])
+    hint = torch.tensor([[11.0, 18.0, 10.0, 16.0]])
+    alpha = torch.tensor([[0.7, 0.2, 0.5, 0.9]])
+    matched = torch.tensor([[True, True, True, False]])
+    counts = diagnosis.choice_counts(components, alpha, gt, hint, matched, torch.ones(1, 4, dtype=torch.bool))
+    assert counts == {"decisive": 3, "matched": 2, "target_right": 2, "alpha_right": 1, "alpha_learnt": 0,
+                      "first_nearer": 2, "truth_nearer": 2, "alpha_nearer": 2}  # fmt: skip
+    shares = diagnosis.shares(counts)
+    assert shares["target_right"] == pytest.approx(100.0) and shares["alpha_right"] == pytest.approx(100 / 3)
+    region = torch.tensor([[False, True, True, True]])
+    assert diagnosis.choice_counts(components, alpha, gt, hint, matched, region)["decisive"] == 2
+
+
+def test_alpha_truth_fit_teaches_the_component_nearer_the_ground_truth():
+    truth_fit = _script("alpha_truth_fit")
+    # Three pixels: GT 10 m (component 1 at 10 m is nearer), GT 20 m (component 2), no GT (the given targets stay).
+    mu = 1.0 / torch.tensor([[10.0, 10.0, 10.0], [20.0, 20.0, 20.0]]).view(1, 2, 1, 3)
+    depth_gt = torch.tensor([10.0, 20.0, 0.0]).view(1, 1, 1, 3)
+    given = torch.full_like(mu, 0.5)
+    truth_fit._batch_truth["depth_gt"] = depth_gt
+    try:
+        targets = truth_fit.truth_alpha_targets(mu, None, given)
+    finally:
+        truth_fit._batch_truth.clear()
+    torch.testing.assert_close(targets[0, :, 0], torch.tensor([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5]]))
+    with pytest.raises(ValueError, match="loss_resolution"):
+        truth_fit._batch_truth["depth_gt"] = torch.ones(1, 1, 2, 6)
+        truth_fit.truth_alpha_targets(mu, None, given)
+
+
 def test_sides_pool_the_four_sides_once_and_match_flying_points(monkeypatch):
     """A 12x12 scene: an object at 5 m on the left (columns 0-3), a wall at 25 m elsewhere, and a structure step
     (25 m -> 50 m) at column 8. The pooled row must count each discontinuity pixel once and agree with the metric."""

@@ -45,6 +45,9 @@ recompute_errors: false
 alpha_threshold: 0.5
 # What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).
 alpha_target: w
+# How L_alpha weighs its pixels: uniform (paper eq. 13) or choice_cost (by what a wrong choice costs there, the
+# components' log-disparity gap; where they agree the target is a coin toss that pulls alpha to 0.5).
+alpha_pixel_weight: uniform
 # Weight of the component the gate does not pick in L_mu (paper: 0, winner-take-all); above 0 the other component
 # stays anchored to its own photometric minimum wherever both warps are valid.
 loser_weight: 0.0
@@ -75,6 +78,7 @@ hint_lr_check_px: 0.0
 # Which component the hint pulls: gate (the one L_mu trains at the pixel) or nearest (the one whose mean is nearer the hint).
 hint_component: gate
 # L_alpha's target where the hint sweep found a match: the component nearer the hint (true) or alpha_target's (false).
+# With true, alpha_target acts only where the sweep found no match in view (in mode S a bit-identical run, section 20).
 hint_alpha: false
 # Neighbour-hypothesis propagation (PatchMatch-style; 0 = off, the paper): pulls the component that loses a pixel
 # towards the neighbouring winner most unlike the pixel's own, |log d_loser - log d_neighbour|, so that next to an

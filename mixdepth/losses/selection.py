@@ -7,7 +7,14 @@ from typing import Literal
 
 import torch
 
-__all__ = ["selection_weights", "component_gate", "occluding_loser", "mixture_loss_maps"]
+__all__ = [
+    "selection_weights",
+    "component_gate",
+    "occluding_loser",
+    "mixture_loss_maps",
+    "choice_cost",
+    "weighted_mean",
+]
 
 SelectionRule = Literal["cdf", "posterior"]
 GateRule = Literal["w", "alpha"]
@@ -156,3 +163,35 @@ def mixture_loss_maps(
         "sigma": (gate * (error_std - sigma_target).square()).sum(1, keepdim=True),
         "alpha": -(weights.detach() * probabilities.log()).sum(1, keepdim=True),
     }
+
+
+def choice_cost(mu: torch.Tensor) -> torch.Tensor:
+    """``(B, 1, H, W)``: what choosing the wrong component costs at each pixel, ``|log mu_1 - log mu_2|``, detached.
+
+    The selection's error at a pixel is the gap between the two hypotheses in log depth (a scale-free, AbsRel-like
+    unit): where the components agree the choice does not matter, where they differ it decides the depth. Weighting
+    ``L_alpha`` by it (``model.alpha_pixel_weight=choice_cost``, this project's option) spends alpha's training on
+    the pixels where its decision changes the output, instead of on the many where the target is a coin toss
+    between two equal hypotheses (``docs/results/synthetic.md``, section 20).
+
+    Args:
+        mu: ``(B, 2, H, W)`` component mean disparities (positive).
+    """
+    if mu.ndim != 4 or mu.shape[1] != 2:
+        raise ValueError(f"mu must be (B, 2, H, W), got {tuple(mu.shape)}")
+    log_mu = mu.detach().clamp(min=1e-12).log()
+    return (log_mu[:, 0:1] - log_mu[:, 1:2]).abs()
+
+
+def weighted_mean(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``sum(weights * values) / sum(weights)`` of ``(B, 1, H, W)`` maps (zero where every weight is zero).
+
+    Args:
+        values: ``(B, 1, H, W)``.
+        weights: ``(B, 1, H, W)``, non-negative (a boolean mask gives the masked mean).
+    """
+    if weights.shape != values.shape:
+        raise ValueError(f"weights must have the values' shape {tuple(values.shape)}, got {tuple(weights.shape)}")
+    weights = weights.to(values.dtype)
+    total = weights.sum()
+    return (values * weights).sum() / torch.where(total > 0, total, torch.ones_like(total))

@@ -21,10 +21,12 @@ from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_
 from mixdepth.losses.selection import (
     GateRule,
     SelectionRule,
+    choice_cost,
     component_gate,
     mixture_loss_maps,
     occluding_loser,
     selection_weights,
+    weighted_mean,
 )
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
@@ -101,6 +103,10 @@ class MixtureMethod(nn.Module):
         alpha_target: what ``L_alpha`` teaches alpha: ``"w"`` (paper eq. 13, the soft weights, near 0.5 wherever
             the error distributions overlap) or ``"gate"`` (the one-hot choice that ``L_mu`` trains, so that alpha
             learns the decision inference makes).
+        alpha_pixel_weight: how ``L_alpha`` weighs its pixels: ``"uniform"`` (paper eq. 13, a plain mean) or
+            ``"choice_cost"`` (each pixel by what a wrong choice costs there, the components' log-disparity gap,
+            :func:`~mixdepth.losses.selection.choice_cost`; a weighted mean, so the term keeps its scale). Where the
+            two components agree the target is a coin toss that only pulls alpha to 0.5.
         loser_weight: weight ``epsilon`` of the component that the gate does *not* pick in ``L_mu`` (paper: 0, a
             hard winner-take-all). With ``epsilon > 0`` the other component is still pulled, weakly, towards its
             own photometric minimum wherever both warps are valid, so it cannot drift to a depth that no pixel
@@ -167,6 +173,7 @@ class MixtureMethod(nn.Module):
         recompute_errors: bool = False,
         alpha_threshold: float = 0.5,
         alpha_target: str = "w",
+        alpha_pixel_weight: str = "uniform",
         loser_weight: float = 0.0,
         loser_pixels: str = "all",
         loss_resolution: str = "full",
@@ -204,6 +211,7 @@ class MixtureMethod(nn.Module):
             raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
         self.alpha_threshold = float(alpha_threshold)
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
+        self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
         self.selection_error = check_choice("selection_error", selection_error, SELECTION_ERRORS)
         self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
@@ -347,7 +355,9 @@ class MixtureMethod(nn.Module):
                 alpha_pixels = alpha_pixels & ~automasked.any(dim=1, keepdim=True)
             if self.alpha_out_of_view == "exclude":
                 alpha_pixels = alpha_pixels & both_usable
-            if alpha_pixels is not pixels:
+            if self.alpha_pixel_weight == "choice_cost":
+                terms["alpha"] = weighted_mean(maps["alpha"], alpha_pixels * choice_cost(full.mu))
+            elif alpha_pixels is not pixels:
                 terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
             if self.hint_weight > 0:
                 hint_map = mixture_hint_map(full.mu, at.hint, mean, gate, self.hint_component)

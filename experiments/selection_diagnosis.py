@@ -1,0 +1,118 @@
+"""Does alpha learn the choice it is taught? The selection of a hinted mixture at the pixels where it matters.
+
+Where a mixture's two components differ by more than 10 % of the GT depth ("decisive" pixels), the choice between
+them decides the depth. With ``model.hint_alpha=true`` training teaches alpha, at every pixel the stereo sweep
+matched, the component nearer the hint. On the run's own validation split (never the test split; the hint swept as
+training sweeps it, ``--lr-px`` for its left-right check) this prints, away from the objects and near them (the
+object mask's 3x3 window), the share of decisive pixels the hint matched, how often the component nearer the hint is
+the one nearer the truth (the target is right), how often alpha's choice is (the selection is right) and how often
+alpha agrees with its target (alpha learnt it), plus how often component 1 is the nearer component and how often
+the truth and alpha take the nearer one.
+
+No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
+
+    python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+from boundary_breakdown import ScoredRun, _window_any, object_mask
+from boundary_sides import run_val_split
+from hint_quality import DEPTH_RANGE
+
+from mixdepth.losses.depth_hints import stereo_hint
+from mixdepth.losses.reprojection import INVALID_ERROR
+
+COUNTS = ("decisive", "matched", "target_right", "alpha_right", "alpha_learnt", "first_nearer", "truth_nearer",
+          "alpha_nearer")  # fmt: skip
+DECISIVE_GAP = 0.1  # components further apart than this fraction of the GT depth
+
+
+def choice_counts(
+    components: torch.Tensor, alpha: torch.Tensor, gt: torch.Tensor, hint_depth: torch.Tensor, matched: torch.Tensor,
+    region: torch.Tensor,
+) -> dict[str, int]:  # fmt: skip
+    """Counts of :data:`COUNTS` over the decisive pixels of ``region``.
+
+    Args:
+        components: ``(2, H, W)`` component depths; ``alpha``: ``(H, W)``, the chance of component 2 (selected where
+            ``alpha >= 0.5``); ``gt``: ``(H, W)`` GT depth; ``hint_depth``: ``(H, W)`` the sweep's depth;
+            ``matched``: ``(H, W)`` bool, where the sweep found a match; ``region``: ``(H, W)`` bool.
+
+    ``target_right`` and ``alpha_learnt`` count matched decisive pixels only (elsewhere there is no hint target).
+    """
+    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
+    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
+    log_components, log_hint = components.log(), hint_depth.log()
+    hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
+    alpha_second = alpha >= 0.5
+    first_nearer = components[0] < components[1]
+    with_hint = decisive & matched
+
+    def nearer(second: torch.Tensor) -> torch.Tensor:
+        return torch.where(second, ~first_nearer, first_nearer)
+
+    masks = {
+        "decisive": decisive,
+        "matched": with_hint,
+        "target_right": with_hint & (hint_second == truth_second),
+        "alpha_right": decisive & (alpha_second == truth_second),
+        "alpha_learnt": with_hint & (alpha_second == hint_second),
+        "first_nearer": decisive & first_nearer,
+        "truth_nearer": decisive & nearer(truth_second),
+        "alpha_nearer": decisive & nearer(alpha_second),
+    }
+    return {key: int(masks[key].sum()) for key in COUNTS}
+
+
+def shares(counts: dict[str, int]) -> dict[str, float]:
+    """Percentages: ``matched`` and every count that concerns all decisive pixels of the decisive ones,
+    ``target_right`` and ``alpha_learnt`` of the matched ones."""
+    out = {}
+    for key in COUNTS[1:]:
+        base = counts["matched"] if key in ("target_right", "alpha_learnt") else counts["decisive"]
+        out[key] = 100.0 * counts[key] / max(base, 1)
+    return out
+
+
+@torch.no_grad()
+def diagnose(run: Path, samples: int, lr_px: float) -> dict[str, dict[str, float]]:
+    scored = ScoredRun(run)
+    dataset = run_val_split(scored, samples)
+    totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        gt = sample["depth_gt"][0]
+        prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
+        frames = sample["frames"]
+        hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
+                           DEPTH_RANGE, lr_check_px=lr_px)  # fmt: skip
+        near_object = _window_any(object_mask(dataset, index))
+        valid = gt > 0
+        for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
+            counts = choice_counts(
+                1.0 / prediction["mu"][0], prediction["alpha"][0, 0], gt, 1.0 / hint.disp[0, 0],
+                hint.error[0, 0] < INVALID_ERROR, region,
+            )  # fmt: skip
+            for key, value in counts.items():
+                totals[name][key] += value
+    return {name: shares(counts) for name, counts in totals.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--samples", type=int, default=32, help="validation samples")
+    parser.add_argument("--lr-px", type=float, default=0.0, help="left-right check of the hint (0: none)")
+    args = parser.parse_args()
+    for run in args.runs:
+        for name, values in diagnose(run, args.samples, args.lr_px).items():
+            print(run.name, name, {key: round(value, 1) for key, value in values.items()}, flush=True)
+
+
+if __name__ == "__main__":
+    main()
