@@ -17,6 +17,7 @@ from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
 from mixdepth.losses.hypotheses import check_count
 from mixdepth.losses.reprojection import best_window_errors, identity_errors, min_over_sources
+from mixdepth.losses.selection import weighted_mean
 
 LOSS_RESOLUTIONS = ("full", "scale")
 # What the mixture's selection weights compare (``MixtureMethod(selection_error=...)``).
@@ -287,9 +288,9 @@ def check_loss_resolution(value: str) -> str:
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of ``values`` ``(B, 1, H, W)`` over ``mask`` ``(B, 1, H, W)`` (zero when the mask is empty)."""
-    mask = mask.to(values.dtype)
-    return (values * mask).sum() / mask.sum().clamp(min=1.0)
+    """Mean of ``values`` ``(B, 1, H, W)`` over the bool ``mask`` ``(B, 1, H, W)`` (zero when the mask is empty):
+    :func:`~mixdepth.losses.selection.weighted_mean` with the mask as weights."""
+    return weighted_mean(values, mask)
 
 
 def out_of_view_fraction(valids: list[torch.Tensor]) -> torch.Tensor:
