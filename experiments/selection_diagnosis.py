@@ -3,15 +3,15 @@
 Where a mixture's two components differ by more than 10 % of the GT depth ("decisive" pixels), the choice between
 them decides the depth. With ``model.hint_alpha=true`` training teaches alpha, at every pixel the stereo sweep
 matched, the component nearer the hint. On the run's own validation split (never the test split; the hint swept as
-training sweeps it, ``--lr-px`` for its left-right check) this prints, away from the objects and near them (the
-object mask's 3x3 window), the share of decisive pixels the hint matched, how often the component nearer the hint is
-the one nearer the truth (the target is right), how often alpha's choice is (the selection is right) and how often
-alpha agrees with its target (alpha learnt it), plus how often component 1 is the nearer component and how often
-the truth and alpha take the nearer one.
+the run's training sweeps it: its depth range, window and left-right check, which ``--lr-px`` overrides) this
+prints, away from the objects and near them (the object mask's 3x3 window), the share of decisive pixels the hint
+matched, how often the component nearer the hint is the one nearer the truth (the target is right), how often
+alpha's choice is (the selection is right) and how often alpha agrees with its target (alpha learnt it), plus how
+often component 1 is the nearer component and how often the truth and alpha take the nearer one.
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
 
-    python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px 0]
+    python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX]
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from pathlib import Path
 import torch
 from boundary_breakdown import ScoredRun, _window_any, object_mask
 from boundary_sides import run_val_split
-from hint_quality import DEPTH_RANGE
 
 from mixdepth.losses.depth_hints import stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
@@ -80,8 +79,10 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
 
 
 @torch.no_grad()
-def diagnose(run: Path, samples: int, lr_px: float) -> dict[str, dict[str, float]]:
+def diagnose(run: Path, samples: int, lr_px: float | None = None) -> dict[str, dict[str, float]]:
     scored = ScoredRun(run)
+    sweep = scored.system.method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
+    lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
     dataset = run_val_split(scored, samples)
     totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
     for index in range(len(dataset)):
@@ -90,7 +91,7 @@ def diagnose(run: Path, samples: int, lr_px: float) -> dict[str, dict[str, float
         prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
         frames = sample["frames"]
         hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
-                           DEPTH_RANGE, lr_check_px=lr_px)  # fmt: skip
+                           sweep.depths, window=sweep.window, lr_check_px=lr_check_px)  # fmt: skip
         near_object = _window_any(object_mask(dataset, index))
         valid = gt > 0
         for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
@@ -107,7 +108,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--samples", type=int, default=32, help="validation samples")
-    parser.add_argument("--lr-px", type=float, default=0.0, help="left-right check of the hint (0: none)")
+    parser.add_argument("--lr-px", type=float, default=None, help="left-right check of the hint (default: the run's)")
     args = parser.parse_args()
     for run in args.runs:
         for name, values in diagnose(run, args.samples, args.lr_px).items():

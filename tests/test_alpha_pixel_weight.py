@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-import mixdepth.methods.mixture as mixture_module
+import mixdepth.methods.mixture_terms as terms_module
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.core.photometric import target_window_stats
 from mixdepth.losses import choice_cost, weighted_mean
@@ -83,18 +83,18 @@ def test_choice_cost_weighting_is_the_gap_weighted_mean_of_the_cross_entropy_map
     warps are in view, weighted by the gap (zero on the left half): the right half's cross-entropy only."""
     target, source, K, stereo, raw = _case()
     captured = {}
-    original = mixture_module.mixture_loss_maps
+    original = terms_module.mixture_loss_maps
 
     def capture(*args, **kwargs):
         captured["maps"] = original(*args, **kwargs)
         return captured["maps"]
 
-    mixture_module.mixture_loss_maps = capture
+    terms_module.mixture_loss_maps = capture
     try:
         method = MixtureMethod(automask=False, smoothness_weight=0.0, alpha_pixel_weight="choice_cost").double()
         out = method([raw], target, {"s": source}, {"s": stereo}, K)
     finally:
-        mixture_module.mixture_loss_maps = original
+        terms_module.mixture_loss_maps = original
     params = method.decode(raw)
     targets = target.repeat(2, 1, 1, 1)
     _, _, valid = method._component_errors(params, targets, target_window_stats(targets), source, stereo, K)

@@ -15,19 +15,8 @@ from mixdepth.core.distribution import (
     predict_mixture,
 )
 from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
-from mixdepth.losses.depth_hints import hint_alpha_targets, mixture_hint_map
-from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
-from mixdepth.losses.selection import (
-    GateRule,
-    SelectionRule,
-    choice_cost,
-    component_gate,
-    mixture_loss_maps,
-    occluding_loser,
-    selection_weights,
-    weighted_mean,
-)
+from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, selection_weights
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     SELECTION_ERRORS,
@@ -48,6 +37,7 @@ from mixdepth.methods.common import (
     selection_moments,
 )
 from mixdepth.methods.mixture_errors import component_errors
+from mixdepth.methods.mixture_terms import mixture_terms
 
 __all__ = ["MixtureMethod"]
 
@@ -331,53 +321,11 @@ class MixtureMethod(nn.Module):
             )
             weights = selection_weights(select_mean, select_var, full.alpha, self.selection)
             gate = component_gate(weights, full.alpha, self.gate)
-            both_usable = usable.all(dim=1, keepdim=True)
-            # A component whose every candidate warp is invalid must not be trained; use the other one there.
-            gate = torch.where(both_usable, gate, usable.to(gate.dtype))
-            # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
-            alpha_targets = gate if self.alpha_target == "gate" else weights
-            if self.hint_alpha:
-                alpha_targets = hint_alpha_targets(full.mu, at.hint, alpha_targets)
-            mu_gate = None
-            if self.loser_weight > 0:
-                # The loser's error is only trusted where both components' warps are valid.
-                trained = both_usable
-                if self.loser_pixels == "occluding":
-                    trained = trained & occluding_loser(full.mu, weights, gate)
-                mu_gate = gate + self.loser_weight * (1 - gate) * trained.to(gate.dtype)
-            maps = mixture_loss_maps(
-                mean, var, full.alpha, alpha_targets, gate, self.sigma_loss == "variance_only", mu_gate
-            )
-            pixels = usable.any(dim=1, keepdim=True)
-            terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
-            alpha_pixels = pixels
-            if self.alpha_automasked == "exclude":
-                alpha_pixels = alpha_pixels & ~automasked.any(dim=1, keepdim=True)
-            if self.alpha_out_of_view == "exclude":
-                alpha_pixels = alpha_pixels & both_usable
-            if self.alpha_pixel_weight == "choice_cost":
-                terms["alpha"] = weighted_mean(maps["alpha"], alpha_pixels * choice_cost(full.mu))
-            elif alpha_pixels is not pixels:
-                terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
-            if self.hint_weight > 0:
-                hint_map = mixture_hint_map(full.mu, at.hint, mean, gate, self.hint_component)
-                terms["hint"] = masked_mean(hint_map, pixels)
-            if self.propagation_weight > 0:
-                target_hypothesis = neighbour_hypothesis(
-                    full.mu,
-                    gate,
-                    self.propagation_radius,
-                    weights,
-                    self.propagation_min_weight,
-                    self.propagation_min_support,
-                )
-                propagation_map = loser_propagation_map(full.mu, gate, target_hypothesis)
-                terms["propagation"] = masked_mean(propagation_map, both_usable)
+            terms = mixture_terms(self, full, at.hint, mean, var, usable, automasked, weights, gate)
             if at.hint is not None:
                 with torch.no_grad():
-                    accumulate(
-                        "stats/hint_used", masked_mean((at.hint.error < mean).any(1, keepdim=True).float(), pixels)
-                    )
+                    hint_used = (at.hint.error < mean).any(1, keepdim=True).float()
+                    accumulate("stats/hint_used", masked_mean(hint_used, usable.any(dim=1, keepdim=True)))
             scale_factor = 2.0**scale
             scale_loss = (
                 terms["mu"]

@@ -1,0 +1,107 @@
+"""One scale's mixture loss terms from its errors: ``L_mu``, ``L_sigma``, ``L_alpha`` (paper eqs. 11-13) and options.
+
+The step of the mixture loss after the minimum over sources and the selection weights (eqs. 8-10): which
+component each pixel trains (the gate), what alpha is taught, which pixels each term averages over, and this
+project's optional terms (loser weight, depth hints, propagation). Every term is a scalar mean over its pixels.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import torch
+
+from mixdepth.core.distribution import MixtureParams
+from mixdepth.losses.depth_hints import StereoHint, hint_alpha_targets, mixture_hint_map
+from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
+from mixdepth.losses.selection import choice_cost, mixture_loss_maps, occluding_loser, weighted_mean
+from mixdepth.methods.common import masked_mean
+
+__all__ = ["TermSettings", "mixture_terms"]
+
+
+class TermSettings(Protocol):
+    """What :func:`mixture_terms` reads from the method (:class:`~mixdepth.methods.MixtureMethod`)."""
+
+    alpha_target: str
+    hint_alpha: bool
+    loser_weight: float
+    loser_pixels: str
+    sigma_loss: str
+    alpha_automasked: str
+    alpha_out_of_view: str
+    alpha_pixel_weight: str
+    hint_weight: float
+    hint_component: str
+    propagation_weight: float
+    propagation_radius: int
+    propagation_min_weight: float
+    propagation_min_support: int
+
+
+def mixture_terms(
+    settings: TermSettings,
+    params: MixtureParams,
+    hint: StereoHint | None,
+    mean: torch.Tensor,
+    var: torch.Tensor,
+    usable: torch.Tensor,
+    automasked: torch.Tensor,
+    weights: torch.Tensor,
+    gate: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """The scalar loss terms of one scale (unweighted): ``mu``, ``sigma``, ``alpha``, and ``hint`` and
+    ``propagation`` where those options are on.
+
+    Args:
+        settings: the method's options.
+        params: the mixture at the comparison resolution ``(H, W)``.
+        hint: the stereo hint at that resolution (``None`` when the method sweeps none).
+        mean, var: ``(B, 2, H, W)`` both components' error mean and variance, minimum over sources.
+        usable: ``(B, 2, H, W)`` bool, where a component has a valid candidate warp.
+        automasked: ``(B, 2, H, W)`` bool, where an identity error won the minimum.
+        weights: ``(B, 2, H, W)`` selection weights ``w_k`` (eqs. 8-10).
+        gate: ``(B, 2, H, W)`` one-hot choice from the weights or alpha.
+    """
+    both_usable = usable.all(dim=1, keepdim=True)
+    # A component whose every candidate warp is invalid must not be trained; use the other one there.
+    gate = torch.where(both_usable, gate, usable.to(gate.dtype))
+    # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
+    alpha_targets = gate if settings.alpha_target == "gate" else weights
+    if settings.hint_alpha:
+        alpha_targets = hint_alpha_targets(params.mu, hint, alpha_targets)
+    mu_gate = None
+    if settings.loser_weight > 0:
+        # The loser's error is only trusted where both components' warps are valid.
+        trained = both_usable
+        if settings.loser_pixels == "occluding":
+            trained = trained & occluding_loser(params.mu, weights, gate)
+        mu_gate = gate + settings.loser_weight * (1 - gate) * trained.to(gate.dtype)
+    maps = mixture_loss_maps(
+        mean, var, params.alpha, alpha_targets, gate, settings.sigma_loss == "variance_only", mu_gate
+    )
+    pixels = usable.any(dim=1, keepdim=True)
+    terms = {key: masked_mean(value, pixels) for key, value in maps.items()}
+    alpha_pixels = pixels
+    if settings.alpha_automasked == "exclude":
+        alpha_pixels = alpha_pixels & ~automasked.any(dim=1, keepdim=True)
+    if settings.alpha_out_of_view == "exclude":
+        alpha_pixels = alpha_pixels & both_usable
+    if settings.alpha_pixel_weight == "choice_cost":
+        terms["alpha"] = weighted_mean(maps["alpha"], alpha_pixels * choice_cost(params.mu))
+    elif alpha_pixels is not pixels:
+        terms["alpha"] = masked_mean(maps["alpha"], alpha_pixels)
+    if settings.hint_weight > 0:
+        hint_map = mixture_hint_map(params.mu, hint, mean, gate, settings.hint_component)
+        terms["hint"] = masked_mean(hint_map, pixels)
+    if settings.propagation_weight > 0:
+        target_hypothesis = neighbour_hypothesis(
+            params.mu,
+            gate,
+            settings.propagation_radius,
+            weights,
+            settings.propagation_min_weight,
+            settings.propagation_min_support,
+        )
+        terms["propagation"] = masked_mean(loser_propagation_map(params.mu, gate, target_hypothesis), both_usable)
+    return terms
