@@ -20,7 +20,7 @@ from typing import Any
 
 import torch
 
-import mixdepth.methods.mixture as mixture_module
+import mixdepth.methods.mixture_terms as terms_module  # where one scale's alpha targets are formed
 from mixdepth.cli import train as train_cli
 from mixdepth.losses.depth_hints import StereoHint
 from mixdepth.losses.reprojection import INVALID_ERROR
@@ -28,7 +28,7 @@ from mixdepth.system import DepthSystem
 
 _batch_truth: dict[str, torch.Tensor] = {}
 _compute_losses = DepthSystem.compute_losses
-_hint_alpha_targets = mixture_module.hint_alpha_targets
+_hint_alpha_targets = terms_module.hint_alpha_targets
 
 
 def truth_as_hint(depth_gt: torch.Tensor) -> StereoHint:
@@ -66,5 +66,5 @@ def truth_alpha_targets(mu: torch.Tensor, hint: StereoHint, targets: torch.Tenso
 
 if __name__ == "__main__":
     DepthSystem.compute_losses = losses_with_truth
-    mixture_module.hint_alpha_targets = truth_alpha_targets
+    terms_module.hint_alpha_targets = truth_alpha_targets
     train_cli.main()
