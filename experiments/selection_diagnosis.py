@@ -3,11 +3,11 @@
 Where a mixture's two components differ by more than 10 % of the GT depth ("decisive" pixels), the choice between
 them decides the depth. With ``model.hint_alpha=true`` training teaches alpha, at every pixel the stereo sweep
 matched, the component nearer the hint. On the run's own validation split (never the test split; the hint swept as
-the run's training sweeps it: its depth range, window and left-right check, which ``--lr-px`` overrides) this
-prints, away from the objects and near them (the object mask's 3x3 window), the share of decisive pixels the hint
-matched, how often the component nearer the hint is the one nearer the truth (the target is right), how often
-alpha's choice is (the selection is right) and how often alpha agrees with its target (alpha learnt it), plus how
-often component 1 is the nearer component and how often the truth and alpha take the nearer one.
+the run's training sweeps it: its depth range, SSIM weight, window and left-right check, which ``--lr-px``
+overrides) this prints, away from the objects and near them (the object mask's 3x3 window), the share of decisive
+pixels the hint matched, how often the component nearer the hint is the one nearer the truth (the target is right),
+how often alpha's choice is (the selection is right) and how often alpha agrees with its target (alpha learnt it),
+plus how often component 1 is the nearer component and how often the truth and alpha take the nearer one.
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
 
@@ -81,7 +81,8 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
 @torch.no_grad()
 def diagnose(run: Path, samples: int, lr_px: float | None = None) -> dict[str, dict[str, float]]:
     scored = ScoredRun(run)
-    sweep = scored.system.method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
+    method = scored.system.method
+    sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
     dataset = run_val_split(scored, samples)
     totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
@@ -91,7 +92,8 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None) -> dict[str, d
         prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
         frames = sample["frames"]
         hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
-                           sweep.depths, window=sweep.window, lr_check_px=lr_check_px)  # fmt: skip
+                           sweep.depths, method.ssim_weight, window=sweep.window,
+                           lr_check_px=lr_check_px)  # fmt: skip
         near_object = _window_any(object_mask(dataset, index))
         valid = gt > 0
         for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
