@@ -124,6 +124,7 @@ class DepthSystem(L.LightningModule):
         self._configured_rule = (getattr(method, "selection", None), getattr(method, "gate", None))
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
+        self.run_provenance: dict | None = None  # what trained it (mixdepth.cli.provenance), if known
 
     # ----------------------------------------------------------------------------------------------- inference
     def predict_depth(self, image: torch.Tensor, size: tuple[int, int] | None = None) -> dict[str, torch.Tensor]:
@@ -329,6 +330,7 @@ class DepthSystem(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["mixdepth"] = {
             "config": self.run_config,
+            "provenance": self.run_provenance,
             "method": type(self.method).__name__,
             "out_channels": self.method.out_channels,
             "source_ids": self.source_ids,

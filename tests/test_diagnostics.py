@@ -489,3 +489,48 @@ def test_true_depth_weights_pair_weights_are_even_for_equal_hypotheses_and_favou
     carried = true_depth_weights.carried_foreground(gt)
     expected = true_depth_weights.pair_weights(method, batch, carried, gt)
     torch.testing.assert_close(true_depth_weights.truth_weights(method, batch), expected)
+
+
+def _finished_run(root: Path, curve: list[float]) -> Path:
+    """A research run directory as research_runs.sh leaves it, with a hand-written validation curve."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = root / "sec_test_mixture_S"
+    (run / "tensorboard").mkdir(parents=True)
+    (run / "metrics.json").write_text('{"AbsRel": 12.5, "FlyingPoints": 40.25, "num_images": 64}')
+    (run / "overrides.txt").write_text("experiment=synthetic_repro model=mixture mode=S\n")
+    (run / "wall_seconds.txt").write_text("1234\n")
+    (run / "provenance.json").write_text('[{"code": {"commit": "abc", "dirty": false}}]')
+    writer = SummaryWriter(str(run / "tensorboard"))
+    for step, value in enumerate(curve):
+        writer.add_scalar("val/AbsRel", value, step)
+        writer.add_scalar("train/loss", 1.0, step)  # not a validation curve: not archived
+    writer.close()
+    return run
+
+
+def test_research_archive_keeps_what_the_table_reads(tmp_path):
+    table, archive = _script("research_table"), _script("research_archive")
+    run = _finished_run(tmp_path, [30.0, 20.0, 25.0, 22.0])
+    record_path = archive.archive(run, tmp_path / "runs")
+    record = table.load_run(record_path)
+    assert record["validation"] == {"val/AbsRel": [30.0, 20.0, 25.0, 22.0]}
+    assert record["wall_seconds"] == 1234 and record["provenance"][0]["code"]["commit"] == "abc"
+    assert record["metrics"]["FlyingPoints"] == 40.25
+    # the row from the record is the row from the directory; worst after the best (25) over the best (20): 1.25
+    assert table.row(record) == table.row(table.load_run(run))
+    assert "| 1.25 | 1234 |" in table.row(record) and "40.250" in table.row(record)
+
+
+def test_research_archive_never_replaces_a_record_silently(tmp_path):
+    archive = _script("research_archive")
+    run = _finished_run(tmp_path, [10.0])
+    path = archive.archive(run, tmp_path / "runs")
+    path.write_text('{"edited": true}')
+    with pytest.raises(FileExistsError, match="replace"):
+        archive.archive(run, tmp_path / "runs")
+    assert path.read_text() == '{"edited": true}'
+    archive.archive(run, tmp_path / "runs", replace=True)
+    assert "edited" not in path.read_text()
+    with pytest.raises(FileNotFoundError, match="metrics.json"):
+        archive.archive(tmp_path / "unfinished", tmp_path / "runs")

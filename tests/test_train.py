@@ -11,6 +11,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from mixdepth.checkpoint import CheckpointError, load_system
 from mixdepth.cli.eval import run_eval
+from mixdepth.cli.provenance import code_version
 from mixdepth.cli.train import train
 from mixdepth.config import compose_config
 
@@ -34,6 +35,11 @@ def test_run_writes_checkpoints_metrics_and_config(tiny_run):
     for key in ("AbsRel", "RMSE", "EdgeEntropy", "Chamfer", "F-Score", "IoU"):
         assert key in metrics and metrics[key] == metrics[key]  # present and not NaN
     assert result["metrics"]["AbsRel"] == pytest.approx(metrics["AbsRel"])
+    # what produced the run: one provenance entry, the same in the checkpoint, the package's own git state
+    entries = json.loads((out / "provenance.json").read_text())
+    assert len(entries) == 1 and entries[0]["code"] == code_version()
+    saved = torch.load(out / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert saved["mixdepth"]["provenance"] == entries[0]
 
 
 def test_tensorboard_has_losses_and_images(tiny_run):

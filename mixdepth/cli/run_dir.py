@@ -49,7 +49,7 @@ MAY_CHANGE_ON_RESUME = (
     "data.root",
     "data.data_dir",
 )
-_RUN_OUTPUTS = ("checkpoints", "tensorboard", "metrics.json", "per_image.csv", "config.yaml")
+_RUN_OUTPUTS = ("checkpoints", "tensorboard", "metrics.json", "per_image.csv", "config.yaml", "provenance.json")
 
 
 class RunDirError(RuntimeError):

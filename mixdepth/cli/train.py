@@ -12,6 +12,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mixdepth.checkpoint import warm_start
+from mixdepth.cli.provenance import collect_provenance, record_provenance
 from mixdepth.cli.run_dir import prepare_run_dir, rank
 from mixdepth.config import CONFIG_DIR, check_config
 from mixdepth.data.checks import preflight
@@ -27,10 +28,11 @@ def _instantiate_dict(nodes: DictConfig | None) -> list[Any]:
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit a :class:`~mixdepth.system.DepthSystem` and (optionally) evaluate it on the test split.
 
-    Everything is written under ``cfg.paths.output_dir``: ``checkpoints/{best,last}.ckpt``, ``tensorboard/`` and
-    ``metrics.json``. Returns the test metrics (empty when not evaluated) and the artifact paths. A directory that
-    holds another run's checkpoints is refused (``mixdepth.cli.run_dir``); the first sample of every split is
-    checked before the first step (``mixdepth.data.checks.preflight``).
+    Everything is written under ``cfg.paths.output_dir``: ``checkpoints/{best,last}.ckpt``, ``tensorboard/``,
+    ``metrics.json``, ``config.yaml`` and ``provenance.json`` (code version, packages, machine:
+    ``mixdepth.cli.provenance``; a resume appends to it). Returns the test metrics (empty when not evaluated)
+    and the artifact paths. A directory that holds another run's checkpoints is refused (``mixdepth.cli.run_dir``);
+    the first sample of every split is checked before the first step (``mixdepth.data.checks.preflight``).
     """
     check_config(cfg)
     if cfg.data.get("ground_truth", True) is False:
@@ -39,8 +41,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     L.seed_everything(cfg.seed, workers=True)
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
+    provenance = collect_provenance()
     if rank() == 0:
         OmegaConf.save(cfg, output_dir / "config.yaml", resolve=True)
+        record_provenance(output_dir, provenance)
 
     datamodule = instantiate(cfg.data.datamodule)
     monitor = (cfg.get("callbacks") or {}).get("model_checkpoint", {}) or {}
@@ -52,6 +56,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     )
     system = instantiate(cfg.system)
     system.run_config = OmegaConf.to_container(cfg, resolve=True)
+    system.run_provenance = provenance
     if cfg.get("init_from"):
         if ckpt_path:
             raise ValueError("init_from starts a new run from trained weights and ckpt_path resumes one: set only one")
