@@ -2,6 +2,7 @@
 
     python experiments/research_table.py logs/research/RUN [logs/research/RUN ...]
     python experiments/research_table.py docs/results/synthetic/runs/RUN.json ...   # the committed archive
+    python experiments/research_table.py --fifths train/loss/alpha RUN ...   # first and last fifth of a curve
 
 A run is either its run directory or its archive record (``experiments/research_archive.py``), which keeps the
 same facts after the run directory is gone. Stability is the validation AbsRel curve: ``best`` (lowest) and
@@ -20,12 +21,33 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 COLUMNS = ("AbsRel", "RMSE", "EdgeEntropy", "EdgeComp", "FlyingPoints", "ComponentSplit", "OracleFlyingPoints")
 
 
-def validation_curves(run: Path) -> dict[str, list[float]]:
-    """Every ``val/`` scalar of a run directory's TensorBoard log, one value per validation."""
+def _scalar_curves(run: Path, keep) -> dict[str, list[float]]:
     events = EventAccumulator(str(run / "tensorboard"), size_guidance={"scalars": 0})
     events.Reload()
-    tags = [tag for tag in events.Tags()["scalars"] if tag.startswith("val/")]
+    tags = [tag for tag in events.Tags()["scalars"] if keep(tag)]
     return {tag: [event.value for event in events.Scalars(tag)] for tag in sorted(tags)}
+
+
+def validation_curves(run: Path) -> dict[str, list[float]]:
+    """Every ``val/`` scalar of a run directory's TensorBoard log, one value per validation."""
+    return _scalar_curves(run, lambda tag: tag.startswith("val/"))
+
+
+def loss_curves(run: Path) -> dict[str, list[float]]:
+    """The training loss and its terms (``train/loss``, ``train/loss/*``), one value per logged step."""
+    return _scalar_curves(run, lambda tag: tag == "train/loss" or tag.startswith("train/loss/"))
+
+
+def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
+    """Means of the first and the last fifth of a curve (at least one value each), e.g. how far ``L_alpha`` moved.
+
+    Raises:
+        ValueError: an empty curve.
+    """
+    if not values:
+        raise ValueError("an empty curve has no fifths")
+    fifth = max(1, len(values) // 5)
+    return sum(values[:fifth]) / fifth, sum(values[-fifth:]) / fifth
 
 
 def _text(path: Path) -> str | None:
@@ -50,6 +72,7 @@ def load_run(path: Path) -> dict[str, Any]:
         "wall_seconds": int(wall) if wall and wall.isdigit() else None,
         "metrics": json.loads((path / "metrics.json").read_text()),
         "validation": validation_curves(path),
+        "training": loss_curves(path),
         "provenance": json.loads(provenance) if provenance else None,
     }
 
@@ -76,12 +99,23 @@ def row(record: dict[str, Any]) -> str:
 
 
 def main(argv: list[str]) -> None:
+    fifths = None
+    if argv[:1] == ["--fifths"]:  # e.g. --fifths train/loss/alpha: first and last fifth of a training curve
+        fifths, argv = argv[1], argv[2:]
+    records = [
+        load_run(Path(name)) for name in argv if name.endswith(".json") or (Path(name) / "metrics.json").is_file()
+    ]
+    if fifths is not None:
+        print(f"| run | {fifths}, first fifth | last fifth |\n|---|---|---|")
+        for record in records:
+            curve = record.get("training", {}).get(fifths, [])
+            first, last = first_and_last_fifth(curve) if curve else (float("nan"), float("nan"))
+            print(f"| {record['name']} | {first:.3f} | {last:.3f} |")
+        return
     print("| run | overrides | " + " | ".join(COLUMNS) + " | val AbsRel per epoch | worst after best / best | s |")
     print("|" + "---|" * (len(COLUMNS) + 5))
-    for name in argv:
-        path = Path(name)
-        if path.suffix == ".json" or (path / "metrics.json").is_file():
-            print(row(load_run(path)))
+    for record in records:
+        print(row(record))
 
 
 if __name__ == "__main__":

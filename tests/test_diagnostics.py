@@ -504,7 +504,8 @@ def _finished_run(root: Path, curve: list[float]) -> Path:
     writer = SummaryWriter(str(run / "tensorboard"))
     for step, value in enumerate(curve):
         writer.add_scalar("val/AbsRel", value, step)
-        writer.add_scalar("train/loss", 1.0, step)  # not a validation curve: not archived
+        writer.add_scalar("train/loss", 1.0, step)
+        writer.add_scalar("train/stats/alpha", 0.5, step)  # neither a validation nor a loss curve: not archived
     writer.close()
     return run
 
@@ -515,6 +516,7 @@ def test_research_archive_keeps_what_the_table_reads(tmp_path):
     record_path = archive.archive(run, tmp_path / "runs")
     record = table.load_run(record_path)
     assert record["validation"] == {"val/AbsRel": [30.0, 20.0, 25.0, 22.0]}
+    assert record["training"] == {"train/loss": [1.0, 1.0, 1.0, 1.0]}
     assert record["wall_seconds"] == 1234 and record["provenance"][0]["code"]["commit"] == "abc"
     assert record["metrics"]["FlyingPoints"] == 40.25
     # the row from the record is the row from the directory; worst after the best (25) over the best (20): 1.25
@@ -534,3 +536,11 @@ def test_research_archive_never_replaces_a_record_silently(tmp_path):
     assert "edited" not in path.read_text()
     with pytest.raises(FileNotFoundError, match="metrics.json"):
         archive.archive(tmp_path / "unfinished", tmp_path / "runs")
+
+
+def test_first_and_last_fifth_of_a_curve():
+    fifths = _script("research_table").first_and_last_fifth
+    assert fifths([float(v) for v in range(1, 11)]) == (1.5, 9.5)  # fifths of ten values: (1, 2) and (9, 10)
+    assert fifths([3.0, 4.0]) == (3.0, 4.0)  # fewer than five values: one value each
+    with pytest.raises(ValueError, match="empty"):
+        fifths([])

@@ -26,11 +26,25 @@ def _scene(height: int = 32, width: int = 48):
     return target, sources, transforms, K
 
 
-@pytest.mark.parametrize("method_class", [BaselineMethod, MixtureMethod])
-def test_compiled_loss_equals_eager_and_compiles_once(method_class):
+# Options that change the compiled comparison itself (SSIM window, variance form, the sigma loss's statistics) and
+# options that act on its outputs in eager code around it (window choice, propagation, choice_cost), whose
+# gradients must still reach the compiled graph's inputs.
+MIXTURE_OPTIONS = {
+    "defaults": {},
+    "inside the graph": {"error_window": "shiftable_ssim", "error_variance": "center", "sigma_loss": "variance_only"},
+    "around the graph": {"error_window": "shiftable", "propagation_weight": 0.1, "alpha_pixel_weight": "choice_cost"},
+}
+CASES = [pytest.param(BaselineMethod, {}, id="baseline")] + [
+    pytest.param(MixtureMethod, options, id=f"mixture-{name}", marks=[pytest.mark.slow] if options else [])
+    for name, options in MIXTURE_OPTIONS.items()
+]
+
+
+@pytest.mark.parametrize(("method_class", "options"), CASES)
+def test_compiled_loss_equals_eager_and_compiles_once(method_class, options):
     torch._dynamo.reset()
     target, sources, transforms, K = _scene()
-    eager, compiled = method_class().double(), method_class(compile=True).double()
+    eager, compiled = method_class(**options).double(), method_class(compile=True, **options).double()
     assert compiled.compile_errors and not eager.compile_errors
     generator = torch.Generator().manual_seed(1)
     raws = [
