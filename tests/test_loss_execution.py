@@ -35,8 +35,7 @@ MIXTURE_OPTIONS = {
     "around the graph": {"error_window": "shiftable", "propagation_weight": 0.1, "alpha_pixel_weight": "choice_cost"},
 }
 CASES = [pytest.param(BaselineMethod, {}, id="baseline")] + [
-    pytest.param(MixtureMethod, options, id=f"mixture-{name}", marks=[pytest.mark.slow] if options else [])
-    for name, options in MIXTURE_OPTIONS.items()
+    pytest.param(MixtureMethod, options, id=f"mixture-{name}") for name, options in MIXTURE_OPTIONS.items()
 ]
 
 
