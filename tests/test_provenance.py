@@ -52,7 +52,17 @@ def test_outside_a_checkout_the_commit_is_none_with_a_reason(tmp_path, monkeypat
     plain.mkdir()
     monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
     version = code_version(plain)
-    assert version["commit"] is None and str(plain) in version["reason"]
+    assert version["commit"] is None and str(plain.resolve()) in version["reason"]
+
+
+def test_code_in_an_ignored_folder_of_a_checkout_has_no_commit(repo):
+    """A package installed into a virtual environment inside some checkout is not that checkout's code."""
+    (repo / ".gitignore").write_text("venv/\n")
+    installed = repo / "venv" / "site-packages" / "pkg"
+    installed.mkdir(parents=True)
+    (installed / "a.py").write_text("x = 3\n")
+    version = code_version(installed)
+    assert version["commit"] is None and "not tracked" in version["reason"]
 
 
 def test_entries_are_appended_never_replaced(tmp_path):
@@ -63,6 +73,8 @@ def test_entries_are_appended_never_replaced(tmp_path):
     entries = json.loads(path.read_text())
     assert [e["started_utc"] for e in entries] == [first["started_utc"], "later"]
     assert entries[0]["packages"]["torch"] and entries[0]["torch_threads"] >= 1
+    # the command as the interpreter was started (this test run: python ... pytest ...), not only the script name
+    assert "pytest" in " ".join(entries[0]["command"]) and len(entries[0]["command"]) > 1
 
 
 @pytest.mark.parametrize("content", ["{not json", '{"a": 1}'])

@@ -36,19 +36,22 @@ def _git(repo: Path, *args: str) -> str:
 
 
 def code_version(source: Path | None = None) -> dict[str, Any]:
-    """The git state of the checkout holding ``source`` (default: this package).
+    """The git state of the checkout holding ``source`` (default: this package's folder).
 
     Returns ``{"commit", "dirty", "changed_files"}`` (``changed_files`` as ``git status --porcelain`` lines, at most
-    :data:`MAX_CHANGED_FILES`), or ``{"commit": None, "reason": ...}`` where the code is not a git checkout (an
-    installed wheel) or git is missing.
+    :data:`MAX_CHANGED_FILES`), or ``{"commit": None, "reason": ...}`` where the code is not tracked by a git
+    checkout (an installed wheel, also one installed into a virtual environment inside some checkout, whose commit
+    would say nothing about the installed code) or git is missing.
     """
-    source = Path(__file__).resolve().parents[2] if source is None else Path(source)
+    source = Path(__file__).resolve().parents[1] if source is None else Path(source).resolve()
     try:
         top = Path(_git(source, "rev-parse", "--show-toplevel").strip())
+        _git(top, "ls-files", "--error-unmatch", str(source))  # fails where the checkout does not track the code
         commit = _git(top, "rev-parse", "HEAD").strip()
         changed = [line for line in _git(top, "status", "--porcelain").splitlines() if line.strip()]
     except (OSError, subprocess.SubprocessError) as error:
-        return {"commit": None, "reason": f"{source} is not a git checkout or git is unavailable ({error})"}
+        reason = f"{source} is not tracked by a git checkout, or git is unavailable ({str(error).strip()})"
+        return {"commit": None, "reason": reason}
     return {"commit": commit, "dirty": bool(changed), "changed_files": changed[:MAX_CHANGED_FILES]}
 
 
@@ -63,11 +66,13 @@ def _package_versions() -> dict[str, str | None]:
 
 
 def collect_provenance(source: Path | None = None) -> dict[str, Any]:
-    """One entry of ``provenance.json``: start time (UTC), command line, code version, packages and machine."""
+    """One entry of ``provenance.json``: start time (UTC), command line as typed, code version, packages, machine."""
     cuda = torch.cuda.is_available()
     return {
         "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
+        # The interpreter's own command line: "python -m mixdepth.cli.train ..." stays that, where sys.argv would
+        # start with the module's file.
+        "command": list(getattr(sys, "orig_argv", sys.argv)),
         "code": code_version(source),
         "python": platform.python_version(),
         "packages": _package_versions(),
