@@ -16,26 +16,23 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from mixdepth.cli.reproduce_plan import stability
+from mixdepth.report.curves import read_scalars
 
 COLUMNS = ("AbsRel", "RMSE", "EdgeEntropy", "EdgeComp", "FlyingPoints", "ComponentSplit", "OracleFlyingPoints")
 
 
-def _scalar_curves(run: Path, keep) -> dict[str, list[float]]:
-    events = EventAccumulator(str(run / "tensorboard"), size_guidance={"scalars": 0})
-    events.Reload()
-    tags = [tag for tag in events.Tags()["scalars"] if keep(tag)]
-    return {tag: [event.value for event in events.Scalars(tag)] for tag in sorted(tags)}
+def _is_loss_curve(tag: str) -> bool:
+    return tag == "train/loss" or tag.startswith("train/loss/")
 
 
-def validation_curves(run: Path) -> dict[str, list[float]]:
-    """Every ``val/`` scalar of a run directory's TensorBoard log, one value per validation."""
-    return _scalar_curves(run, lambda tag: tag.startswith("val/"))
-
-
-def loss_curves(run: Path) -> dict[str, list[float]]:
-    """The training loss and its terms (``train/loss``, ``train/loss/*``), one value per logged step."""
-    return _scalar_curves(run, lambda tag: tag == "train/loss" or tag.startswith("train/loss/"))
+def run_curves(run: Path) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """A run directory's ``val/`` curves (one value per validation) and its training loss curves (``train/loss``
+    and its terms, one value per logged step), from one read of its TensorBoard log."""
+    scalars = read_scalars(run / "tensorboard")
+    values = {tag: [float(v) for v in scalars[tag][1]] for tag in sorted(scalars)}
+    validation = {tag: curve for tag, curve in values.items() if tag.startswith("val/")}
+    return validation, {tag: curve for tag, curve in values.items() if _is_loss_curve(tag)}
 
 
 def first_and_last_fifth(values: list[float]) -> tuple[float, float]:
@@ -66,29 +63,22 @@ def load_run(path: Path) -> dict[str, Any]:
         raise FileNotFoundError(f"{path}: no metrics.json (not a finished research run) and not an archive record")
     wall = _text(path / "wall_seconds.txt")
     provenance = _text(path / "provenance.json")
+    validation, training = run_curves(path)
     return {
         "name": path.name,
         "overrides": _text(path / "overrides.txt") or "",
         "wall_seconds": int(wall) if wall and wall.isdigit() else None,
         "metrics": json.loads((path / "metrics.json").read_text()),
-        "validation": validation_curves(path),
-        "training": loss_curves(path),
+        "validation": validation,
+        "training": training,
         "provenance": json.loads(provenance) if provenance else None,
     }
-
-
-def stability(curve: list[float]) -> tuple[float, float]:
-    """(best, worst after best / best) of a validation curve; NaNs for an empty one."""
-    if not curve:
-        return float("nan"), float("nan")
-    best = min(curve)
-    return best, max(curve[curve.index(best) :]) / best
 
 
 def row(record: dict[str, Any]) -> str:
     metrics = record["metrics"]
     curve = record["validation"].get("val/AbsRel", [])
-    _, after = stability(curve)
+    after = stability(curve) if curve else float("nan")
     wall = record.get("wall_seconds")
     cells = [f"{metrics[k]:.3f}" if isinstance(metrics.get(k), float) else "-" for k in COLUMNS]
     curve_text = ", ".join(f"{v:.1f}" for v in curve)
