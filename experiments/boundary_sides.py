@@ -3,8 +3,9 @@
 Builds on ``boundary_breakdown.py``: every GT discontinuity pixel (object or structure boundary) is on the *near*
 side (its GT depth is nearer the 3x3 window's foreground than its background) or the *far* side. This prints, for
 a trained mode-S mixture (a baseline gets the selected depth's rows only), per side and, on the test split, pooled
-over the four sides (``all``), and both sides of object boundaries again split by the foreground's GT depth
-(nearer or farther than 10 m):
+over the four sides (``all``), both sides of object boundaries again split by the foreground's GT depth (nearer or
+farther than 10 m), and both sides of each kind split by the edge's direction (along the image rows, where a
+horizontal stereo baseline shifts a pixel along the edge, or across them):
 
 * on the test split (the evaluation protocol's scaling): FlyingPoints of the selected depth and of each component
   alone, the mean ratio of each to the GT depth, how often alpha selects component 2, and how often the selected
@@ -30,6 +31,7 @@ import json
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from boundary_breakdown import (
     ScoredRun,
     _flying,
@@ -48,6 +50,27 @@ SIDES = ("object near", "object far", "structure near", "structure far")
 # than this unresolved by every model and farther ones largely resolved.
 NEAR_OBJECT_DEPTH = 10.0
 BY_OBJECT_DEPTH = (f"object, foreground < {NEAR_OBJECT_DEPTH:g} m", f"object, foreground >= {NEAR_OBJECT_DEPTH:g} m")
+# Both kinds again, split by the edge's direction: the stereo baseline runs along the image rows, so shifting a
+# pixel along an edge that itself runs along the rows (a roof line, a box's top) changes no colour and the
+# photometric loss cannot tell the depths of such an edge's two sides apart; an edge across the rows it can.
+BY_ORIENTATION = tuple(
+    f"{kind}, edge {way} the rows" for kind in ("object", "structure") for way in ("along", "across")
+)
+
+
+def edge_along_rows(gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """``(H, W)`` bool: the log GT depth jumps more to the pixel's row neighbours (above / below) than to its column
+    neighbours (left / right), i.e. the depth edge runs along the rows. Invalid neighbours count as no jump."""
+    log_depth = torch.where(valid, gt.clamp_min(1e-6).log(), torch.nan)
+    padded = F.pad(log_depth[None, None], (1, 1, 1, 1), value=float("nan"))[0, 0]
+    centre = padded[1:-1, 1:-1]
+
+    def jump(neighbour: torch.Tensor) -> torch.Tensor:
+        return (neighbour - centre).abs().nan_to_num(0.0)
+
+    vertical = torch.maximum(jump(padded[:-2, 1:-1]), jump(padded[2:, 1:-1]))
+    horizontal = torch.maximum(jump(padded[1:-1, :-2]), jump(padded[1:-1, 2:]))
+    return vertical > horizontal
 
 
 def _sides(
@@ -65,13 +88,16 @@ def _sides(
         BY_OBJECT_DEPTH[0]: disc & near_object & (fg < NEAR_OBJECT_DEPTH),
         BY_OBJECT_DEPTH[1]: disc & near_object & (fg >= NEAR_OBJECT_DEPTH),
     }
+    along = edge_along_rows(gt, valid)
+    for name, kind in zip(BY_ORIENTATION, (near_object, near_object, ~near_object, ~near_object), strict=True):
+        masks[name] = disc & kind & (along if "along" in name else ~along)
     return masks, near, fg, bg
 
 
 @torch.no_grad()
 def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     """Per side (and pooled, and by object depth) the test split's counts as percentages, sums as means."""
-    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
+    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH, *BY_ORIENTATION)}
     for index in range(len(scored.dataset)):
         result = scored.scored_components(index)
         gt, pred, components = result["gt"], result["pred"], result["components"]
@@ -116,7 +142,7 @@ def run_val_split(scored: ScoredRun, samples: int) -> SyntheticDataset:
 def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
     system = scored.system
     dataset = run_val_split(scored, samples)
-    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH)}
+    totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH, *BY_ORIENTATION)}
     with captured_selection_weights() as captured:
         for index in range(len(dataset)):
             sample = dataset[index]

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from boundary_breakdown import ScoredRun, _flying, _other_side, write_grid
 from boundary_sides import SIDES, _sides, run_val_split
+from omegaconf import OmegaConf
 
 from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
 from mixdepth.core.propagation import warp
@@ -42,7 +43,9 @@ from mixdepth.losses.depth_hints import HINT_WINDOWS, stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
 from mixdepth.viz.colormaps import colorize_depth, disparity_range, to_uint8_image
 
-DEPTH_RANGE = (3.0, 75.0)  # conf/data/synthetic.yaml's depth_range, which the hint sweeps in training
+# The depth range the hint sweeps in training: the synthetic data config's own, read rather than copied.
+SYNTHETIC_DATA_CONFIG = Path(__file__).resolve().parents[1] / "conf" / "data" / "synthetic.yaml"
+DEPTH_RANGE = tuple(OmegaConf.load(SYNTHETIC_DATA_CONFIG).depth_range)
 KINDS = ("object near", "object far", "structure near", "structure far", "all boundary", "all pixels")
 
 

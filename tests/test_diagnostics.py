@@ -195,6 +195,39 @@ def test_sides_pool_the_four_sides_once_and_match_flying_points(monkeypatch):
     assert far_objects["pixels"] == 0
 
 
+def test_sides_split_each_kind_by_the_edges_direction(monkeypatch):
+    """A 12x12 scene: a box (5 m) whose top edge runs along the rows (rows 0-5, columns 0-5) and whose right edge
+    runs across them, in front of a 25 m wall with a 50 m roof line (rows 9-11) along the rows. Each discontinuity
+    pixel must land in exactly one direction row of its kind, the roof line's all in "along", and the box's right
+    edge's in "across"."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    sides = _script("boundary_sides")
+    gt = torch.full((12, 12), 25.0)
+    gt[9:, :] = 50.0
+    gt[:6, :6] = 5.0
+    box = torch.zeros(12, 12, dtype=torch.bool)
+    box[:6, :6] = True
+    valid = torch.ones_like(box)
+    pred = gt.clone()
+
+    class Scored:
+        dataset = [None]
+
+        def scored_components(self, index):
+            return {"gt": gt, "pred": pred, "valid": valid, "components": None, "alpha": None}
+
+    monkeypatch.setattr(sides, "object_mask", lambda dataset, index: box)
+    rows = sides.test_split_sides(Scored())
+    along_object, across_object, along_structure, across_structure = (rows[n]["pixels"] for n in sides.BY_ORIENTATION)
+    objects = rows["object near"]["pixels"] + rows["object far"]["pixels"]
+    structures = rows["structure near"]["pixels"] + rows["structure far"]["pixels"]
+    assert along_object + across_object == objects > 0
+    assert along_structure == structures > 0 and across_structure == 0  # the roof line only
+    # The box's right edge (columns 5-6, rows 0-4 away from its corner) runs across the rows.
+    along = sides.edge_along_rows(gt, valid)
+    assert not along[:5, 5:7].any() and along[5:7, :5].all() and along[8:10, :].all()
+
+
 def test_depth_fit_loss_is_the_mean_over_scales_of_the_log_disparity_error_at_valid_pixels():
     from types import SimpleNamespace
 
