@@ -50,12 +50,16 @@ SIDES = ("object near", "object far", "structure near", "structure far")
 # than this unresolved by every model and farther ones largely resolved.
 NEAR_OBJECT_DEPTH = 10.0
 BY_OBJECT_DEPTH = (f"object, foreground < {NEAR_OBJECT_DEPTH:g} m", f"object, foreground >= {NEAR_OBJECT_DEPTH:g} m")
+
+
+def _orientation_key(kind: str, along: bool) -> str:
+    return f"{kind}, edge {'along' if along else 'across'} the rows"
+
+
 # Both kinds again, split by the edge's direction: the stereo baseline runs along the image rows, so shifting a
 # pixel along an edge that itself runs along the rows (a roof line, a box's top) changes no colour and the
 # photometric loss cannot tell the depths of such an edge's two sides apart; an edge across the rows it can.
-BY_ORIENTATION = tuple(
-    f"{kind}, edge {way} the rows" for kind in ("object", "structure") for way in ("along", "across")
-)
+BY_ORIENTATION = tuple(_orientation_key(kind, along) for kind in ("object", "structure") for along in (True, False))
 
 
 def edge_along_rows(gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -89,8 +93,9 @@ def _sides(
         BY_OBJECT_DEPTH[1]: disc & near_object & (fg >= NEAR_OBJECT_DEPTH),
     }
     along = edge_along_rows(gt, valid)
-    for name, kind in zip(BY_ORIENTATION, (near_object, near_object, ~near_object, ~near_object), strict=True):
-        masks[name] = disc & kind & (along if "along" in name else ~along)
+    for kind, region in (("object", near_object), ("structure", ~near_object)):
+        masks[_orientation_key(kind, True)] = disc & region & along
+        masks[_orientation_key(kind, False)] = disc & region & ~along
     return masks, near, fg, bg
 
 
