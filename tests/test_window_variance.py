@@ -1,6 +1,9 @@
-"""The blocked window-variance autograd function against a per-pixel loop and against autograd of its plain form."""
+"""The blocked window-variance autograd function and the fused CPU kernel against a per-pixel loop and against
+autograd of the plain form."""
 
 from __future__ import annotations
+
+import shutil
 
 import numpy as np
 import pytest
@@ -52,7 +55,7 @@ def test_blocked_window_variance_equals_the_pixel_loop_and_the_plain_gradients(m
     assert wv._block_rows(inputs[0]) == min(block_rows, 7)
 
     leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    blocked = wv.window_variance(*leaves)
+    blocked = wv._WindowVariance.apply(*leaves)
     np.testing.assert_allclose(blocked.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
 
     plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
@@ -68,7 +71,7 @@ def test_window_variance_passes_gradcheck_in_several_blocks(monkeypatch):
     inputs = _inputs(batch=1, channels=2, height=5, width=4, seed=3)
     monkeypatch.setattr(wv, "_BLOCK_BYTES", 2 * 2 * 4 * 8)  # two rows per block: blocks of 2, 2, 1
     leaves = tuple(t.requires_grad_(i < 4) for i, t in enumerate(inputs))
-    assert torch.autograd.gradcheck(wv.window_variance, leaves)
+    assert torch.autograd.gradcheck(wv._WindowVariance.apply, leaves)
 
 
 def test_window_variance_names_the_input_of_the_wrong_shape():
@@ -77,3 +80,82 @@ def test_window_variance_names_the_input_of_the_wrong_shape():
         wv.window_variance(coefs, fields[:, :2], disp_var, l1_term, multiplicity)
     with pytest.raises(ValueError, match="multiplicity"):
         wv.window_variance(coefs, fields, disp_var, l1_term, multiplicity[:8])
+
+
+# The fused CPU kernel: built by torch's extension builder, which needs a C++ compiler. Where there is one (CI, every
+# development machine of this project) the kernel must build; elsewhere the eager form runs and these tests skip.
+needs_compiler = pytest.mark.skipif(
+    shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler to build the fused kernel"
+)
+
+
+@needs_compiler
+@pytest.mark.parametrize(
+    ("batch", "channels", "height", "width"), [(2, 9, 7, 5), (1, 1, 2, 2), (1, 3, 2, 6), (3, 2, 5, 2), (1, 4, 9, 17)]
+)
+def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, channels, height, width):
+    assert wv.fused_kernel_available(), "the fused kernel did not build although a compiler is present"
+    inputs = _inputs(batch, channels, height, width, seed=height * width)
+    leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    fused = wv._FusedWindowVariance.apply(*leaves)
+    np.testing.assert_allclose(fused.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
+
+    plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    plain = wv._window_variance_plain(*plain_leaves)
+    upstream = torch.randn(plain.shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    fused.backward(upstream)
+    plain.backward(upstream)
+    for name, got, want in zip(("coefs", "fields", "disp_var", "l1_term"), leaves, plain_leaves, strict=False):
+        torch.testing.assert_close(got.grad, want.grad, rtol=1e-12, atol=1e-12, msg=f"gradient of {name}")
+
+
+@needs_compiler
+def test_fused_kernel_passes_gradcheck_and_is_what_window_variance_runs_on_cpu(monkeypatch):
+    leaves = [t.requires_grad_(i < 4) for i, t in enumerate(_inputs(batch=1, channels=2, height=4, width=3))]
+    assert torch.autograd.gradcheck(wv._FusedWindowVariance.apply, leaves)
+    calls = []
+    monkeypatch.setattr(wv._FusedWindowVariance, "apply", lambda *args: calls.append(args) or args[3])
+    wv.window_variance(*leaves)
+    assert len(calls) == 1
+    wv.window_variance(*(t.float() for t in leaves))  # float32 too
+    assert len(calls) == 2
+
+
+@needs_compiler
+def test_fused_kernel_gives_the_same_bits_on_any_number_of_threads():
+    # Each thread owns whole output rows, so the partition must not change a single value; a race would.
+    inputs = [t.float() for t in _inputs(batch=3, channels=9, height=40, width=33, seed=5)]
+    upstream = torch.randn(3, 1, 40, 33, generator=torch.Generator().manual_seed(6))
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for count in (1, 2, 3):
+            torch.set_num_threads(count)
+            out = torch.ops.mixdepth_kernels.window_variance_forward(*inputs)
+            results.append((out, *torch.ops.mixdepth_kernels.window_variance_backward(upstream, *inputs)))
+    finally:
+        torch.set_num_threads(threads)
+    for other in results[1:]:
+        for want, got in zip(results[0], other, strict=True):
+            assert torch.equal(want, got)
+
+
+def test_failed_kernel_build_warns_and_falls_back_to_the_eager_form(monkeypatch):
+    import torch.utils.cpp_extension as cpp_extension
+
+    def broken_build(**kwargs):
+        raise RuntimeError("no compiler here")
+
+    inputs = _inputs()
+    want = wv._WindowVariance.apply(*inputs)
+    monkeypatch.setattr(cpp_extension, "load", broken_build)
+    wv.fused_kernel_available.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="window_variance_cpu.cpp could not be built.*no compiler here"):
+            assert not wv.fused_kernel_available()
+        torch.testing.assert_close(wv.window_variance(*inputs), want, rtol=0, atol=0)
+        wv.fused_kernel_available.cache_clear()
+        monkeypatch.setenv(wv.FUSED_KERNEL_ENV, "0")
+        assert not wv.fused_kernel_available()  # switched off: no attempt, no warning
+    finally:
+        wv.fused_kernel_available.cache_clear()

@@ -10,17 +10,33 @@ Written with plain tensor ops, autograd keeps every shifted slice and its backwa
 tensor per slice; here the backward recomputes ``g_o`` and accumulates the gradients of the padded fields directly,
 so memory stays at a few ``B x K x H x W`` buffers and the time roughly halves. Both passes run over blocks of
 rows small enough to stay in cache, because each offset revisits the same maps (the loop is memory-bound).
+
+On CPU a fused C++ kernel (``window_variance_cpu.cpp``) does the same arithmetic one image row at a time, with no
+full-size intermediates. Torch builds it on first use (about 20 s, then cached under ``~/.cache/torch_extensions``
+or ``$TORCH_EXTENSIONS_DIR``); with no C++ compiler the blocked eager form runs instead, with a warning, and
+``MIXDEPTH_FUSED_KERNEL=0`` chooses the eager form outright.
 """
 
 from __future__ import annotations
 
+import functools
+import logging
+import os
+import sys
+import warnings
 from collections.abc import Iterator
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
 
-__all__ = ["window_variance"]
+__all__ = ["window_variance", "fused_kernel_available", "FUSED_KERNEL_ENV"]
+
+FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
+_KERNEL_SOURCE = Path(__file__).with_name("window_variance_cpu.cpp")
+_FUSED_DTYPES = (torch.float32, torch.float64)
+_log = logging.getLogger(__name__)
 
 _PAD = (1, 1, 1, 1)
 OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
@@ -155,7 +171,71 @@ def window_variance(
     if torch.compiler.is_compiling():
         # Under torch.compile the plain form is better: the compiler fuses the nine slices and derives the backward.
         return _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity)
-    return _WindowVariance.apply(coefs, fields, disp_var, l1_term, multiplicity)
+    inputs = (coefs, fields, disp_var, l1_term, multiplicity)
+    if all(t.device.type == "cpu" and t.dtype == coefs.dtype for t in inputs) and coefs.dtype in _FUSED_DTYPES:
+        if fused_kernel_available():
+            return _FusedWindowVariance.apply(*inputs)
+    return _WindowVariance.apply(*inputs)
+
+
+def _isa_flags() -> tuple[str, list[str]]:
+    """The vector instructions to build for: AVX2 + FMA where this CPU has them (about twice as fast as the x86-64
+    baseline, measured), else the compiler's default. The build is cached per name, so each gets its own."""
+    try:
+        cpu_flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return "", []
+    if "avx2" in cpu_flags and "fma" in cpu_flags:
+        return "_avx2", ["-mavx2", "-mfma"]
+    return "", []
+
+
+@functools.cache
+def fused_kernel_available() -> bool:
+    """Whether the fused CPU kernel is built and loaded (built here on the first call); False, with a warning, where
+    it cannot be built, and False without trying when ``MIXDEPTH_FUSED_KERNEL=0``."""
+    if os.environ.get(FUSED_KERNEL_ENV, "1") == "0":
+        return False
+    suffix, isa = _isa_flags()
+    # The ninja that torch's builder calls may live only in this interpreter's environment, which need not be active.
+    path = os.environ.get("PATH", "")
+    os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), path])
+    try:
+        from torch.utils.cpp_extension import load
+
+        _log.info("building the fused window-variance kernel (first use on this machine, about 20 s)")
+        load(
+            name=f"mixdepth_window_variance{suffix}",
+            sources=[str(_KERNEL_SOURCE)],
+            extra_cflags=["-O3", "-fopenmp", *isa],
+            extra_ldflags=["-fopenmp"],
+            is_python_module=False,
+        )
+    except Exception as error:  # any build failure means: run the eager form
+        warnings.warn(
+            f"the fused window-variance kernel {_KERNEL_SOURCE.name} could not be built ({error}); using the "
+            f"eager form, which is about 2.5x slower (set {FUSED_KERNEL_ENV}=0 to skip the attempt)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    finally:
+        os.environ["PATH"] = path
+    return True
+
+
+class _FusedWindowVariance(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, coefs, fields, disp_var, l1_term, multiplicity):  # noqa: D102 - see module docstring
+        inputs = [t.contiguous() for t in (coefs, fields, disp_var, l1_term, multiplicity)]
+        ctx.save_for_backward(*inputs)
+        return torch.ops.mixdepth_kernels.window_variance_forward(*inputs)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_var):  # noqa: D102
+        grads = torch.ops.mixdepth_kernels.window_variance_backward(grad_var.contiguous(), *ctx.saved_tensors)
+        return (*grads, None)
 
 
 def _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity) -> torch.Tensor:
