@@ -97,7 +97,7 @@ def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, chann
     assert wv.fused_kernel_available(), "the fused kernel did not build although a compiler is present"
     inputs = _inputs(batch, channels, height, width, seed=height * width)
     leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    fused = wv._FusedWindowVariance.apply(*leaves)
+    fused = wv._fused_window_variance(*leaves)
     np.testing.assert_allclose(fused.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
 
     plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
@@ -112,9 +112,9 @@ def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, chann
 @needs_compiler
 def test_fused_kernel_passes_gradcheck_and_is_what_window_variance_runs_on_cpu(monkeypatch):
     leaves = [t.requires_grad_(i < 4) for i, t in enumerate(_inputs(batch=1, channels=2, height=4, width=3))]
-    assert torch.autograd.gradcheck(wv._FusedWindowVariance.apply, leaves)
+    assert torch.autograd.gradcheck(wv._fused_window_variance, leaves)
     calls = []
-    monkeypatch.setattr(wv._FusedWindowVariance, "apply", lambda *args: calls.append(args) or args[3])
+    monkeypatch.setattr(wv, "_fused_window_variance", lambda *args: calls.append(args) or args[3])
     wv.window_variance(*leaves)
     assert len(calls) == 1
     wv.window_variance(*(t.float() for t in leaves))  # float32 too

@@ -13,11 +13,21 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 from pathlib import Path
 
 import torch
 
-from mixdepth.cli.bench_step import COMPILE_CHOICES, MODE_SOURCES, PRECISIONS, bench_step, raw_outputs, scene, timed
+from mixdepth.cli.bench_step import (
+    COMPILE_CHOICES,
+    MODE_SOURCES,
+    PRECISIONS,
+    bench_step,
+    raw_outputs,
+    scene,
+    timed,
+    timed_alternating,
+)
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
 LOSS_RATIO_TARGET = 2.5
@@ -70,6 +80,7 @@ def bench_loss(
         "baseline_scale": BaselineMethod(compile=compile_loss, loss_resolution="scale"),
         "mixture_scale": MixtureMethod(compile=compile_loss, loss_resolution="scale"),
     }
+    runs = {}
     for name, method in variants.items():
         method = method.to(device)
         outputs = raw_outputs(method, batch, height, width, scales, device)
@@ -77,10 +88,21 @@ def bench_loss(
         def run(method=method, outputs=outputs) -> None:
             method(outputs, target, images, transforms, K)["loss"].backward()
 
-        graphs = counters["stats"]["unique_graphs"]
-        result[f"{name}_s"] = timed(run, repeats, device)
-        if compile_loss:
-            result[f"{name}_compiled_graphs"] = counters["stats"]["unique_graphs"] - graphs
+        runs[name] = run
+    # The headline pair alternates, round by round (the ratio of the target); the variants run one by one.
+    graphs = counters["stats"]["unique_graphs"]
+    paired = timed_alternating({name: runs[name] for name in ("baseline", "mixture")}, repeats, device)
+    for name, times in paired.items():
+        result[f"{name}_s"] = statistics.median(times)
+    result["mixture_ratio_per_round"] = [m / b for b, m in zip(paired["baseline"], paired["mixture"], strict=True)]
+    if compile_loss:
+        result["baseline_and_mixture_compiled_graphs"] = counters["stats"]["unique_graphs"] - graphs
+    for name, run in runs.items():
+        if name not in paired:
+            graphs = counters["stats"]["unique_graphs"]
+            result[f"{name}_s"] = timed(run, repeats, device)
+            if compile_loss:
+                result[f"{name}_compiled_graphs"] = counters["stats"]["unique_graphs"] - graphs
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
             run()

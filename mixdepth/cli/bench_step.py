@@ -7,6 +7,7 @@ memory and the projected wall time of the paper's run (:data:`PAPER_EPOCHS` x :d
 
 from __future__ import annotations
 
+import statistics
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -17,7 +18,16 @@ from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.methods import BaselineMethod, MixtureMethod
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder, build_decoder
 
-__all__ = ["PAPER_EPOCHS", "PAPER_IMAGES", "timed", "scene", "raw_outputs", "bench_step"]
+__all__ = [
+    "PAPER_EPOCHS",
+    "PAPER_IMAGES",
+    "WARMUP_CALLS",
+    "timed",
+    "timed_alternating",
+    "scene",
+    "raw_outputs",
+    "bench_step",
+]
 
 PAPER_EPOCHS = 30
 PAPER_IMAGES = 39_810  # KITTI Eigen-Zhou training split
@@ -26,9 +36,16 @@ PRECISIONS = ("32", "bf16-mixed")
 COMPILE_CHOICES = ("none", "loss", "all")
 
 
+# Warm-up calls before timing. On CPU the first two calls of the batch-8 mixture loss took 10 and 9 s and every later
+# one 6.5-7.5 s (the allocator's heap growing to the loss's working set, measured 2026-12-23); with one warm-up the
+# median of three mixed the slow second call in.
+WARMUP_CALLS = 2
+
+
 def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
-    """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call (synchronising CUDA)."""
-    fn()  # warm-up (allocator, kernels, compilation)
+    """Median seconds of ``repeats`` calls of ``fn`` after :data:`WARMUP_CALLS` warm-up calls (synchronising CUDA)."""
+    for _ in range(WARMUP_CALLS):
+        fn()  # warm-up (allocator, kernels, compilation)
     times = []
     for _ in range(repeats):
         if device.type == "cuda":
@@ -39,6 +56,29 @@ def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float
             torch.cuda.synchronize()
         times.append(time.perf_counter() - start)
     return sorted(times)[len(times) // 2]
+
+
+def timed_alternating(fns: dict[str, Callable[[], object]], repeats: int, device: torch.device) -> dict[str, list]:
+    """Seconds of ``repeats`` rounds in which every ``fn`` runs once, in turn.
+
+    Interleaving puts both sides of a ratio under the same machine state (its speed drifts by up to 2x between
+    minutes). Each ``fn`` is warmed up :data:`WARMUP_CALLS` times first. Returns each name's list of times, round by
+    round.
+    """
+    for fn in fns.values():
+        for _ in range(WARMUP_CALLS):
+            fn()
+    times: dict[str, list] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            fn()
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            times[name].append(time.perf_counter() - start)
+    return times
 
 
 def scene(batch: int, height: int, width: int, sources: int, device: torch.device, seed: int = 0):
@@ -71,6 +111,13 @@ def _check_step_options(mode: str, precision: str, compile_mode: str) -> None:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if compile_mode not in COMPILE_CHOICES:
         raise ValueError(f"compile must be one of {COMPILE_CHOICES}, got {compile_mode!r}")
+
+
+def _record_step(result: dict, name: str, batch: int, seconds: float) -> None:
+    images_per_s = batch / seconds
+    result[f"{name}_s"] = seconds
+    result[f"{name}_images_per_s"] = images_per_s
+    result[f"{name}_paper_run_hours"] = PAPER_EPOCHS * PAPER_IMAGES / images_per_s / 3600
 
 
 def bench_step(
@@ -112,6 +159,7 @@ def bench_step(
         "compile": compile_mode,
         "recompute_errors": recompute,
     }
+    steps = {}
     for name, method_class in (("baseline", BaselineMethod), ("mixture", MixtureMethod)):
         torch.manual_seed(0)
         options = {"recompute_errors": True} if recompute and method_class is MixtureMethod else {}
@@ -145,16 +193,17 @@ def bench_step(
             optimizer.step()
 
         if device.type == "cuda":
+            # One model at a time on the GPU, so that each peak memory is its own.
             torch.cuda.reset_peak_memory_stats(device)
-        seconds = timed(step, repeats, device)
-        images_per_s = batch / seconds
-        result[f"{name}_s"] = seconds
-        result[f"{name}_images_per_s"] = images_per_s
-        result[f"{name}_paper_run_hours"] = PAPER_EPOCHS * PAPER_IMAGES / images_per_s / 3600
-        if device.type == "cuda":
+            _record_step(result, name, batch, timed(step, repeats, device))
             result[f"{name}_peak_memory_gib"] = torch.cuda.max_memory_allocated(device) / 2**30
-        del net, method, pose_net, optimizer
-        if device.type == "cuda":
+            del net, method, pose_net, optimizer, step
             torch.cuda.empty_cache()
+        else:
+            steps[name] = step
+    if steps:
+        # On CPU the two alternate step by step: the machine's speed drifts by up to 2x between minutes.
+        for name, times in timed_alternating(steps, repeats, device).items():
+            _record_step(result, name, batch, statistics.median(times))
     result["ratio"] = result["mixture_s"] / result["baseline_s"]
     return result

@@ -9,10 +9,10 @@ fractional position ``(fx, fy)``,
 
     dC/dx = (1 - fy) (C01 - C00) + fy (C11 - C10),      dC/dy = (1 - fx) (C10 - C00) + fx (C11 - C01).
 
-``dC/dx`` is therefore the forward difference image ``C[:, x+1] - C[:, x]`` sampled at the *integer* column
-``floor(x)`` and interpolated linearly in ``y``; we evaluate it with the same bilinear sampler (Kornia ``remap``)
-at ``(floor(x), y)``, so every operation is an ordinary differentiable tensor op and autograd carries gradients to
-the disparity mean, the disparity variance, the pose and the source image. (PyTorch has no forward-mode rule for
+i.e. ``dC/dx = D_x + fy D_xy`` and ``dC/dy = D_y + fx D_xy`` with the cell's corner differences ``D_x = C01 - C00``,
+``D_y = C10 - C00`` and ``D_xy = C11 - C10 - C01 + C00``. The three are gathered once at the cell and combined with
+the fractional position, so every operation is an ordinary differentiable tensor op and autograd carries gradients
+to the disparity mean, the disparity variance, the pose and the source image. (PyTorch has no forward-mode rule for
 ``grid_sample``, so ``torch.func.jvp`` cannot produce ``s'`` for us.)
 """
 
@@ -79,19 +79,26 @@ def bilinear_sample_with_gradient(
         ``(value, d value / du, d value / dv)``, each ``(B, C, H, W)``. At exact integer positions the one-sided
         (right/lower cell) derivative is returned; on the last column/row the last cell's derivative.
     """
-    height, width = image.shape[-2:]
+    batch, channels, height, width = image.shape
     if height < 2 or width < 2:
         raise ValueError(f"image must be at least 2x2 to have a bilinear derivative, got {height}x{width}")
     value = bilinear_sample(image, uv)
-    # floor() has zero derivative, so the cell index carries no gradient: exactly the bilinear derivative.
-    u_cell = uv[:, 0].detach().floor().clamp(0, width - 2)
-    v_cell = uv[:, 1].detach().floor().clamp(0, height - 2)
-    diff_u = image[..., :, 1:] - image[..., :, :-1]  # (B, C, H_s, W_s - 1)
-    diff_v = image[..., 1:, :] - image[..., :-1, :]  # (B, C, H_s - 1, W_s)
-    # remap works in pixels of the image it samples, so the narrower difference images keep the same indices.
-    d_du = remap(diff_u, u_cell, uv[:, 1], mode="bilinear", padding_mode="border", align_corners=True)
-    d_dv = remap(diff_v, uv[:, 0], v_cell, mode="bilinear", padding_mode="border", align_corners=True)
-    return value, d_du, d_dv
+    # The derivative sees the image with border padding: positions clamp to the image (zero gradient outside), and
+    # the cell index to the last cell. floor() has zero derivative, so the index carries no gradient: exactly the
+    # bilinear derivative, dC/du = D_u + fy D_uv and dC/dv = D_v + fx D_uv, from each cell's corner differences.
+    u, v = uv[:, 0:1].clamp(0, width - 1), uv[:, 1:2].clamp(0, height - 1)
+    u_cell = u.detach().floor().clamp(max=width - 2)
+    v_cell = v.detach().floor().clamp(max=height - 2)
+    top_left = image[..., :-1, :-1]
+    diff_u = image[..., :-1, 1:] - top_left  # C01 - C00, (B, C, H_s - 1, W_s - 1)
+    diff_v = image[..., 1:, :-1] - top_left  # C10 - C00
+    twist = image[..., 1:, 1:] - image[..., 1:, :-1] - diff_u  # C11 - C10 - C01 + C00
+    # One gather of the three differences at the cell instead of two more bilinear samplings (and their backward).
+    cells = torch.cat([diff_u, diff_v, twist], dim=1).flatten(2)
+    index = (v_cell.to(torch.int64) * (width - 1) + u_cell.to(torch.int64)).flatten(1)
+    gathered = cells.gather(2, index.unsqueeze(1).expand(-1, cells.shape[1], -1))
+    d_cell_u, d_cell_v, d_twist = gathered.view(batch, 3 * channels, *uv.shape[-2:]).chunk(3, dim=1)
+    return value, d_cell_u + (v - v_cell) * d_twist, d_cell_v + (u - u_cell) * d_twist
 
 
 # A sample on the border pixel's centre is inside; the float64 reprojection's rounding (about 1e-15 px, seen to flip

@@ -37,6 +37,7 @@ FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
 _KERNEL_SOURCE = Path(__file__).with_name("window_variance_cpu.cpp")
 _FUSED_DTYPES = (torch.float32, torch.float64)
 _log = logging.getLogger(__name__)
+_fused_ready = False  # set once the kernel is loaded and registered
 
 _PAD = (1, 1, 1, 1)
 OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
@@ -168,13 +169,15 @@ def window_variance(
         )
     if tuple(multiplicity.shape) != (9, 1, 1, *coefs.shape[-2:]):
         raise ValueError(f"multiplicity must be (9, 1, 1, H, W), got {tuple(multiplicity.shape)}")
-    if torch.compiler.is_compiling():
-        # Under torch.compile the plain form is better: the compiler fuses the nine slices and derives the backward.
-        return _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity)
     inputs = (coefs, fields, disp_var, l1_term, multiplicity)
-    if all(t.device.type == "cpu" and t.dtype == coefs.dtype for t in inputs) and coefs.dtype in _FUSED_DTYPES:
-        if fused_kernel_available():
-            return _FusedWindowVariance.apply(*inputs)
+    on_cpu = all(t.device.type == "cpu" and t.dtype == coefs.dtype for t in inputs) and coefs.dtype in _FUSED_DTYPES
+    # Under torch.compile only the flag is read (the compiled methods build the kernel before tracing): the graph
+    # then keeps the op opaque and fuses the element-wise chain around it.
+    if on_cpu and (_fused_ready if torch.compiler.is_compiling() else fused_kernel_available()):
+        return _fused_window_variance(*inputs)
+    if torch.compiler.is_compiling():
+        # Elsewhere under torch.compile the plain form is better: the compiler fuses the nine slices itself.
+        return _window_variance_plain(*inputs)
     return _WindowVariance.apply(*inputs)
 
 
@@ -221,21 +224,38 @@ def fused_kernel_available() -> bool:
         return False
     finally:
         os.environ["PATH"] = path
+    _register_fused_op()
+    global _fused_ready
+    _fused_ready = True
     return True
 
 
-class _FusedWindowVariance(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, coefs, fields, disp_var, l1_term, multiplicity):  # noqa: D102 - see module docstring
-        inputs = [t.contiguous() for t in (coefs, fields, disp_var, l1_term, multiplicity)]
-        ctx.save_for_backward(*inputs)
-        return torch.ops.mixdepth_kernels.window_variance_forward(*inputs)
+def _register_fused_op() -> None:
+    """Shape rules and the derivative of the loaded ops, so that autograd and ``torch.compile`` (which keeps them
+    opaque) can use them like built-in ones."""
+    forward, backward = "mixdepth_kernels::window_variance_forward", "mixdepth_kernels::window_variance_backward"
 
-    @staticmethod
-    @once_differentiable
-    def backward(ctx, grad_var):  # noqa: D102
+    def forward_shape(coefs, fields, disp_var, l1_term, multiplicity):
+        return disp_var.new_empty(disp_var.shape)
+
+    def backward_shapes(grad_var, coefs, fields, disp_var, l1_term, multiplicity):
+        return tuple(t.new_empty(t.shape) for t in (coefs, fields, disp_var, l1_term))
+
+    def setup_context(ctx, inputs, output) -> None:
+        ctx.save_for_backward(*inputs)
+
+    def derivative(ctx, grad_var):
         grads = torch.ops.mixdepth_kernels.window_variance_backward(grad_var.contiguous(), *ctx.saved_tensors)
         return (*grads, None)
+
+    torch.library.register_fake(forward)(forward_shape)
+    torch.library.register_fake(backward)(backward_shapes)
+    torch.library.register_autograd(forward, derivative, setup_context=setup_context)
+
+
+def _fused_window_variance(coefs, fields, disp_var, l1_term, multiplicity) -> torch.Tensor:
+    inputs = [t.contiguous() for t in (coefs, fields, disp_var, l1_term, multiplicity)]
+    return torch.ops.mixdepth_kernels.window_variance_forward(*inputs)
 
 
 def _window_variance_plain(coefs, fields, disp_var, l1_term, multiplicity) -> torch.Tensor:

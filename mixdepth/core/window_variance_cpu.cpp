@@ -208,7 +208,18 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> backward(const at::Te
 
 }  // namespace
 
+// Schemas first, then the CPU implementations: a kernel registered for the CPU key only lets Python add the shape
+// rules (fake tensors) and the autograd formula, so torch.compile can keep the ops opaque.
 TORCH_LIBRARY(mixdepth_kernels, library) {
-  library.def("window_variance_forward", &forward);
-  library.def("window_variance_backward", &backward);
+  library.def(
+      "window_variance_forward(Tensor coefs, Tensor fields, Tensor disp_var, Tensor l1_term, Tensor multiplicity) "
+      "-> Tensor");
+  library.def(
+      "window_variance_backward(Tensor grad_var, Tensor coefs, Tensor fields, Tensor disp_var, Tensor l1_term, "
+      "Tensor multiplicity) -> (Tensor, Tensor, Tensor, Tensor)");
+}
+
+TORCH_LIBRARY_IMPL(mixdepth_kernels, CPU, library) {
+  library.impl("window_variance_forward", &forward);
+  library.impl("window_variance_backward", &backward);
 }

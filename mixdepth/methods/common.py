@@ -14,6 +14,7 @@ from mixdepth.core.distribution import MixtureParams, OutputRange, parse_depth_r
 from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp_with_sensitivity
+from mixdepth.core.window_variance import fused_kernel_available
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
 from mixdepth.losses.hypotheses import check_count
 from mixdepth.losses.reprojection import best_window_errors, identity_errors, min_over_sources
@@ -54,7 +55,15 @@ def compiled(fn):
     resolution for every scale and source: one graph per batch size (a smaller last batch compiles once more), never
     one per scale; with ``"scale"`` each scale's size compiles its own graph once.
     """
-    return torch.compile(fn, dynamic=False)
+    graph = torch.compile(fn, dynamic=False)
+
+    def run(*args):
+        if any(isinstance(arg, torch.Tensor) and arg.device.type == "cpu" for arg in args):
+            # Built (once) before tracing, so that the graph calls the fused CPU op instead of the plain form.
+            fused_kernel_available()
+        return graph(*args)
+
+    return run
 
 
 def recomputed(fn):
