@@ -6,11 +6,14 @@ pixel's disparity, computed by autograd through the plain ``photometric_error`` 
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch
 from torch.autograd.functional import jacobian
 
+from mixdepth.core import photometric
 from mixdepth.core.photometric import SSIM_C1, SSIM_C2, error_moments, photometric_error, ssim
 
 pytestmark = pytest.mark.usefixtures("single_thread")
@@ -211,3 +214,51 @@ def test_error_moments_rejects_bad_inputs():
         error_moments(color, sens, var, target[..., :-1])
     with pytest.raises(ValueError, match="color_mean|target"):
         error_moments(color[0], sens[0], var[0], target[0])
+
+
+needs_compiler = pytest.mark.skipif(
+    shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler to build the fused kernels"
+)
+
+
+@needs_compiler
+@pytest.mark.parametrize(
+    ("batch", "channels", "height", "width", "ssim_weight"), [(2, 3, 6, 7, 0.85), (1, 1, 2, 2, 0.5)]
+)
+def test_fused_error_moments_equal_the_eager_chain_with_their_gradients(
+    monkeypatch, batch, channels, height, width, ssim_weight
+):
+    problem = _random_problem(height, width, seed=21, batch=batch)
+    problem = {k: v[:, :channels] if v.shape[1] == 3 else v for k, v in problem.items()}
+    # The left columns warp exactly onto the target: SSIM is 1 there, the SSIM term sits on its clamp's edge.
+    problem["color_mean"][..., :1] = problem["target"][..., :1]
+    generator = torch.Generator().manual_seed(22)
+    upstream = [torch.randn(batch, 1, height, width, generator=generator, dtype=torch.float64) for _ in range(2)]
+
+    def moments_and_gradients():
+        leaves = [problem[k].clone().requires_grad_() for k in ("color_mean", "sensitivity", "disp_var")]
+        mean, var = photometric.error_moments(*leaves, problem["target"], ssim_weight=ssim_weight)
+        grads = torch.autograd.grad((mean * upstream[0]).sum() + (var * upstream[1]).sum(), leaves)
+        return mean, var, *grads
+
+    calls = []
+    fused_apply = photometric._FusedErrorMoments.apply
+    monkeypatch.setattr(photometric._FusedErrorMoments, "apply", lambda *a: calls.append(1) or fused_apply(*a))
+    fused = moments_and_gradients()
+    assert calls == [1], "the CPU float64 call did not take the fused kernels"
+    monkeypatch.setattr(photometric, "_fused_moments_apply", lambda *args: False)
+    eager = moments_and_gradients()
+    for name, got, want in zip(
+        ("mean", "var", "d/d colour", "d/d sensitivity", "d/d disp_var"), fused, eager, strict=True
+    ):
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-14, msg=name)
+
+
+@needs_compiler
+def test_fused_error_moments_leave_a_target_that_needs_its_gradient_to_the_eager_chain(monkeypatch):
+    problem = _random_problem(4, 5, seed=23)
+    monkeypatch.setattr(photometric._FusedErrorMoments, "apply", lambda *a: pytest.fail("fused with a live target"))
+    target = problem["target"].clone().requires_grad_()
+    _, var = photometric.error_moments(problem["color_mean"], problem["sensitivity"], problem["disp_var"], target)
+    (grad,) = torch.autograd.grad(var.sum(), target)
+    assert grad.abs().sum() > 0

@@ -151,7 +151,7 @@ def test_failed_kernel_build_warns_and_falls_back_to_the_eager_form(monkeypatch)
     monkeypatch.setattr(cpp_extension, "load", broken_build)
     wv.fused_kernel_available.cache_clear()
     try:
-        with pytest.warns(RuntimeWarning, match="window_variance_cpu.cpp could not be built.*no compiler here"):
+        with pytest.warns(RuntimeWarning, match="window_variance_cpu.cpp.*could not be built.*no compiler here"):
             assert not wv.fused_kernel_available()
         torch.testing.assert_close(wv.window_variance(*inputs), want, rtol=0, atol=0)
         wv.fused_kernel_available.cache_clear()

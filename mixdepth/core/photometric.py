@@ -19,7 +19,7 @@ from typing import Literal
 import torch
 
 from mixdepth.core.box_filter import box_mean3
-from mixdepth.core.window_variance import window_variance
+from mixdepth.core.window_variance import fused_kernel_available, window_variance
 
 __all__ = [
     "SSIM_C1",
@@ -215,6 +215,13 @@ def error_moments(
         raise ValueError(f"method must be 'window' or 'center', got {method!r}")
 
     x, y = color_mean, target
+    if method == "window" and not variance_only and _fused_moments_apply(x, sensitivity, disp_var, y, target_stats):
+        my, myy = _check_target_stats(target_stats, y)
+        mx, mxx, mxy = torch.chunk(_window(torch.cat([x, x * x, x * y], dim=1)), 3, dim=1)
+        multiplicity = _window_multiplicity(height, width, x.device, x.dtype)
+        return _FusedErrorMoments.apply(
+            x, sensitivity, disp_var.to(x.dtype), y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight
+        )
     parts = _ssim_parts(x, y, target_stats)
     ssim_term = (1 - parts["ssim"]) / 2
     mean = (ssim_weight * ssim_term.clamp(0, 1) + (1 - ssim_weight) * (x - y).abs()).mean(1, keepdim=True)
@@ -240,14 +247,71 @@ def error_moments(
 
     coefs = torch.cat([coef_const, coef_x, coef_y], dim=1)  # (B, 3C, H, W), at pixel i
     fields = torch.cat([sensitivity, x * sensitivity, y * sensitivity], dim=1)  # at pixel j
-    multiplicity = torch.stack(
+    multiplicity = _window_multiplicity(height, width, x.device, x.dtype)
+    var = window_variance(coefs, fields, disp_var.to(x.dtype), l1_term, multiplicity)
+    return mean, var
+
+
+def _window_multiplicity(height: int, width: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """``(9, 1, 1, H, W)`` weight of each window offset (row-major ``dy, dx``), box normalisation included."""
+    return torch.stack(
         [
-            _reflect_multiplicity(height, dy, x.device, x.dtype).view(1, 1, height, 1)
-            * _reflect_multiplicity(width, dx, x.device, x.dtype).view(1, 1, 1, width)
+            _reflect_multiplicity(height, dy, device, dtype).view(1, 1, height, 1)
+            * _reflect_multiplicity(width, dx, device, dtype).view(1, 1, 1, width)
             / 9.0
             for dy in (-1, 0, 1)
             for dx in (-1, 0, 1)
         ]
     )
-    var = window_variance(coefs, fields, disp_var.to(x.dtype), l1_term, multiplicity)
-    return mean, var
+
+
+def _fused_moments_apply(
+    x: torch.Tensor, sensitivity: torch.Tensor, disp_var: torch.Tensor, y: torch.Tensor, stats: TargetStats | None
+) -> bool:
+    """Whether :class:`_FusedErrorMoments` can take this call: eager, CPU, float32/64, the kernels built, and the
+    target (and its statistics) constant, since the fused backward gives them no gradient."""
+    if torch.compiler.is_compiling() or x.device.type != "cpu" or x.dtype not in (torch.float32, torch.float64):
+        return False
+    constants = [y, *(stats or ())]
+    if any(t.requires_grad for t in constants) or sensitivity.dtype != x.dtype or y.dtype != x.dtype:
+        return False
+    return fused_kernel_available()
+
+
+class _FusedErrorMoments(torch.autograd.Function):
+    """:func:`error_moments` (``method="window"``) from the window statistics of ``x``, with the per-pixel chain
+    (SSIM, its coefficients, the L1 term) and the window variance in the fused CPU kernels
+    (``ssim_moments_cpu.cpp``, ``window_variance_cpu.cpp``). Only the inputs are kept for the backward pass, which
+    recomputes the coefficients and fields."""
+
+    @staticmethod
+    def forward(ctx, x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight):  # noqa: D102
+        inputs = [t.contiguous() for t in (x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity)]
+        ctx.save_for_backward(*inputs)
+        ctx.ssim_weight = ssim_weight
+        mean, coefs, l1, fields = _FusedErrorMoments._terms(*inputs, ssim_weight)
+        var = torch.ops.mixdepth_kernels.window_variance_forward(coefs, fields, inputs[2], l1, inputs[-1])
+        return mean, var
+
+    @staticmethod
+    def _terms(x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight):
+        mean, coefs, l1 = torch.ops.mixdepth_kernels.ssim_moment_coefficients(
+            x, sens, y, mx, my, mxx, myy, mxy, ssim_weight
+        )
+        return mean, coefs, l1, torch.cat([sens, x * sens, y * sens], dim=1)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_mean, grad_var):  # noqa: D102
+        x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity = ctx.saved_tensors
+        _, coefs, l1, fields = _FusedErrorMoments._terms(*ctx.saved_tensors, ctx.ssim_weight)
+        grad_mean = torch.zeros_like(l1) if grad_mean is None else grad_mean
+        grad_var = torch.zeros_like(l1) if grad_var is None else grad_var
+        grad_coefs, grad_fields, grad_disp_var, grad_l1 = torch.ops.mixdepth_kernels.window_variance_backward(
+            grad_var.contiguous(), coefs, fields, disp_var, l1, multiplicity
+        )
+        grad_x, grad_sens, grad_stats = torch.ops.mixdepth_kernels.ssim_moment_coefficients_backward(
+            grad_mean, grad_coefs, grad_fields, grad_l1, x, sens, y, mx, my, mxx, myy, mxy, ctx.ssim_weight
+        )
+        grad_mx, grad_mxx, grad_mxy = grad_stats.chunk(3, dim=1)
+        return grad_x, grad_sens, grad_disp_var, None, grad_mx, grad_mxx, grad_mxy, None, None, None, None

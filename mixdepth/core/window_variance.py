@@ -34,7 +34,8 @@ from torch.autograd.function import once_differentiable
 __all__ = ["window_variance", "fused_kernel_available", "FUSED_KERNEL_ENV"]
 
 FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
-_KERNEL_SOURCE = Path(__file__).with_name("window_variance_cpu.cpp")
+# The fused CPU kernels: this module's window variance, and the per-pixel SSIM moments of photometric.error_moments.
+_KERNEL_SOURCES = [Path(__file__).with_name(name) for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp")]
 _FUSED_DTYPES = (torch.float32, torch.float64)
 _log = logging.getLogger(__name__)
 _fused_ready = False  # set once the kernel is loaded and registered
@@ -209,15 +210,15 @@ def fused_kernel_available() -> bool:
         _log.info("building the fused window-variance kernel (first use on this machine, about 20 s)")
         load(
             name=f"mixdepth_window_variance{suffix}",
-            sources=[str(_KERNEL_SOURCE)],
+            sources=[str(path) for path in _KERNEL_SOURCES],
             extra_cflags=["-O3", "-fopenmp", *isa],
             extra_ldflags=["-fopenmp"],
             is_python_module=False,
         )
     except Exception as error:  # any build failure means: run the eager form
         warnings.warn(
-            f"the fused window-variance kernel {_KERNEL_SOURCE.name} could not be built ({error}); using the "
-            f"eager form, which is about 2.5x slower (set {FUSED_KERNEL_ENV}=0 to skip the attempt)",
+            f"the fused CPU kernels ({', '.join(path.name for path in _KERNEL_SOURCES)}) could not be built "
+            f"({error}); using the eager forms, which are slower (set {FUSED_KERNEL_ENV}=0 to skip the attempt)",
             RuntimeWarning,
             stacklevel=2,
         )
