@@ -303,8 +303,9 @@ class _FusedErrorMoments(torch.autograd.Function):
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_mean, grad_var):  # noqa: D102
-        x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity = ctx.saved_tensors
-        _, coefs, l1, fields = _FusedErrorMoments._terms(*ctx.saved_tensors, ctx.ssim_weight)
+        saved = ctx.saved_tensors  # once: activation checkpointing unpacks each saved tensor a single time
+        x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity = saved
+        _, coefs, l1, fields = _FusedErrorMoments._terms(*saved, ctx.ssim_weight)
         grad_mean = torch.zeros_like(l1) if grad_mean is None else grad_mean
         grad_var = torch.zeros_like(l1) if grad_var is None else grad_var
         grad_coefs, grad_fields, grad_disp_var, grad_l1 = torch.ops.mixdepth_kernels.window_variance_backward(
