@@ -28,6 +28,7 @@ from mixdepth.cli.bench_step import (
     timed,
     timed_alternating,
 )
+from mixdepth.core.window_variance import fused_kernel_available
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
 LOSS_RATIO_TARGET = 2.5
@@ -212,6 +213,8 @@ def main(argv: list[str] | None = None) -> dict:
         "machine": platform.processor() or platform.machine(),
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
+        # Whether the CPU error moments ran in the fused kernels (MIXDEPTH_FUSED_KERNEL=0 or no compiler: eager).
+        "fused_cpu_kernels": device.type == "cpu" and fused_kernel_available(),
     }
     if "loss" not in args.skip:
         print(f"loss: batch {args.batch}, {args.height}x{args.width}, {args.sources} sources, {args.scales} scales")

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
 
-__all__ = ["box_mean3"]
+__all__ = ["box_mean3", "box_mean3_adjoint"]
 
 _PAD = [1, 1, 1, 1]
 
@@ -31,17 +31,27 @@ def _box_sum_valid(padded: torch.Tensor) -> torch.Tensor:
 class _BoxMean3(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x):  # noqa: D102 - see box_mean3
-        ctx.input_shape = x.shape
         return _box_sum_valid(F.pad(x, _PAD, mode="reflect")).div_(9.0)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad):  # noqa: D102
-        # Adjoint of "valid 3x3 sum over the reflect-padded input": the full 3x3 sum of the gradient (zero padding
-        # by 2 gives the padded input's size), then the reflection folded back onto the interior.
-        grad_padded = _box_sum_valid(F.pad(grad / 9.0, [2, 2, 2, 2]))
-        dummy = grad.new_empty(ctx.input_shape)
-        return torch.ops.aten.reflection_pad2d_backward(grad_padded, dummy, _PAD)
+        return box_mean3_adjoint(grad)
+
+
+def box_mean3_adjoint(grad: torch.Tensor) -> torch.Tensor:
+    """The adjoint (the backward pass) of :func:`box_mean3`: the gradient of its input from that of its output.
+
+    Args:
+        grad: ``(B, C, H, W)``.
+
+    Returns:
+        ``(B, C, H, W)``.
+    """
+    # Adjoint of "valid 3x3 sum over the reflect-padded input": the full 3x3 sum of the gradient (zero padding by 2
+    # gives the padded input's size), then the reflection folded back onto the interior.
+    grad_padded = _box_sum_valid(F.pad(grad / 9.0, [2, 2, 2, 2]))
+    return torch.ops.aten.reflection_pad2d_backward(grad_padded, grad, _PAD)
 
 
 def box_mean3(x: torch.Tensor) -> torch.Tensor:

@@ -18,7 +18,7 @@ from typing import Literal
 
 import torch
 
-from mixdepth.core.box_filter import box_mean3
+from mixdepth.core.box_filter import box_mean3, box_mean3_adjoint
 from mixdepth.core.window_variance import fused_kernel_available, window_variance
 
 __all__ = [
@@ -217,11 +217,8 @@ def error_moments(
     x, y = color_mean, target
     if method == "window" and not variance_only and _fused_moments_apply(x, sensitivity, disp_var, y, target_stats):
         my, myy = _check_target_stats(target_stats, y)
-        mx, mxx, mxy = torch.chunk(_window(torch.cat([x, x * x, x * y], dim=1)), 3, dim=1)
         multiplicity = _window_multiplicity(height, width, x.device, x.dtype)
-        return _FusedErrorMoments.apply(
-            x, sensitivity, disp_var.to(x.dtype), y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight
-        )
+        return _FusedErrorMoments.apply(x, sensitivity, disp_var.to(x.dtype), y, my, myy, multiplicity, ssim_weight)
     parts = _ssim_parts(x, y, target_stats)
     ssim_term = (1 - parts["ssim"]) / 2
     mean = (ssim_weight * ssim_term.clamp(0, 1) + (1 - ssim_weight) * (x - y).abs()).mean(1, keepdim=True)
@@ -279,33 +276,35 @@ def _fused_moments_apply(
 
 
 class _FusedErrorMoments(torch.autograd.Function):
-    """:func:`error_moments` (``method="window"``) from the window statistics of ``x``, with the per-pixel chain
-    (SSIM, its coefficients, the L1 term) and the window variance in the fused CPU kernels
-    (``ssim_moments_cpu.cpp``, ``window_variance_cpu.cpp``). Only the inputs are kept for the backward pass, which
-    recomputes the coefficients and fields."""
+    """:func:`error_moments` (``method="window"``) with the per-pixel chain (SSIM, its coefficients, the L1 term) and
+    the window variance in the fused CPU kernels (``ssim_moments_cpu.cpp``, ``window_variance_cpu.cpp``) and the
+    window means of ``x, x^2, x y`` taken inside. Only the inputs are kept for the backward pass, which recomputes
+    the statistics, coefficients and fields (one box pass and two element-wise ones) instead of holding them."""
 
     @staticmethod
-    def forward(ctx, x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight):  # noqa: D102
-        inputs = [t.contiguous() for t in (x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity)]
+    def forward(ctx, x, sens, disp_var, y, my, myy, multiplicity, ssim_weight):  # noqa: D102
+        inputs = [t.contiguous() for t in (x, sens, disp_var, y, my, myy, multiplicity)]
         ctx.save_for_backward(*inputs)
         ctx.ssim_weight = ssim_weight
-        mean, coefs, l1, fields = _FusedErrorMoments._terms(*inputs, ssim_weight)
+        mean, coefs, l1, fields, _ = _FusedErrorMoments._terms(*inputs, ssim_weight)
         var = torch.ops.mixdepth_kernels.window_variance_forward(coefs, fields, inputs[2], l1, inputs[-1])
         return mean, var
 
     @staticmethod
-    def _terms(x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity, ssim_weight):
+    def _terms(x, sens, disp_var, y, my, myy, multiplicity, ssim_weight):
+        stats = [part.contiguous() for part in torch.chunk(_window(torch.cat([x, x * x, x * y], dim=1)), 3, dim=1)]
+        mx, mxx, mxy = stats
         mean, coefs, l1 = torch.ops.mixdepth_kernels.ssim_moment_coefficients(
             x, sens, y, mx, my, mxx, myy, mxy, ssim_weight
         )
-        return mean, coefs, l1, torch.cat([sens, x * sens, y * sens], dim=1)
+        return mean, coefs, l1, torch.cat([sens, x * sens, y * sens], dim=1), stats
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_mean, grad_var):  # noqa: D102
         saved = ctx.saved_tensors  # once: activation checkpointing unpacks each saved tensor a single time
-        x, sens, disp_var, y, mx, mxx, mxy, my, myy, multiplicity = saved
-        _, coefs, l1, fields = _FusedErrorMoments._terms(*saved, ctx.ssim_weight)
+        x, sens, disp_var, y, my, myy, multiplicity = saved
+        _, coefs, l1, fields, (mx, mxx, mxy) = _FusedErrorMoments._terms(*saved, ctx.ssim_weight)
         grad_mean = torch.zeros_like(l1) if grad_mean is None else grad_mean
         grad_var = torch.zeros_like(l1) if grad_var is None else grad_var
         grad_coefs, grad_fields, grad_disp_var, grad_l1 = torch.ops.mixdepth_kernels.window_variance_backward(
@@ -314,5 +313,8 @@ class _FusedErrorMoments(torch.autograd.Function):
         grad_x, grad_sens, grad_stats = torch.ops.mixdepth_kernels.ssim_moment_coefficients_backward(
             grad_mean, grad_coefs, grad_fields, grad_l1, x, sens, y, mx, my, mxx, myy, mxy, ctx.ssim_weight
         )
-        grad_mx, grad_mxx, grad_mxy = grad_stats.chunk(3, dim=1)
-        return grad_x, grad_sens, grad_disp_var, None, grad_mx, grad_mxx, grad_mxy, None, None, None, None
+        # Through the window means of x, x^2 and x y back to x.
+        grad_mx, grad_mxx, grad_mxy = box_mean3_adjoint(grad_stats).chunk(3, dim=1)
+        grad_x += grad_mx
+        grad_x.addcmul_(grad_mxx, x, value=2.0).addcmul_(grad_mxy, y)
+        return grad_x, grad_sens, grad_disp_var, None, None, None, None, None
