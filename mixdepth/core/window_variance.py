@@ -207,7 +207,7 @@ def fused_kernel_available() -> bool:
     try:
         from torch.utils.cpp_extension import load
 
-        _log.info("building the fused window-variance kernel (first use on this machine, about 20 s)")
+        _log.info("loading the fused CPU kernels (built on their first use on a machine: about 20 s)")
         load(
             name=f"mixdepth_window_variance{suffix}",
             sources=[str(path) for path in _KERNEL_SOURCES],
