@@ -270,7 +270,7 @@ def _fused_moments_apply(
     if torch.compiler.is_compiling() or x.device.type != "cpu" or x.dtype not in (torch.float32, torch.float64):
         return False
     constants = [y, *(stats or ())]
-    if any(t.requires_grad for t in constants) or sensitivity.dtype != x.dtype or y.dtype != x.dtype:
+    if any(t.requires_grad or t.dtype != x.dtype for t in constants) or sensitivity.dtype != x.dtype:
         return False
     return fused_kernel_available()
 
