@@ -46,6 +46,21 @@ def _loop(coefs, fields, disp_var, l1_term, multiplicity) -> np.ndarray:
     return out
 
 
+def _assert_equals_the_loop_and_the_plain_gradients(function, inputs, seed: int) -> None:
+    """``function``'s values against the per-pixel loop, its gradients against autograd of the plain form."""
+    leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    result = function(*leaves)
+    np.testing.assert_allclose(result.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
+
+    plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
+    plain = wv._window_variance_plain(*plain_leaves)
+    upstream = torch.randn(plain.shape, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    result.backward(upstream)
+    plain.backward(upstream)
+    for name, got, want in zip(("coefs", "fields", "disp_var", "l1_term"), leaves, plain_leaves, strict=False):
+        torch.testing.assert_close(got.grad, want.grad, rtol=1e-12, atol=1e-12, msg=f"gradient of {name}")
+
+
 @pytest.mark.parametrize("block_rows", [1, 2, 3, 7, 100])
 def test_blocked_window_variance_equals_the_pixel_loop_and_the_plain_gradients(monkeypatch, block_rows):
     inputs = _inputs()
@@ -54,17 +69,7 @@ def test_blocked_window_variance_equals_the_pixel_loop_and_the_plain_gradients(m
     monkeypatch.setattr(wv, "_BLOCK_BYTES", block_rows * batch * channels * width * 8)
     assert wv._block_rows(inputs[0]) == min(block_rows, 7)
 
-    leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    blocked = wv._WindowVariance.apply(*leaves)
-    np.testing.assert_allclose(blocked.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
-
-    plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    plain = wv._window_variance_plain(*plain_leaves)
-    upstream = torch.randn(plain.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
-    blocked.backward(upstream)
-    plain.backward(upstream)
-    for name, got, want in zip(("coefs", "fields", "disp_var", "l1_term"), leaves, plain_leaves, strict=False):
-        torch.testing.assert_close(got.grad, want.grad, rtol=1e-12, atol=1e-12, msg=f"gradient of {name}")
+    _assert_equals_the_loop_and_the_plain_gradients(wv._WindowVariance.apply, inputs, seed=1)
 
 
 def test_window_variance_passes_gradcheck_in_several_blocks(monkeypatch):
@@ -96,17 +101,7 @@ needs_compiler = pytest.mark.skipif(
 def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, channels, height, width):
     assert wv.fused_kernel_available(), "the fused kernel did not build although a compiler is present"
     inputs = _inputs(batch, channels, height, width, seed=height * width)
-    leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    fused = wv._fused_window_variance(*leaves)
-    np.testing.assert_allclose(fused.detach().numpy(), _loop(*inputs), rtol=1e-12, atol=1e-12)
-
-    plain_leaves = [t.clone().requires_grad_(i < 4) for i, t in enumerate(inputs)]
-    plain = wv._window_variance_plain(*plain_leaves)
-    upstream = torch.randn(plain.shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
-    fused.backward(upstream)
-    plain.backward(upstream)
-    for name, got, want in zip(("coefs", "fields", "disp_var", "l1_term"), leaves, plain_leaves, strict=False):
-        torch.testing.assert_close(got.grad, want.grad, rtol=1e-12, atol=1e-12, msg=f"gradient of {name}")
+    _assert_equals_the_loop_and_the_plain_gradients(wv._fused_window_variance, inputs, seed=2)
 
 
 @needs_compiler

@@ -44,17 +44,7 @@ WARMUP_CALLS = 2
 
 def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
     """Median seconds of ``repeats`` calls of ``fn`` after :data:`WARMUP_CALLS` warm-up calls (synchronising CUDA)."""
-    for _ in range(WARMUP_CALLS):
-        fn()  # warm-up (allocator, kernels, compilation)
-    times = []
-    for _ in range(repeats):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        times.append(time.perf_counter() - start)
+    times = timed_alternating({"fn": fn}, repeats, device)["fn"]
     return sorted(times)[len(times) // 2]
 
 
@@ -62,8 +52,8 @@ def timed_alternating(fns: dict[str, Callable[[], object]], repeats: int, device
     """Seconds of ``repeats`` rounds in which every ``fn`` runs once, in turn.
 
     Interleaving puts both sides of a ratio under the same machine state (its speed drifts by up to 2x between
-    minutes). Each ``fn`` is warmed up :data:`WARMUP_CALLS` times first. Returns each name's list of times, round by
-    round.
+    minutes). Each ``fn`` is warmed up :data:`WARMUP_CALLS` times first (allocator, kernels, compilation). Returns
+    each name's list of times, round by round.
     """
     for fn in fns.values():
         for _ in range(WARMUP_CALLS):

@@ -19,7 +19,7 @@ from typing import Literal
 import torch
 
 from mixdepth.core.box_filter import box_mean3, box_mean3_adjoint
-from mixdepth.core.window_variance import fused_kernel_available, window_variance
+from mixdepth.core.window_variance import fused_kernels_take, window_variance
 
 __all__ = [
     "SSIM_C1",
@@ -215,7 +215,7 @@ def error_moments(
         raise ValueError(f"method must be 'window' or 'center', got {method!r}")
 
     x, y = color_mean, target
-    if method == "window" and not variance_only and _fused_moments_apply(x, sensitivity, disp_var, y, target_stats):
+    if method == "window" and not variance_only and _fused_moments_apply(x, sensitivity, y, target_stats):
         my, myy = _check_target_stats(target_stats, y)
         multiplicity = _window_multiplicity(height, width, x.device, x.dtype)
         return _FusedErrorMoments.apply(x, sensitivity, disp_var.to(x.dtype), y, my, myy, multiplicity, ssim_weight)
@@ -263,16 +263,15 @@ def _window_multiplicity(height: int, width: int, device: torch.device, dtype: t
 
 
 def _fused_moments_apply(
-    x: torch.Tensor, sensitivity: torch.Tensor, disp_var: torch.Tensor, y: torch.Tensor, stats: TargetStats | None
+    x: torch.Tensor, sensitivity: torch.Tensor, y: torch.Tensor, stats: TargetStats | None
 ) -> bool:
-    """Whether :class:`_FusedErrorMoments` can take this call: eager, CPU, float32/64, the kernels built, and the
-    target (and its statistics) constant, since the fused backward gives them no gradient."""
-    if torch.compiler.is_compiling() or x.device.type != "cpu" or x.dtype not in (torch.float32, torch.float64):
-        return False
+    """Whether :class:`_FusedErrorMoments` can take this call: eager (the compiled graph traces the eager chain),
+    the fused kernels able to take the tensors, and the target (and its statistics) constant, since the fused
+    backward gives them no gradient."""
     constants = [y, *(stats or ())]
-    if any(t.requires_grad or t.dtype != x.dtype for t in constants) or sensitivity.dtype != x.dtype:
+    if torch.compiler.is_compiling() or any(t.requires_grad for t in constants):
         return False
-    return fused_kernel_available()
+    return fused_kernels_take(x, sensitivity, *constants)
 
 
 class _FusedErrorMoments(torch.autograd.Function):

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
 
-__all__ = ["window_variance", "fused_kernel_available", "FUSED_KERNEL_ENV"]
+__all__ = ["window_variance", "fused_kernel_available", "fused_kernels_take", "FUSED_KERNEL_ENV"]
 
 FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
 # The fused CPU kernels: this module's window variance, and the per-pixel SSIM moments of photometric.error_moments.
@@ -171,15 +171,23 @@ def window_variance(
     if tuple(multiplicity.shape) != (9, 1, 1, *coefs.shape[-2:]):
         raise ValueError(f"multiplicity must be (9, 1, 1, H, W), got {tuple(multiplicity.shape)}")
     inputs = (coefs, fields, disp_var, l1_term, multiplicity)
-    on_cpu = all(t.device.type == "cpu" and t.dtype == coefs.dtype for t in inputs) and coefs.dtype in _FUSED_DTYPES
-    # Under torch.compile only the flag is read (the compiled methods build the kernel before tracing): the graph
-    # then keeps the op opaque and fuses the element-wise chain around it.
-    if on_cpu and (_fused_ready if torch.compiler.is_compiling() else fused_kernel_available()):
+    if fused_kernels_take(*inputs):
+        # Under torch.compile the graph keeps the op opaque and fuses the element-wise chain around it.
         return _fused_window_variance(*inputs)
     if torch.compiler.is_compiling():
         # Elsewhere under torch.compile the plain form is better: the compiler fuses the nine slices itself.
         return _window_variance_plain(*inputs)
     return _WindowVariance.apply(*inputs)
+
+
+def fused_kernels_take(*tensors: torch.Tensor) -> bool:
+    """Whether the fused CPU kernels can take these tensors: all on the CPU in one dtype, float32 or float64, and
+    the kernels loaded. Under torch.compile only the flag is read (the compiled methods build the kernels before
+    tracing), so the build never enters a traced graph."""
+    dtype = tensors[0].dtype
+    if dtype not in _FUSED_DTYPES or any(t.device.type != "cpu" or t.dtype != dtype for t in tensors):
+        return False
+    return _fused_ready if torch.compiler.is_compiling() else fused_kernel_available()
 
 
 def _isa_flags() -> tuple[str, list[str]]:
@@ -202,8 +210,8 @@ def fused_kernel_available() -> bool:
         return False
     suffix, isa = _isa_flags()
     # The ninja that torch's builder calls may live only in this interpreter's environment, which need not be active.
-    path = os.environ.get("PATH", "")
-    os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), path])
+    saved_path = os.environ.get("PATH", "")
+    os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), saved_path])
     try:
         from torch.utils.cpp_extension import load
 
@@ -224,7 +232,7 @@ def fused_kernel_available() -> bool:
         )
         return False
     finally:
-        os.environ["PATH"] = path
+        os.environ["PATH"] = saved_path
     _register_fused_op()
     global _fused_ready
     _fused_ready = True
