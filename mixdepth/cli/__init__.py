@@ -1,2 +1,13 @@
 """Every entry point: thin Hydra / argparse commands and the task functions they run. Nothing in the package imports
-this layer (docs/architecture.md)."""
+this layer (docs/architecture.md).
+
+Importing this layer asks PyTorch's CPU allocator for transparent huge pages on large tensors
+(``THP_MEM_ALLOC_ENABLE``, read once at torch's first allocation), unless the environment already sets the variable:
+the mixture's element-wise chain writes fresh full-resolution maps on every call, and with 4 kB pages each first
+touch is a page fault. Measured (docs/benchmarks.md, "Huge pages"): the loss of both models a quarter faster, minor
+page faults twenty times fewer. ``THP_MEM_ALLOC_ENABLE=0`` keeps the 4 kB pages.
+"""
+
+import os
+
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
