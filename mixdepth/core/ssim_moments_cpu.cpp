@@ -104,6 +104,54 @@ void for_blocks(int64_t batch, int64_t pixels, Body body) {
   });
 }
 
+// The pixel loops, over one block of one channel's pixels. Two things make GCC vectorise them (checked with
+// -fopt-info-vec; the backward became three times faster): restrict-qualified pointers and the scalars by value (in
+// the dispatch lambdas an output might alias an input or a captured scalar), and conditions written as products
+// instead of branches.
+template <typename T>
+void forward_pixels(int64_t n, T w, T inv_c, const T* __restrict__ x, const T* __restrict__ s,
+                    const T* __restrict__ y, const T* __restrict__ mx, const T* __restrict__ my,
+                    const T* __restrict__ mxx, const T* __restrict__ myy, const T* __restrict__ mxy,
+                    T* __restrict__ mean, T* __restrict__ l1, T* __restrict__ coef_mx, T* __restrict__ coef_mxx,
+                    T* __restrict__ coef_mxy) {
+  for (int64_t p = 0; p < n; ++p) {
+    const Ssim<T> ssim(mx[p], my[p], mxx[p], myy[p], mxy[p]);
+    const T t = (1 - ssim.s) / 2, diff = x[p] - y[p];
+    const T inside = T((t > 0) & (t < 1));  // products, not branches: a conditional keeps the loop scalar
+    mean[p] += w * (inside * t + T(t >= 1)) + (1 - w) * std::abs(diff);  // clamp(t, 0, 1); NaN stays NaN
+    l1[p] += sign(diff) * s[p];
+    const T k = inside * (-w * inv_c / 2);
+    coef_mx[p] = k * ssim.grad[0];
+    coef_mxx[p] = 2 * k * ssim.grad[1];
+    coef_mxy[p] = k * ssim.grad[2];
+  }
+}
+
+template <typename T>
+void backward_pixels(int64_t n, T w, T inv_c, const T* __restrict__ x, const T* __restrict__ s,
+                     const T* __restrict__ y, const T* __restrict__ mx, const T* __restrict__ my,
+                     const T* __restrict__ mxx, const T* __restrict__ myy, const T* __restrict__ mxy,
+                     const T* __restrict__ g_mean, const T* __restrict__ g_l1, const T* __restrict__ g_coef_mx,
+                     const T* __restrict__ g_coef_mxx, const T* __restrict__ g_coef_mxy,
+                     const T* __restrict__ g_plain, const T* __restrict__ g_times_x, const T* __restrict__ g_times_y,
+                     T* __restrict__ g_x, T* __restrict__ g_s, T* __restrict__ g_mx, T* __restrict__ g_mxx,
+                     T* __restrict__ g_mxy) {
+  for (int64_t p = 0; p < n; ++p) {
+    const Ssim<T> ssim(mx[p], my[p], mxx[p], myy[p], mxy[p]);
+    const T t = (1 - ssim.s) / 2, diff = x[p] - y[p], sgn = sign(diff);
+    // The mean: through the clamped SSIM term (torch's clamp passes the gradient on the closed interval) and the
+    // L1 term; the coefficients: k H_S (g_const, 2 g_x, g_y), k constant where it is not zero.
+    const T mean_scale = T((t >= 0) & (t <= 1)) * (-g_mean[p] * w * inv_c / 2);
+    const T k = T((t > 0) & (t < 1)) * (-w * inv_c / 2);
+    const Vec3<T> hq = ssim.hessian_times({g_coef_mx[p], 2 * g_coef_mxx[p], g_coef_mxy[p]});
+    g_mx[p] = mean_scale * ssim.grad[0] + k * hq[0];
+    g_mxx[p] = mean_scale * ssim.grad[1] + k * hq[1];
+    g_mxy[p] = mean_scale * ssim.grad[2] + k * hq[2];
+    g_x[p] = g_mean[p] * (1 - w) * inv_c * sgn + g_times_x[p] * s[p];
+    g_s[p] = g_l1[p] * (1 - w) * inv_c * sgn + g_plain[p] + g_times_x[p] * x[p] + g_times_y[p] * y[p];
+  }
+}
+
 // (mean (B, 1, H, W), coefs (B, 3C, H, W), l1 (B, 1, H, W)).
 std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients(const at::Tensor& x, const at::Tensor& sens,
                                                            const at::Tensor& y, const at::Tensor& mx,
@@ -125,20 +173,13 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients(const at::Tensor& x,
       T* mean_row = pmean + b * pixels;
       T* l1_row = pl1 + b * pixels;
       for (int64_t p = p0; p < p1; ++p) mean_row[p] = l1_row[p] = 0;
-      // Channels outside, pixels inside: the inner loop is branch-free and vectorises.
+      // Channels outside, pixels inside (forward_pixels).
       for (int64_t c = 0; c < channels; ++c) {
         const int64_t row = (b * channels + c) * pixels, out = (b * 3 * channels + c) * pixels;
-        for (int64_t p = p0; p < p1; ++p) {
-          const int64_t at = row + p;
-          const Ssim<T> ssim(pmx[at], pmy[at], pmxx[at], pmyy[at], pmxy[at]);
-          const T t = (1 - ssim.s) / 2, diff = px[at] - py[at];
-          mean_row[p] += w * std::min(std::max(t, T(0)), T(1)) + (1 - w) * std::abs(diff);
-          l1_row[p] += sign(diff) * ps[at];
-          const T k = (t > 0 && t < 1) ? -w * inv_c / 2 : T(0);
-          pcoefs[out + p] = k * ssim.grad[0];
-          pcoefs[out + channels * pixels + p] = 2 * k * ssim.grad[1];
-          pcoefs[out + 2 * channels * pixels + p] = k * ssim.grad[2];
-        }
+        const int64_t step = channels * pixels;
+        forward_pixels<T>(p1 - p0, w, inv_c, px + row + p0, ps + row + p0, py + row + p0, pmx + row + p0,
+                          pmy + row + p0, pmxx + row + p0, pmyy + row + p0, pmxy + row + p0, mean_row + p0,
+                          l1_row + p0, pcoefs + out + p0, pcoefs + out + step + p0, pcoefs + out + 2 * step + p0);
       }
       for (int64_t p = p0; p < p1; ++p) {
         mean_row[p] *= inv_c;
@@ -176,21 +217,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients_backward(
       for (int64_t c = 0; c < channels; ++c) {
         const int64_t row = (b * channels + c) * pixels, step = channels * pixels;
         const int64_t wide_row = (b * 3 * channels + c) * pixels;
-        for (int64_t p = p0; p < p1; ++p) {
-          const int64_t at = row + p, wide = wide_row + p, index = b * pixels + p;
-          const Ssim<T> ssim(pmx[at], pmy[at], pmxx[at], pmyy[at], pmxy[at]);
-          const T t = (1 - ssim.s) / 2, diff = px[at] - py[at], sgn = sign(diff);
-          // The mean: through the clamped SSIM term (torch's clamp passes the gradient on the closed interval)
-          // and the L1 term; the coefficients: k H_S (g_const, 2 g_x, g_y), k constant where it is not zero.
-          const T mean_scale = (t >= 0 && t <= 1) ? -gmean[index] * w * inv_c / 2 : T(0);
-          const T k = (t > 0 && t < 1) ? -w * inv_c / 2 : T(0);
-          const Vec3<T> q = {gcoefs[wide], 2 * gcoefs[wide + step], gcoefs[wide + 2 * step]};
-          const Vec3<T> hq = ssim.hessian_times(q);
-          for (int r = 0; r < 3; ++r) gstats[wide + r * step] = mean_scale * ssim.grad[r] + k * hq[r];
-          const T g_plain = gfields[wide], g_times_x = gfields[wide + step], g_times_y = gfields[wide + 2 * step];
-          gx[at] = gmean[index] * (1 - w) * inv_c * sgn + g_times_x * ps[at];
-          gs[at] = gl1[index] * (1 - w) * inv_c * sgn + g_plain + g_times_x * px[at] + g_times_y * py[at];
-        }
+        const int64_t gi = b * pixels + p0, at = row + p0, wide = wide_row + p0;
+        backward_pixels<T>(p1 - p0, w, inv_c, px + at, ps + at, py + at, pmx + at, pmy + at, pmxx + at, pmyy + at,
+                           pmxy + at, gmean + gi, gl1 + gi, gcoefs + wide, gcoefs + wide + step,
+                           gcoefs + wide + 2 * step, gfields + wide, gfields + wide + step, gfields + wide + 2 * step,
+                           gx + at, gs + at, gstats + wide, gstats + wide + step, gstats + wide + 2 * step);
       }
     });
   });
