@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from kornia.filters import box_blur
 
-from mixdepth.core.box_filter import box_mean3
+from mixdepth.core import box_filter
+from mixdepth.core.box_filter import box_mean3, box_mean3_adjoint
 from mixdepth.core.photometric import error_moments, photometric_error, target_window_stats
+from mixdepth.core.window_variance import fused_kernel_available
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -35,6 +40,29 @@ def test_box_mean3_gradcheck(shape):
     # The backward is the hand-written adjoint; gradcheck compares it with finite differences.
     x = torch.rand(shape, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(box_mean3, (x,))
+
+
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", [(1, 1, 2, 2), (2, 3, 2, 5), (1, 2, 3, 3), (2, 2, 7, 2), (1, 3, 9, 17)])
+def test_fused_box_kernel_equals_the_eager_form_and_autograd_of_the_padded_slices(shape, dtype, monkeypatch):
+    # The CPU kernel (box_filter_cpu.cpp) takes these calls; the reference is autograd through the plain reflect pad
+    # and slices, independent of both hand-written adjoints. Sizes 2 and 3 are where the reflection folds onto the
+    # same pixels twice.
+    assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    generator = torch.Generator().manual_seed(sum(shape))
+    x = torch.rand(shape, dtype=dtype, generator=generator, requires_grad=True)
+    grad = torch.randn(shape, dtype=dtype, generator=generator)
+    plain = box_filter._box_sum_valid(F.pad(x, box_filter._PAD, mode="reflect")) / 9.0
+    (expected_grad,) = torch.autograd.grad(plain, x, grad)
+    calls = []
+    monkeypatch.setattr(box_filter, "fused_kernels_take", lambda *t: calls.append(t) or True)
+    fused = box_mean3(x.detach())
+    # The forward sums in the eager form's order: bit-equal to it.
+    assert torch.equal(fused, box_filter._box_sum_valid(F.pad(x.detach(), box_filter._PAD, mode="reflect")) / 9.0)
+    tolerance = {"rtol": 1e-6, "atol": 1e-6} if dtype == torch.float32 else {"rtol": 1e-13, "atol": 1e-14}
+    torch.testing.assert_close(box_mean3_adjoint(grad), expected_grad, **tolerance)
+    assert len(calls) == 2  # both went to the kernel
 
 
 @pytest.mark.parametrize("bad", [torch.rand(3, 4, 4), torch.rand(1, 1, 1, 5), torch.ones(1, 1, 4, 4, dtype=torch.long)])

@@ -5,7 +5,9 @@ Kornia's ``box_blur(x, (3, 3), border_type="reflect")`` gives the same values (t
 against 19 ms and 41 ms for two passes of three shifted slices here, and the photometric loss filters such tensors
 for every scale, source and component. Autograd through the slices would allocate a zero-filled padded tensor per
 slice in the backward pass; the filter is linear, so its backward is its adjoint written out: the same box sum over
-the zero-padded gradient, folded back through the reflection.
+the zero-padded gradient, folded back through the reflection. On CPU both run in a fused kernel
+(``box_filter_cpu.cpp``: one read and one write per pixel) where the fused kernels are built
+(:func:`mixdepth.core.window_variance.fused_kernels_take`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
+
+from mixdepth.core.window_variance import fused_kernels_take
 
 __all__ = ["box_mean3", "box_mean3_adjoint"]
 
@@ -31,6 +35,8 @@ def _box_sum_valid(padded: torch.Tensor) -> torch.Tensor:
 class _BoxMean3(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x):  # noqa: D102 - see box_mean3
+        if fused_kernels_take(x):
+            return torch.ops.mixdepth_kernels.box_mean3(x.contiguous())
         return _box_sum_valid(F.pad(x, _PAD, mode="reflect")).div_(9.0)
 
     @staticmethod
@@ -48,6 +54,8 @@ def box_mean3_adjoint(grad: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(B, C, H, W)``.
     """
+    if not torch.compiler.is_compiling() and fused_kernels_take(grad):
+        return torch.ops.mixdepth_kernels.box_mean3_adjoint(grad.contiguous())
     # Adjoint of "valid 3x3 sum over the reflect-padded input": the full 3x3 sum of the gradient (zero padding by 2
     # gives the padded input's size), then the reflection folded back onto the interior.
     grad_padded = _box_sum_valid(F.pad(grad / 9.0, [2, 2, 2, 2]))

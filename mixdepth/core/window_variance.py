@@ -35,7 +35,9 @@ __all__ = ["window_variance", "fused_kernel_available", "fused_kernels_take", "F
 
 FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
 # The fused CPU kernels: this module's window variance, and the per-pixel SSIM moments of photometric.error_moments.
-_KERNEL_SOURCES = [Path(__file__).with_name(name) for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp")]
+_KERNEL_SOURCES = [
+    Path(__file__).with_name(name) for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp", "box_filter_cpu.cpp")
+]
 _FUSED_DTYPES = (torch.float32, torch.float64)
 _log = logging.getLogger(__name__)
 _fused_ready = False  # set once the kernel is loaded and registered

@@ -1,0 +1,114 @@
+// Fused CPU kernels of the reflect-padded 3x3 box mean and its adjoint (mixdepth/core/box_filter.py). The eager
+// forms pad, slice and sum: five to eight passes over the (B, C, H, W) map; here each output row reads its three
+// input rows once and writes once. The forward sums in the eager form's order ((a + b) + c down the rows, then along
+// them, then / 9), so its values are bit-equal to it; the adjoint gathers what the forward scatters.
+//
+// 1-D, with r the reflection (r(-1) = 1, r(n) = n - 2): out[i] = x[r(i - 1)] + x[i] + x[r(i + 1)], so the adjoint is
+//   u[j] = g[j - 1] + g[j] + g[j + 1]  (terms outside [0, n) dropped)  + g[0] if j == 1  + g[n - 1] if j == n - 2,
+// and the 2-D filter is this along the rows and then along the columns.
+#include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
+#include <torch/library.h>
+
+#include <vector>
+
+namespace {
+
+inline int64_t reflect(int64_t index, int64_t size) {
+  return index < 0 ? -index : (index >= size ? 2 * size - 2 - index : index);
+}
+
+// The loops over one row, with restrict-qualified pointers so that they vectorise.
+template <typename T>
+void add_rows(int64_t n, const T* __restrict__ a, const T* __restrict__ b, const T* __restrict__ c,
+              T* __restrict__ out) {
+  for (int64_t x = 0; x < n; ++x) out[x] = (a[x] + b[x]) + c[x];
+}
+
+template <typename T>
+void add_row(int64_t n, const T* __restrict__ a, T* __restrict__ out) {
+  for (int64_t x = 0; x < n; ++x) out[x] += a[x];
+}
+
+// out[x] = (t[x - 1] + t[x] + t[x + 1]) / 9 for the interior columns.
+template <typename T>
+void window_row(int64_t width, const T* __restrict__ t, T* __restrict__ out) {
+  for (int64_t x = 1; x < width - 1; ++x) out[x] = ((t[x - 1] + t[x]) + t[x + 1]) / T(9);
+}
+
+void check_input(const at::Tensor& x, const char* name) {
+  TORCH_CHECK(x.dim() == 4 && x.size(2) >= 2 && x.size(3) >= 2, name, " must be (B, C, H, W) with H, W >= 2");
+  TORCH_CHECK(x.device().is_cpu() && x.is_contiguous(), name, " must be a contiguous CPU tensor");
+}
+
+// Calls body(plane, y, row buffer) for every row of every (B x C) plane, in parallel, each thread with its own buffer.
+template <typename T, typename Body>
+void for_rows(const at::Tensor& like, Body body) {
+  const int64_t planes = like.size(0) * like.size(1), height = like.size(2), width = like.size(3);
+  at::parallel_for(0, planes * height, 16, [&](int64_t begin, int64_t end) {
+    std::vector<T> buffer(width);
+    for (int64_t task = begin; task < end; ++task) body(task / height, task % height, buffer.data());
+  });
+}
+
+at::Tensor box_mean3(const at::Tensor& x) {
+  check_input(x, "x");
+  at::Tensor out = at::empty_like(x);
+  const int64_t height = x.size(2), width = x.size(3), plane_size = height * width;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "box_mean3", [&] {
+    using T = scalar_t;
+    const T* in = x.data_ptr<T>();
+    T* result = out.data_ptr<T>();
+    for_rows<T>(x, [&](int64_t plane, int64_t y, T* t) {
+      const T* base = in + plane * plane_size;
+      add_rows<T>(width, base + reflect(y - 1, height) * width, base + y * width,
+                  base + reflect(y + 1, height) * width, t);
+      T* row = result + plane * plane_size + y * width;
+      window_row<T>(width, t, row);
+      row[0] = ((t[1] + t[0]) + t[1]) / T(9);
+      row[width - 1] = ((t[width - 2] + t[width - 1]) + t[width - 2]) / T(9);
+    });
+  });
+  return out;
+}
+
+at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
+  check_input(grad, "grad");
+  at::Tensor out = at::empty_like(grad);
+  const int64_t height = grad.size(2), width = grad.size(3), plane_size = height * width;
+  AT_DISPATCH_FLOATING_TYPES(grad.scalar_type(), "box_mean3_adjoint", [&] {
+    using T = scalar_t;
+    const T* in = grad.data_ptr<T>();
+    T* result = out.data_ptr<T>();
+    for_rows<T>(grad, [&](int64_t plane, int64_t y, T* t) {
+      const T* base = in + plane * plane_size;
+      // Down the rows: the 1-D adjoint above, row by row.
+      std::copy(base + y * width, base + (y + 1) * width, t);
+      if (y >= 1) add_row<T>(width, base + (y - 1) * width, t);
+      if (y + 1 < height) add_row<T>(width, base + (y + 1) * width, t);
+      if (y == 1) add_row<T>(width, base, t);
+      if (y == height - 2) add_row<T>(width, base + (height - 1) * width, t);
+      // Along the row.
+      T* row = result + plane * plane_size + y * width;
+      window_row<T>(width, t, row);
+      row[0] = (t[0] + t[1]) / T(9);
+      row[width - 1] = (t[width - 2] + t[width - 1]) / T(9);
+      row[1] += t[0] / T(9);
+      row[width - 2] += t[width - 1] / T(9);
+    });
+  });
+  return out;
+}
+
+}  // namespace
+
+TORCH_LIBRARY_FRAGMENT(mixdepth_kernels, library) {
+  library.def("box_mean3(Tensor x) -> Tensor");
+  library.def("box_mean3_adjoint(Tensor grad) -> Tensor");
+}
+
+TORCH_LIBRARY_IMPL(mixdepth_kernels, CPU, library) {
+  library.impl("box_mean3", &box_mean3);
+  library.impl("box_mean3_adjoint", &box_mean3_adjoint);
+}
