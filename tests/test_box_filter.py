@@ -65,6 +65,20 @@ def test_fused_box_kernel_equals_the_eager_form_and_autograd_of_the_padded_slice
     assert len(calls) == 2  # both went to the kernel
 
 
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", [(1, 1, 2, 2), (2, 3, 3, 5), (1, 2, 7, 2)])
+def test_fused_window_moments_equal_the_window_means_of_the_stacked_products(shape, dtype):
+    assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    generator = torch.Generator().manual_seed(sum(shape))
+    x, y = (torch.rand(shape, dtype=dtype, generator=generator) for _ in range(2))
+    stacked = box_filter._box_sum_valid(F.pad(torch.cat([x, x * x, x * y], 1), box_filter._PAD, mode="reflect")) / 9
+    tolerance = {"rtol": 1e-6, "atol": 1e-7} if dtype == torch.float32 else {"rtol": 1e-14, "atol": 1e-15}
+    for fused, expected in zip(torch.ops.mixdepth_kernels.window_moments(x, y), stacked.chunk(3, 1), strict=True):
+        assert fused.is_contiguous()
+        torch.testing.assert_close(fused, expected, **tolerance)
+
+
 @pytest.mark.parametrize("bad", [torch.rand(3, 4, 4), torch.rand(1, 1, 1, 5), torch.ones(1, 1, 4, 4, dtype=torch.long)])
 def test_box_mean3_rejects_bad_input(bad):
     with pytest.raises(ValueError, match="x must"):

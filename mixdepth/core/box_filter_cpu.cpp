@@ -11,6 +11,8 @@
 #include <ATen/Parallel.h>
 #include <torch/library.h>
 
+#include <array>
+#include <tuple>
 #include <vector>
 
 namespace {
@@ -35,6 +37,28 @@ void add_row(int64_t n, const T* __restrict__ a, T* __restrict__ out) {
 template <typename T>
 void window_row(int64_t width, const T* __restrict__ t, T* __restrict__ out) {
   for (int64_t x = 1; x < width - 1; ++x) out[x] = ((t[x - 1] + t[x]) + t[x + 1]) / T(9);
+}
+
+// The three window moments' row sums, the products formed on the fly instead of stacked maps (eager: cat x, x^2, x y).
+template <typename T>
+void add_square_rows(int64_t n, const T* __restrict__ a, const T* __restrict__ b, const T* __restrict__ c,
+                     T* __restrict__ out) {
+  for (int64_t x = 0; x < n; ++x) out[x] = (a[x] * a[x] + b[x] * b[x]) + c[x] * c[x];
+}
+
+template <typename T>
+void add_product_rows(int64_t n, const T* __restrict__ a, const T* __restrict__ a_other, const T* __restrict__ b,
+                      const T* __restrict__ b_other, const T* __restrict__ c, const T* __restrict__ c_other,
+                      T* __restrict__ out) {
+  for (int64_t x = 0; x < n; ++x) out[x] = (a[x] * a_other[x] + b[x] * b_other[x]) + c[x] * c_other[x];
+}
+
+// The 3-tap window along a row of column sums t, reflected at both ends, into row.
+template <typename T>
+void window_columns(int64_t width, const T* t, T* row) {
+  window_row<T>(width, t, row);
+  row[0] = ((t[1] + t[0]) + t[1]) / T(9);
+  row[width - 1] = ((t[width - 2] + t[width - 1]) + t[width - 2]) / T(9);
 }
 
 void check_input(const at::Tensor& x, const char* name) {
@@ -64,13 +88,43 @@ at::Tensor box_mean3(const at::Tensor& x) {
       const T* base = in + plane * plane_size;
       add_rows<T>(width, base + reflect(y - 1, height) * width, base + y * width,
                   base + reflect(y + 1, height) * width, t);
-      T* row = result + plane * plane_size + y * width;
-      window_row<T>(width, t, row);
-      row[0] = ((t[1] + t[0]) + t[1]) / T(9);
-      row[width - 1] = ((t[width - 2] + t[width - 1]) + t[width - 2]) / T(9);
+      window_columns<T>(width, t, result + plane * plane_size + y * width);
     });
   });
   return out;
+}
+
+// The window means of x, x^2 and x y (the prediction's SSIM statistics), each (B, C, H, W): box_mean3 of the stacked
+// products without stacking them.
+std::tuple<at::Tensor, at::Tensor, at::Tensor> window_moments(const at::Tensor& x, const at::Tensor& y_in) {
+  check_input(x, "x");
+  check_input(y_in, "y");
+  TORCH_CHECK(x.sizes() == y_in.sizes() && x.scalar_type() == y_in.scalar_type(), "x and y must match");
+  std::array<at::Tensor, 3> out = {at::empty_like(x), at::empty_like(x), at::empty_like(x)};
+  const int64_t planes = x.size(0) * x.size(1), height = x.size(2), width = x.size(3), plane_size = height * width;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "window_moments", [&] {
+    using T = scalar_t;
+    const T *px = x.data_ptr<T>(), *py = y_in.data_ptr<T>();
+    std::array<T*, 3> results = {out[0].data_ptr<T>(), out[1].data_ptr<T>(), out[2].data_ptr<T>()};
+    at::parallel_for(0, 3 * planes * height, 16, [&](int64_t begin, int64_t end) {
+      std::vector<T> buffer(width);
+      T* t = buffer.data();
+      for (int64_t task = begin; task < end; ++task) {
+        const int64_t kind = task / (planes * height), plane = (task / height) % planes, y = task % height;
+        const int64_t r0 = plane * plane_size + reflect(y - 1, height) * width, r1 = plane * plane_size + y * width;
+        const int64_t r2 = plane * plane_size + reflect(y + 1, height) * width;
+        if (kind == 0) {
+          add_rows<T>(width, px + r0, px + r1, px + r2, t);
+        } else if (kind == 1) {
+          add_square_rows<T>(width, px + r0, px + r1, px + r2, t);
+        } else {
+          add_product_rows<T>(width, px + r0, py + r0, px + r1, py + r1, px + r2, py + r2, t);
+        }
+        window_columns<T>(width, t, results[kind] + r1);
+      }
+    });
+  });
+  return {out[0], out[1], out[2]};
 }
 
 at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
@@ -106,9 +160,11 @@ at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
 TORCH_LIBRARY_FRAGMENT(mixdepth_kernels, library) {
   library.def("box_mean3(Tensor x) -> Tensor");
   library.def("box_mean3_adjoint(Tensor grad) -> Tensor");
+  library.def("window_moments(Tensor x, Tensor y) -> (Tensor, Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(mixdepth_kernels, CPU, library) {
   library.impl("box_mean3", &box_mean3);
   library.impl("box_mean3_adjoint", &box_mean3_adjoint);
+  library.impl("window_moments", &window_moments);
 }

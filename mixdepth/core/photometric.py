@@ -291,7 +291,8 @@ class _FusedErrorMoments(torch.autograd.Function):
 
     @staticmethod
     def _terms(x, sens, disp_var, y, my, myy, multiplicity, ssim_weight):
-        stats = [part.contiguous() for part in torch.chunk(_window(torch.cat([x, x * x, x * y], dim=1)), 3, dim=1)]
+        # The window means of x, x^2 and x y in one kernel pass (box_filter_cpu.cpp), without stacking the products.
+        stats = torch.ops.mixdepth_kernels.window_moments(x, y)
         mx, mxx, mxy = stats
         mean, coefs, l1 = torch.ops.mixdepth_kernels.ssim_moment_coefficients(
             x, sens, y, mx, my, mxx, myy, mxy, ssim_weight
