@@ -66,15 +66,18 @@ void check_input(const at::Tensor& x, const char* name) {
   TORCH_CHECK(x.device().is_cpu() && x.is_contiguous(), name, " must be a contiguous CPU tensor");
 }
 
-// Calls body(plane, y, row buffer) for every row of every (B x C) plane, in parallel, each thread with its own buffer.
+// Calls body(plane, y, row buffer) for every row y < height of planes planes of width columns, in parallel, each
+// thread with its own buffer.
 template <typename T, typename Body>
-void for_rows(const at::Tensor& like, Body body) {
-  const int64_t planes = like.size(0) * like.size(1), height = like.size(2), width = like.size(3);
+void for_rows(int64_t planes, int64_t height, int64_t width, Body body) {
   at::parallel_for(0, planes * height, 16, [&](int64_t begin, int64_t end) {
     std::vector<T> buffer(width);
     for (int64_t task = begin; task < end; ++task) body(task / height, task % height, buffer.data());
   });
 }
+
+// The (B x C) planes of a (B, C, H, W) tensor.
+inline int64_t planes_of(const at::Tensor& x) { return x.size(0) * x.size(1); }
 
 at::Tensor box_mean3(const at::Tensor& x) {
   check_input(x, "x");
@@ -84,7 +87,7 @@ at::Tensor box_mean3(const at::Tensor& x) {
     using T = scalar_t;
     const T* in = x.data_ptr<T>();
     T* result = out.data_ptr<T>();
-    for_rows<T>(x, [&](int64_t plane, int64_t y, T* t) {
+    for_rows<T>(planes_of(x), height, width, [&](int64_t plane, int64_t y, T* t) {
       const T* base = in + plane * plane_size;
       add_rows<T>(width, base + reflect(y - 1, height) * width, base + y * width,
                   base + reflect(y + 1, height) * width, t);
@@ -101,27 +104,24 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> window_moments(const at::Tensor& 
   check_input(y_in, "y");
   TORCH_CHECK(x.sizes() == y_in.sizes() && x.scalar_type() == y_in.scalar_type(), "x and y must match");
   std::array<at::Tensor, 3> out = {at::empty_like(x), at::empty_like(x), at::empty_like(x)};
-  const int64_t planes = x.size(0) * x.size(1), height = x.size(2), width = x.size(3), plane_size = height * width;
+  const int64_t planes = planes_of(x), height = x.size(2), width = x.size(3), plane_size = height * width;
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "window_moments", [&] {
     using T = scalar_t;
     const T *px = x.data_ptr<T>(), *py = y_in.data_ptr<T>();
     std::array<T*, 3> results = {out[0].data_ptr<T>(), out[1].data_ptr<T>(), out[2].data_ptr<T>()};
-    at::parallel_for(0, 3 * planes * height, 16, [&](int64_t begin, int64_t end) {
-      std::vector<T> buffer(width);
-      T* t = buffer.data();
-      for (int64_t task = begin; task < end; ++task) {
-        const int64_t kind = task / (planes * height), plane = (task / height) % planes, y = task % height;
-        const int64_t r0 = plane * plane_size + reflect(y - 1, height) * width, r1 = plane * plane_size + y * width;
-        const int64_t r2 = plane * plane_size + reflect(y + 1, height) * width;
-        if (kind == 0) {
-          add_rows<T>(width, px + r0, px + r1, px + r2, t);
-        } else if (kind == 1) {
-          add_square_rows<T>(width, px + r0, px + r1, px + r2, t);
-        } else {
-          add_product_rows<T>(width, px + r0, py + r0, px + r1, py + r1, px + r2, py + r2, t);
-        }
-        window_columns<T>(width, t, results[kind] + r1);
+    // The three moments as 3 x planes planes: kind k of plane p is plane k * planes + p.
+    for_rows<T>(3 * planes, height, width, [&](int64_t kind_plane, int64_t y, T* t) {
+      const int64_t kind = kind_plane / planes, plane = kind_plane % planes;
+      const int64_t r0 = plane * plane_size + reflect(y - 1, height) * width, r1 = plane * plane_size + y * width;
+      const int64_t r2 = plane * plane_size + reflect(y + 1, height) * width;
+      if (kind == 0) {
+        add_rows<T>(width, px + r0, px + r1, px + r2, t);
+      } else if (kind == 1) {
+        add_square_rows<T>(width, px + r0, px + r1, px + r2, t);
+      } else {
+        add_product_rows<T>(width, px + r0, py + r0, px + r1, py + r1, px + r2, py + r2, t);
       }
+      window_columns<T>(width, t, results[kind] + r1);
     });
   });
   return {out[0], out[1], out[2]};
@@ -135,7 +135,7 @@ at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
     using T = scalar_t;
     const T* in = grad.data_ptr<T>();
     T* result = out.data_ptr<T>();
-    for_rows<T>(grad, [&](int64_t plane, int64_t y, T* t) {
+    for_rows<T>(planes_of(grad), height, width, [&](int64_t plane, int64_t y, T* t) {
       const T* base = in + plane * plane_size;
       // Down the rows: the 1-D adjoint above, row by row.
       std::copy(base + y * width, base + (y + 1) * width, t);
