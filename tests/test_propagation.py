@@ -8,21 +8,25 @@ than against their own formulas.
 from __future__ import annotations
 
 import math
+import shutil
 
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
+from mixdepth.core import propagation
 from mixdepth.core.geometry import pose_vec_to_matrix, project_disparity, reprojection_terms
 from mixdepth.core.photometric import error_moments, photometric_error
 from mixdepth.core.propagation import (
+    _FusedSensitivity,
     bilinear_sample,
     bilinear_sample_with_gradient,
     warp,
     warp_with_sensitivity,
     warp_with_variance,
 )
+from mixdepth.core.window_variance import fused_kernel_available
 
 MC_HEIGHT, MC_WIDTH = 24, 32
 MC_SAMPLES, MC_BATCH = 3000, 500
@@ -386,6 +390,68 @@ def test_gradcheck_warp_with_variance():
         _, _, valid = warp_with_variance(source, disp_mean, disp_var, K, pose_vec_to_matrix(pose[:, :3], pose[:, 3:]))
     assert valid.float().mean() > 0.5
     assert torch.autograd.gradcheck(function, (source, disp_mean, disp_var, pose), eps=1e-6, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_fused_sensitivity_equals_the_eager_derivative_chain_and_its_gradients(dtype, single_thread):
+    # warp_sensitivity_cpu.cpp against bilinear_sample_with_gradient's gather of the cell differences and autograd
+    # through it: positions inside, outside (clamped), on the borders (where torch.clamp passes no gradient) and on
+    # integer positions (one-sided cell), some pixels invalid.
+    assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    generator = torch.Generator().manual_seed(3)
+    batch, channels, height, width = 2, 3, 7, 9
+    image = torch.rand(batch, channels, height, width, generator=generator, dtype=dtype)
+    u = torch.rand(batch, 5, 11, generator=generator, dtype=dtype) * (width + 4) - 2
+    v = torch.rand(batch, 5, 11, generator=generator, dtype=dtype) * (height + 4) - 2
+    u[0, 0, :4] = torch.tensor([0.0, width - 1, 3.0, width + 0.5])
+    v[0, 1, :3] = torch.tensor([0.0, height - 1, 2.0])
+    uv = torch.stack([u, v], 1).requires_grad_()
+    duv_dd = torch.randn(batch, 2, 5, 11, generator=generator, dtype=dtype, requires_grad=True)
+    valid = torch.rand(batch, 1, 5, 11, generator=generator) > 0.2
+    grad = torch.randn(batch, channels, 5, 11, generator=generator, dtype=dtype)
+
+    fused = _FusedSensitivity.apply(image, uv, duv_dd, valid)
+    _, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv)
+    eager = torch.where(valid, dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2], 0.0)
+    tolerance = {"rtol": 1e-5, "atol": 1e-6} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-13}
+    torch.testing.assert_close(fused, eager, **tolerance)
+    for got, expected in zip(
+        torch.autograd.grad(fused, (uv, duv_dd), grad), torch.autograd.grad(eager, (uv, duv_dd), grad), strict=True
+    ):
+        torch.testing.assert_close(got, expected, **tolerance)
+    assert (fused[~valid.expand_as(fused)] == 0).all()
+
+
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+def test_fused_sensitivity_gradcheck_and_nan_positions(single_thread):
+    # Finite differences, independent of both derivative chains, at positions away from cell edges and borders.
+    generator = torch.Generator().manual_seed(4)
+    image = torch.rand(1, 2, 5, 6, generator=generator, dtype=torch.float64)
+    cell = torch.randint(0, 4, (1, 2, 3, 4), generator=generator).to(torch.float64)
+    uv = (cell + 0.1 + 0.8 * torch.rand(1, 2, 3, 4, generator=generator, dtype=torch.float64)).requires_grad_()
+    duv_dd = torch.randn(1, 2, 3, 4, generator=generator, dtype=torch.float64, requires_grad=True)
+    valid = torch.ones(1, 1, 3, 4, dtype=torch.bool)
+    assert torch.autograd.gradcheck(lambda uv, j: _FusedSensitivity.apply(image, uv, j, valid), (uv, duv_dd))
+    # A NaN position must not index outside the image: it reads a clamped cell, and an invalid pixel gives zero.
+    nan_uv = uv.detach().clone()
+    nan_uv[0, :, 0, 0] = float("nan")
+    valid[0, 0, 0, 0] = False
+    out = _FusedSensitivity.apply(image, nan_uv, duv_dd.detach(), valid)
+    assert out[0, :, 0, 0].eq(0).all() and out.isfinite().all()
+
+
+def test_warp_with_sensitivity_keeps_the_source_gradient_through_the_eager_chain(monkeypatch):
+    # The fused kernel gives the source image no gradient, so a source that needs one must not be sent to it.
+    calls = []
+    monkeypatch.setattr(propagation, "_FusedSensitivity", type("Spy", (), {"apply": lambda *a: calls.append(a)}))
+    height, width = 4, 5
+    source = torch.rand(1, 3, height, width, requires_grad=True)
+    disp = 0.2 + 0.1 * torch.rand(1, 1, height, width)
+    T = pose_vec_to_matrix(torch.tensor([[0.0, 0.02, 0.0]]), torch.tensor([[-0.1, 0.0, 0.0]]))
+    _, sensitivity, _ = warp_with_sensitivity(source, disp, _intrinsics(height, width).float(), T)
+    sensitivity.sum().backward()
+    assert not calls and source.grad is not None and source.grad.abs().sum() > 0
 
 
 # --------------------------------------------------------------------------------------------------------------

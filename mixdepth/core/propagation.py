@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import torch
 from kornia.geometry.transform import remap
+from torch.autograd.function import once_differentiable
 
 from mixdepth.core.geometry import (
     MIN_HOMOGENEOUS_DEPTH,
@@ -29,6 +30,7 @@ from mixdepth.core.geometry import (
     project_disparity,
     reprojection_terms,
 )
+from mixdepth.core.window_variance import fused_kernels_take
 
 __all__ = [
     "bilinear_sample",
@@ -166,11 +168,41 @@ def warp_with_sensitivity(
         invalid) and ``valid`` ``(B, 1, H, W)`` bool.
     """
     uv, q, t_prime, valid = _reproject(source, disp_mean, K, T_src_from_tgt)
-    duv_dd = pixel_derivative_wrt_disparity(q, t_prime)
-    color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv.to(source.dtype))
-    sensitivity = dc_du * duv_dd[:, 0:1].to(source.dtype) + dc_dv * duv_dd[:, 1:2].to(source.dtype)
+    duv_dd = pixel_derivative_wrt_disparity(q, t_prime).to(source.dtype)
+    uv = uv.to(source.dtype)
+    if _fused_sensitivity_takes(source, uv, duv_dd):
+        sensitivity = _FusedSensitivity.apply(source, uv, duv_dd, valid)
+        return bilinear_sample(source, uv), sensitivity, valid
+    color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv)
+    sensitivity = dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2]
     sensitivity = torch.where(valid, sensitivity, torch.zeros_like(sensitivity))
     return color, sensitivity, valid
+
+
+def _fused_sensitivity_takes(source: torch.Tensor, uv: torch.Tensor, duv_dd: torch.Tensor) -> bool:
+    """Whether :class:`_FusedSensitivity` can take the call: eager (a compiled graph traces the plain chain), the
+    fused kernels able to take the tensors, and the source image constant (the kernel gives it no gradient)."""
+    if torch.compiler.is_compiling() or source.requires_grad:
+        return False
+    return fused_kernels_take(source, uv, duv_dd)
+
+
+class _FusedSensitivity(torch.autograd.Function):
+    """``dC/du ju + dC/dv jv`` of :func:`bilinear_sample_with_gradient`, zero where invalid, in one fused CPU pass
+    (``warp_sensitivity_cpu.cpp``): each pixel reads its cell's four corners instead of gathering three stacked
+    difference maps of the whole image. Gradients reach ``uv`` and ``duv_dd``, as through the eager chain."""
+
+    @staticmethod
+    def forward(ctx, source, uv, duv_dd, valid):  # noqa: D102
+        inputs = [t.contiguous() for t in (source, uv, duv_dd, valid)]
+        ctx.save_for_backward(*inputs)
+        return torch.ops.mixdepth_kernels.warp_sensitivity(*inputs)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):  # noqa: D102
+        grad_uv, grad_duv_dd = torch.ops.mixdepth_kernels.warp_sensitivity_backward(grad, *ctx.saved_tensors)
+        return None, grad_uv, grad_duv_dd, None
 
 
 def warp_with_variance(

@@ -34,9 +34,11 @@ from torch.autograd.function import once_differentiable
 __all__ = ["window_variance", "fused_kernel_available", "fused_kernels_take", "FUSED_KERNEL_ENV"]
 
 FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
-# The fused CPU kernels: this module's window variance, and the per-pixel SSIM moments of photometric.error_moments.
+# The fused CPU kernels: this module's window variance, the per-pixel SSIM moments of photometric.error_moments, the
+# box mean of box_filter.py and the warped colour's disparity derivative of propagation.warp_with_sensitivity.
 _KERNEL_SOURCES = [
-    Path(__file__).with_name(name) for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp", "box_filter_cpu.cpp")
+    Path(__file__).with_name(name)
+    for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp", "box_filter_cpu.cpp", "warp_sensitivity_cpu.cpp")
 ]
 _FUSED_DTYPES = (torch.float32, torch.float64)
 _log = logging.getLogger(__name__)
