@@ -135,6 +135,63 @@ def test_fused_kernel_gives_the_same_bits_on_any_number_of_threads():
             assert torch.equal(want, got)
 
 
+def _product_inputs(batch, colours, height, width, seed, dtype=torch.float64):
+    coefs, _, disp_var, l1_term, multiplicity = _inputs(batch, 3 * colours, height, width, seed)
+    generator = torch.Generator().manual_seed(seed + 1)
+    sens, x, y = (torch.randn(batch, colours, height, width, generator=generator, dtype=torch.float64) for _ in "sxy")
+    multiplicity = multiplicity.reshape(9, 1, 1, height, width)
+    return [t.to(dtype) for t in (coefs, sens, x, y, disp_var, l1_term, multiplicity)]
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize(("batch", "colours", "height", "width"), [(2, 3, 7, 5), (1, 1, 2, 2), (1, 2, 3, 6)])
+def test_products_kernel_equals_the_window_variance_of_the_stacked_fields_s_xs_ys(batch, colours, height, width, dtype):
+    # window_variance_products_* form F = (s, x s, y s) row by row. Reference: the stacked op on fields stacked by
+    # torch (itself checked against the per-pixel loop above), and its field gradient taken back to s and x by the
+    # chain rule, d/ds = g_F0 + x g_F1 + y g_F2, d/dx = s g_F1.
+    assert wv.fused_kernel_available()
+    coefs, sens, x, y, disp_var, l1_term, multiplicity = _product_inputs(batch, colours, height, width, 3, dtype)
+    upstream = torch.randn(disp_var.shape, generator=torch.Generator().manual_seed(4), dtype=torch.float64).to(dtype)
+    fields = torch.cat([sens, x * sens, y * sens], dim=1)
+    ops = torch.ops.mixdepth_kernels
+    stacked = ops.window_variance_forward(coefs, fields, disp_var, l1_term, multiplicity)
+    products = ops.window_variance_products_forward(coefs, sens, x, y, disp_var, l1_term, multiplicity)
+    assert torch.equal(products, stacked)  # the same products in the same order
+    g_coefs, g_fields, g_var, g_l1 = ops.window_variance_backward(
+        upstream, coefs, fields, disp_var, l1_term, multiplicity
+    )
+    got = ops.window_variance_products_backward(upstream, coefs, sens, x, y, disp_var, l1_term, multiplicity)
+    g0, g1, g2 = g_fields.chunk(3, dim=1)
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    for name, value, want in zip(
+        ("coefs", "sensitivity", "x", "disp_var", "l1_term"),
+        got,
+        (g_coefs, g0 + x * g1 + y * g2, sens * g1, g_var, g_l1),
+        strict=True,
+    ):
+        torch.testing.assert_close(value, want, **tolerance, msg=f"gradient of {name}")
+
+
+@needs_compiler
+def test_products_kernel_gives_the_same_bits_on_any_number_of_threads():
+    inputs = _product_inputs(batch=3, colours=3, height=40, width=33, seed=7, dtype=torch.float32)
+    upstream = torch.randn(3, 1, 40, 33, generator=torch.Generator().manual_seed(8))
+    ops = torch.ops.mixdepth_kernels
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for count in (1, 2, 3):
+            torch.set_num_threads(count)
+            out = ops.window_variance_products_forward(*inputs)
+            results.append((out, *ops.window_variance_products_backward(upstream, *inputs)))
+    finally:
+        torch.set_num_threads(threads)
+    for other in results[1:]:
+        for want, got in zip(results[0], other, strict=True):
+            assert torch.equal(want, got)
+
+
 def test_failed_kernel_build_warns_and_falls_back_to_the_eager_form(monkeypatch):
     import torch.utils.cpp_extension as cpp_extension
 

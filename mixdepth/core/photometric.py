@@ -277,16 +277,19 @@ def _fused_moments_apply(
 class _FusedErrorMoments(torch.autograd.Function):
     """:func:`error_moments` (``method="window"``) with the per-pixel chain (SSIM, its coefficients, the L1 term) and
     the window variance in the fused CPU kernels (``ssim_moments_cpu.cpp``, ``window_variance_cpu.cpp``) and the
-    window means of ``x, x^2, x y`` taken inside. Only the inputs are kept for the backward pass, which recomputes
-    the statistics, coefficients and fields (one box pass and two element-wise ones) instead of holding them."""
+    window means of ``x, x^2, x y`` taken inside; the window variance forms its fields ``(s, x s, y s)`` row by row
+    (``window_variance_products_*``), so no stacked 3C-channel map is written. Only the inputs are kept for the
+    backward pass, which recomputes the statistics and coefficients (one box pass and one per-pixel pass) instead
+    of holding them."""
 
     @staticmethod
     def forward(ctx, x, sens, disp_var, y, my, myy, multiplicity, ssim_weight):  # noqa: D102
         inputs = [t.contiguous() for t in (x, sens, disp_var, y, my, myy, multiplicity)]
         ctx.save_for_backward(*inputs)
         ctx.ssim_weight = ssim_weight
-        mean, coefs, l1, fields, _ = _FusedErrorMoments._terms(*inputs, ssim_weight)
-        var = torch.ops.mixdepth_kernels.window_variance_forward(coefs, fields, inputs[2], l1, inputs[-1])
+        x, sens, disp_var, y, *_ = inputs
+        mean, coefs, l1, _ = _FusedErrorMoments._terms(*inputs, ssim_weight)
+        var = torch.ops.mixdepth_kernels.window_variance_products_forward(coefs, sens, x, y, disp_var, l1, inputs[-1])
         return mean, var
 
     @staticmethod
@@ -297,21 +300,37 @@ class _FusedErrorMoments(torch.autograd.Function):
         mean, coefs, l1 = torch.ops.mixdepth_kernels.ssim_moment_coefficients(
             x, sens, y, mx, my, mxx, myy, mxy, ssim_weight
         )
-        return mean, coefs, l1, torch.cat([sens, x * sens, y * sens], dim=1), stats
+        return mean, coefs, l1, stats
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_mean, grad_var):  # noqa: D102
         saved = ctx.saved_tensors  # once: activation checkpointing unpacks each saved tensor a single time
         x, sens, disp_var, y, my, myy, multiplicity = saved
-        _, coefs, l1, fields, (mx, mxx, mxy) = _FusedErrorMoments._terms(*saved, ctx.ssim_weight)
+        _, coefs, l1, (mx, mxx, mxy) = _FusedErrorMoments._terms(*saved, ctx.ssim_weight)
         grad_mean = torch.zeros_like(l1) if grad_mean is None else grad_mean
         grad_var = torch.zeros_like(l1) if grad_var is None else grad_var
-        grad_coefs, grad_fields, grad_disp_var, grad_l1 = torch.ops.mixdepth_kernels.window_variance_backward(
-            grad_var.contiguous(), coefs, fields, disp_var, l1, multiplicity
+        # The fields (s, x s, y s) are formed inside the kernel; it returns what they give s and x.
+        grad_coefs, grad_s_fields, grad_x_fields, grad_disp_var, grad_l1 = (
+            torch.ops.mixdepth_kernels.window_variance_products_backward(
+                grad_var.contiguous(), coefs, sens, x, y, disp_var, l1, multiplicity
+            )
         )
         grad_x, grad_sens, grad_stats = torch.ops.mixdepth_kernels.ssim_moment_coefficients_backward(
-            grad_mean, grad_coefs, grad_fields, grad_l1, x, sens, y, mx, my, mxx, myy, mxy, ctx.ssim_weight
+            grad_mean,
+            grad_coefs,
+            grad_s_fields,
+            grad_x_fields,
+            grad_l1,
+            x,
+            sens,
+            y,
+            mx,
+            my,
+            mxx,
+            myy,
+            mxy,
+            ctx.ssim_weight,
         )
         # Through the window means of x, x^2 and x y back to x.
         grad_mx, grad_mxx, grad_mxy = box_mean3_adjoint(grad_stats).chunk(3, dim=1)

@@ -133,22 +133,23 @@ void backward_pixels(int64_t n, T w, T inv_c, const T* __restrict__ x, const T* 
                      const T* __restrict__ mxx, const T* __restrict__ myy, const T* __restrict__ mxy,
                      const T* __restrict__ g_mean, const T* __restrict__ g_l1, const T* __restrict__ g_coef_mx,
                      const T* __restrict__ g_coef_mxx, const T* __restrict__ g_coef_mxy,
-                     const T* __restrict__ g_plain, const T* __restrict__ g_times_x, const T* __restrict__ g_times_y,
-                     T* __restrict__ g_x, T* __restrict__ g_s, T* __restrict__ g_mx, T* __restrict__ g_mxx,
+                     const T* __restrict__ g_s_fields, const T* __restrict__ g_x_fields, T* __restrict__ g_x, T* __restrict__ g_s, T* __restrict__ g_mx, T* __restrict__ g_mxx,
                      T* __restrict__ g_mxy) {
   for (int64_t p = 0; p < n; ++p) {
     const Ssim<T> ssim(mx[p], my[p], mxx[p], myy[p], mxy[p]);
     const T t = (1 - ssim.s) / 2, diff = x[p] - y[p], sgn = sign(diff);
-    // The mean: through the clamped SSIM term (torch's clamp passes the gradient on the closed interval) and the
-    // L1 term; the coefficients: k H_S (g_const, 2 g_x, g_y), k constant where it is not zero.
-    const T mean_scale = T((t >= 0) & (t <= 1)) * (-g_mean[p] * w * inv_c / 2);
-    const T k = T((t > 0) & (t < 1)) * (-w * inv_c / 2);
+    // The mean: through the clamped SSIM term (torch's clamp passes the gradient strictly inside (0, 1); at t = 0,
+    // S's maximum, its gradient is zero anyway) and the L1 term; the coefficients: k H_S (g_const, 2 g_x, g_y), k
+    // constant where it is not zero.
+    const T inside = T((t > 0) & (t < 1));
+    const T mean_scale = inside * (-g_mean[p] * w * inv_c / 2);
+    const T k = inside * (-w * inv_c / 2);
     const Vec3<T> hq = ssim.hessian_times({g_coef_mx[p], 2 * g_coef_mxx[p], g_coef_mxy[p]});
     g_mx[p] = mean_scale * ssim.grad[0] + k * hq[0];
     g_mxx[p] = mean_scale * ssim.grad[1] + k * hq[1];
     g_mxy[p] = mean_scale * ssim.grad[2] + k * hq[2];
-    g_x[p] = g_mean[p] * (1 - w) * inv_c * sgn + g_times_x[p] * s[p];
-    g_s[p] = g_l1[p] * (1 - w) * inv_c * sgn + g_plain[p] + g_times_x[p] * x[p] + g_times_y[p] * y[p];
+    g_x[p] = g_mean[p] * (1 - w) * inv_c * sgn + g_x_fields[p];
+    g_s[p] = g_l1[p] * (1 - w) * inv_c * sgn + g_s_fields[p];
   }
 }
 
@@ -191,18 +192,21 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients(const at::Tensor& x,
 }
 
 // Gradients of x, of the sensitivity s and of the statistics (B, 3C, H, W) as (mx, mxx, mxy), from those of the
-// mean, of the coefficients, of the window variance's fields (s, x s, y s) and of the L1 term.
+// mean, of the coefficients, of the L1 term and what the window variance's fields (s, x s, y s) give s and x
+// (window_variance_products_backward).
 std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients_backward(
-    const at::Tensor& grad_mean_in, const at::Tensor& grad_coefs_in, const at::Tensor& grad_fields_in,
-    const at::Tensor& grad_l1_in, const at::Tensor& x, const at::Tensor& sens, const at::Tensor& y,
+    const at::Tensor& grad_mean_in, const at::Tensor& grad_coefs_in, const at::Tensor& grad_s_fields_in,
+    const at::Tensor& grad_x_fields_in, const at::Tensor& grad_l1_in, const at::Tensor& x, const at::Tensor& sens, const at::Tensor& y,
     const at::Tensor& mx, const at::Tensor& my, const at::Tensor& mxx, const at::Tensor& myy, const at::Tensor& mxy,
     double ssim_weight) {
   const Shape shape = check({x, sens, y, mx, my, mxx, myy, mxy}, x);
   const int64_t batch = shape.batch, channels = shape.channels, pixels = shape.pixels;
   const at::Tensor grad_mean = grad_mean_in.contiguous(), grad_l1 = grad_l1_in.contiguous();
-  const at::Tensor grad_coefs = grad_coefs_in.contiguous(), grad_fields = grad_fields_in.contiguous();
+  const at::Tensor grad_coefs = grad_coefs_in.contiguous();
+  const at::Tensor grad_s_fields = grad_s_fields_in.contiguous(), grad_x_fields = grad_x_fields_in.contiguous();
   TORCH_CHECK(grad_mean.numel() == batch * pixels && grad_l1.numel() == batch * pixels, "per-pixel gradients");
-  TORCH_CHECK(grad_coefs.numel() == 3 * x.numel() && grad_fields.numel() == 3 * x.numel(), "3C-channel gradients");
+  TORCH_CHECK(grad_coefs.numel() == 3 * x.numel(), "3C-channel coefficient gradients");
+  TORCH_CHECK(grad_s_fields.sizes() == x.sizes() && grad_x_fields.sizes() == x.sizes(), "the fields' gradients");
   at::Tensor grad_x = at::empty_like(x), grad_s = at::empty_like(x);
   at::Tensor grad_stats = at::empty({batch, 3 * channels, x.size(2), x.size(3)}, x.options());
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "ssim_moment_coefficients_backward", [&] {
@@ -211,7 +215,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients_backward(
     const T *px = x.data_ptr<T>(), *ps = sens.data_ptr<T>(), *py = y.data_ptr<T>(), *pmx = mx.data_ptr<T>(),
             *pmy = my.data_ptr<T>(), *pmxx = mxx.data_ptr<T>(), *pmyy = myy.data_ptr<T>(), *pmxy = mxy.data_ptr<T>();
     const T *gmean = grad_mean.data_ptr<T>(), *gl1 = grad_l1.data_ptr<T>(), *gcoefs = grad_coefs.data_ptr<T>(),
-            *gfields = grad_fields.data_ptr<T>();
+            *gsf = grad_s_fields.data_ptr<T>(), *gxf = grad_x_fields.data_ptr<T>();
     T *gx = grad_x.data_ptr<T>(), *gs = grad_s.data_ptr<T>(), *gstats = grad_stats.data_ptr<T>();
     for_blocks(batch, pixels, [&](int64_t b, int64_t p0, int64_t p1) {
       for (int64_t c = 0; c < channels; ++c) {
@@ -220,8 +224,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients_backward(
         const int64_t gi = b * pixels + p0, at = row + p0, wide = wide_row + p0;
         backward_pixels<T>(p1 - p0, w, inv_c, px + at, ps + at, py + at, pmx + at, pmy + at, pmxx + at, pmyy + at,
                            pmxy + at, gmean + gi, gl1 + gi, gcoefs + wide, gcoefs + wide + step,
-                           gcoefs + wide + 2 * step, gfields + wide, gfields + wide + step, gfields + wide + 2 * step,
-                           gx + at, gs + at, gstats + wide, gstats + wide + step, gstats + wide + 2 * step);
+                           gcoefs + wide + 2 * step, gsf + at, gxf + at, gx + at, gs + at, gstats + wide,
+                           gstats + wide + step, gstats + wide + 2 * step);
       }
     });
   });
@@ -235,7 +239,8 @@ TORCH_LIBRARY_FRAGMENT(mixdepth_kernels, library) {
       "ssim_moment_coefficients(Tensor x, Tensor sensitivity, Tensor y, Tensor mx, Tensor my, Tensor mxx, "
       "Tensor myy, Tensor mxy, float ssim_weight) -> (Tensor, Tensor, Tensor)");
   library.def(
-      "ssim_moment_coefficients_backward(Tensor grad_mean, Tensor grad_coefs, Tensor grad_fields, Tensor grad_l1, "
+      "ssim_moment_coefficients_backward(Tensor grad_mean, Tensor grad_coefs, Tensor grad_sensitivity_fields, "
+      "Tensor grad_x_fields, Tensor grad_l1, "
       "Tensor x, Tensor sensitivity, Tensor y, Tensor mx, Tensor my, Tensor mxx, Tensor myy, Tensor mxy, "
       "float ssim_weight) -> (Tensor, Tensor, Tensor)");
 }
