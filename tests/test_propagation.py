@@ -111,6 +111,25 @@ def test_bilinear_sample_matches_textbook_formula():
         np.testing.assert_allclose(sampled[0, :, 0, k].numpy(), expected, atol=1e-12)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize(("height", "width"), [(2, 2), (7, 5), (48, 160)])
+def test_bilinear_sample_gives_kornias_remap_bits_and_gradients(dtype, height, width):
+    # bilinear_sample normalises the two coordinate planes itself instead of letting Kornia scale the stacked grid;
+    # the float ops are the same, so values and gradients must be bit-equal to remap on pixel coordinates.
+    from kornia.geometry.transform import remap
+
+    generator = torch.Generator().manual_seed(height * width)
+    image = torch.rand(2, 3, height, width, generator=generator, dtype=dtype)
+    u = torch.rand(2, height, width, generator=generator, dtype=dtype) * (width + 2) - 1
+    v = torch.rand(2, height, width, generator=generator, dtype=dtype) * (height + 2) - 1
+    uv = torch.stack([u, v], 1).requires_grad_()
+    ours = bilinear_sample(image, uv)
+    (ours_grad,) = torch.autograd.grad(ours.sum(), uv)
+    kornia = remap(image, uv[:, 0], uv[:, 1], mode="bilinear", padding_mode="zeros", align_corners=True)
+    (kornia_grad,) = torch.autograd.grad(kornia.sum(), uv)
+    assert torch.equal(ours, kornia) and torch.equal(ours_grad, kornia_grad)
+
+
 def test_bilinear_sample_at_integer_positions_returns_pixels_and_zeros_outside():
     image = torch.rand(1, 2, 4, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
     uv = torch.tensor([[[[0.0, 4.0, 2.0, -1.5, 6.0]], [[0.0, 3.0, 1.0, 1.0, 1.0]]]], dtype=torch.float64)

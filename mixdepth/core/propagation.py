@@ -65,7 +65,21 @@ def bilinear_sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(B, C, H, W)`` sampled values.
     """
-    return remap(image, uv[:, 0], uv[:, 1], mode="bilinear", padding_mode="zeros", align_corners=True)
+    height, width = image.shape[-2:]
+    u, v = _normalised(uv[:, 0], width), _normalised(uv[:, 1], height)
+    return remap(image, u, v, mode="bilinear", padding_mode="zeros", align_corners=True, normalized_coordinates=True)
+
+
+def _normalised(coordinate: torch.Tensor, size: int) -> torch.Tensor:
+    """Pixel coordinates (``align_corners=True``) in ``[-1, 1]``, as Kornia's ``normalize_pixel_coordinates`` gives
+    them (the same float ops, so the same bits), but on one contiguous plane per axis: Kornia scales the stacked
+    ``(B, H, W, 2)`` grid by a broadcast pair, which took about 0.2 s of the batch-8 mixture loss's forward and
+    backward on CPU."""
+    if size == 1:
+        return coordinate
+    one = torch.ones((), dtype=coordinate.dtype, device=coordinate.device)
+    factor = 2.0 / (torch.scalar_tensor(size, dtype=coordinate.dtype, device=coordinate.device) - 1.0)
+    return coordinate * factor - one
 
 
 def bilinear_sample_with_gradient(
