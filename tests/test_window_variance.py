@@ -96,7 +96,9 @@ needs_compiler = pytest.mark.skipif(
 
 @needs_compiler
 @pytest.mark.parametrize(
-    ("batch", "channels", "height", "width"), [(2, 9, 7, 5), (1, 1, 2, 2), (1, 3, 2, 6), (3, 2, 5, 2), (1, 4, 9, 17)]
+    ("batch", "channels", "height", "width"),
+    # Widths 2-6: borders only or a few interior columns; 17 and 37: one and two 16-column strips plus a tail.
+    [(2, 9, 7, 5), (1, 1, 2, 2), (1, 3, 2, 6), (3, 2, 5, 2), (1, 2, 3, 3), (1, 2, 4, 4), (1, 4, 9, 17), (1, 9, 4, 37)],
 )
 def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, channels, height, width):
     assert wv.fused_kernel_available(), "the fused kernel did not build although a compiler is present"
@@ -145,7 +147,9 @@ def _product_inputs(batch, colours, height, width, seed, dtype=torch.float64):
 
 @needs_compiler
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize(("batch", "colours", "height", "width"), [(2, 3, 7, 5), (1, 1, 2, 2), (1, 2, 3, 6)])
+@pytest.mark.parametrize(
+    ("batch", "colours", "height", "width"), [(2, 3, 7, 5), (1, 1, 2, 2), (1, 2, 3, 6), (1, 3, 3, 4), (1, 3, 5, 37)]
+)
 def test_products_kernel_equals_the_window_variance_of_the_stacked_fields_s_xs_ys(batch, colours, height, width, dtype):
     # window_variance_products_* form F = (s, x s, y s) row by row. Reference: the stacked op on fields stacked by
     # torch (itself checked against the per-pixel loop above), and its field gradient taken back to s and x by the

@@ -6,7 +6,9 @@
 // same arithmetic one image row at a time, with every intermediate in a row buffer that stays in L1 cache. The
 // backward runs in two passes so that each thread writes only its own rows: pass A (rows i) accumulates the
 // gradients of c and L, pass B (rows j) gathers those of F and V from the up to four rows i whose window reads j,
-// recomputing g_o instead of storing nine maps of it.
+// recomputing g_o instead of storing nine maps of it. The three offsets of one window row (dx = -1, 0, 1) are
+// computed together, over 16-column strips whose sums stay in registers, and each gradient row is updated once per
+// window row instead of once per offset; the first update assigns, so no gradient map is zero-filled first.
 //
 // Two forms of the fields: stacked maps F (B, K, H, W) (window_variance_forward / _backward), or, for the error
 // moments, F = (s, x s, y s) formed row by row from the sensitivity s and the colours x, y (B, C, H, W), K = 3C
@@ -27,45 +29,93 @@ inline int64_t reflect(int64_t index, int64_t size) {
   return index < 0 ? -index : (index >= size ? 2 * size - 2 - index : index);
 }
 
-// Calls body(x, reflect(x + dx)) for every column x; the interior loop has the plain shift so that it vectorises.
-template <typename Body>
-inline void for_columns(int64_t width, int64_t dx, Body body) {
-  body(0, reflect(dx, width));
-  for (int64_t x = 1; x < width - 1; ++x) body(x, x + dx);
-  body(width - 1, reflect(width - 1 + dx, width));
-}
-
-template <typename scalar_t>
+template <typename T>
 struct Maps {
-  const scalar_t* coefs;  // (B, K, H, W)
-  const scalar_t* var;    // (B, 1, H, W)
-  const scalar_t* l1;     // (B, 1, H, W)
-  const scalar_t* mult;   // (9, H, W)
+  const T* coefs;  // (B, K, H, W)
+  const T* var;    // (B, 1, H, W)
+  const T* l1;     // (B, 1, H, W)
+  const T* mult;   // (9, H, W)
   int64_t channels, height, width;
 
-  const scalar_t* coef_row(int64_t b, int64_t k, int64_t y) const {
-    return coefs + ((b * channels + k) * height + y) * width;
-  }
-  const scalar_t* var_row(int64_t b, int64_t y) const { return var + (b * height + y) * width; }
-  const scalar_t* l1_row(int64_t b, int64_t y) const { return l1 + (b * height + y) * width; }
-  const scalar_t* mult_row(int64_t offset, int64_t y) const { return mult + (offset * height + y) * width; }
-
-  // g_o(y, x) for every x of row y, offset (dy, dx), into slope[0..W); field[k] is row reflect(y + dy) of F_k.
-  void slope(int64_t b, int64_t y, int64_t dy, int64_t dx, const scalar_t* const* field, scalar_t* slope) const {
-    for (int64_t x = 0; x < width; ++x) slope[x] = 0;
-    for (int64_t k = 0; k < channels; ++k) {
-      const scalar_t* c = coef_row(b, k, y);
-      const scalar_t* f = field[k];
-      for_columns(width, dx, [&](int64_t x, int64_t xs) { slope[x] += c[x] * f[xs]; });
-    }
-    const scalar_t* m = mult_row((dy + 1) * 3 + (dx + 1), y);
-    for (int64_t x = 0; x < width; ++x) slope[x] *= m[x];
-    if (dy == 0 && dx == 0) {
-      const scalar_t* l = l1_row(b, y);
-      for (int64_t x = 0; x < width; ++x) slope[x] += l[x];
-    }
+  const T* coef_row(int64_t b, int64_t k, int64_t y) const { return coefs + ((b * channels + k) * height + y) * width; }
+  const T* var_row(int64_t b, int64_t y) const { return var + (b * height + y) * width; }
+  const T* l1_row(int64_t b, int64_t y) const { return l1 + (b * height + y) * width; }
+  const T* mult_row(int64_t dy, int64_t dx, int64_t y) const {
+    return mult + (((dy + 1) * 3 + (dx + 1)) * height + y) * width;
   }
 };
+
+// Columns per strip of the slope loop: the three offsets' sums over k stay in registers for a strip, so the K
+// coefficient and field rows are read once per strip instead of once per offset with a row buffer updated per k.
+constexpr int64_t kLanes = 16;
+
+template <typename T, int64_t N>
+inline void slope_strip(int64_t x0, int64_t channels, const T* const* coef, const T* const* field, T* gm, T* g0,
+                        T* gp) {
+  T am[N] = {}, a0[N] = {}, ap[N] = {};
+  for (int64_t k = 0; k < channels; ++k) {
+    const T* __restrict__ c = coef[k] + x0;
+    const T* __restrict__ f = field[k] + x0;
+    for (int64_t i = 0; i < N; ++i) {
+      am[i] += c[i] * f[i - 1];
+      a0[i] += c[i] * f[i];
+      ap[i] += c[i] * f[i + 1];
+    }
+  }
+  for (int64_t i = 0; i < N; ++i) {
+    gm[x0 + i] = am[i];
+    g0[x0 + i] = a0[i];
+    gp[x0 + i] = ap[i];
+  }
+}
+
+// g_o(y, x) for the three offsets (dy, -1), (dy, 0), (dy, 1) of centre row y, into g[0], g[1], g[2] (rows of W):
+// coef[k] is row y of c_k, field[k] row reflect(y + dy) of F_k. Each sum runs over k in ascending order, as a
+// per-offset loop would.
+template <typename T>
+void slopes(const Maps<T>& maps, int64_t b, int64_t y, int64_t dy, const T* const* coef, const T* const* field,
+            T* const* g) {
+  const int64_t width = maps.width, channels = maps.channels;
+  int64_t x0 = 1;
+  for (; x0 + kLanes <= width - 1; x0 += kLanes) slope_strip<T, kLanes>(x0, channels, coef, field, g[0], g[1], g[2]);
+  for (; x0 < width - 1; ++x0) slope_strip<T, 1>(x0, channels, coef, field, g[0], g[1], g[2]);
+  for (const int64_t x : {int64_t(0), width - 1}) {  // the border columns, their neighbours reflected
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      const int64_t xs = reflect(x + dx, width);
+      T sum = 0;
+      for (int64_t k = 0; k < channels; ++k) sum += coef[k][x] * field[k][xs];
+      g[dx + 1][x] = sum;
+    }
+  }
+  for (int64_t dx = -1; dx <= 1; ++dx) {
+    const T* m = maps.mult_row(dy, dx, y);
+    T* row = g[dx + 1];
+    for (int64_t x = 0; x < width; ++x) row[x] *= m[x];
+  }
+  if (dy == 0) {
+    const T* l = maps.l1_row(b, y);
+    for (int64_t x = 0; x < width; ++x) g[1][x] += l[x];
+  }
+}
+
+// Calls body(x, dx, reflect(x + dx)) for the border columns x = 0 and W - 1 and the three offsets.
+template <typename Body>
+inline void for_border_columns(int64_t width, Body body) {
+  for (const int64_t x : {int64_t(0), width - 1}) {
+    for (int64_t dx = -1; dx <= 1; ++dx) body(x, dx, reflect(x + dx, width));
+  }
+}
+
+// Calls body(x, dx) for every window centre column x and offset dx with reflect(x + dx) = xs, for a column xs that
+// the interior gather (2 <= xs <= W - 3, centres x = xs - dx all interior) leaves out.
+template <typename Body>
+inline void for_centres_reading(int64_t xs, int64_t width, Body body) {
+  for (int64_t x = std::max<int64_t>(0, xs - 2); x <= std::min(width - 1, xs + 2); ++x) {
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      if (reflect(x + dx, width) == xs) body(x, dx);
+    }
+  }
+}
 
 // The fields as stacked (B, K, H, W) maps; their gradient is a (B, K, H, W) map written in place.
 template <typename T>
@@ -132,11 +182,10 @@ struct ProductFields {
   }
 };
 
-template <typename scalar_t>
-Maps<scalar_t> maps_of(const at::Tensor& coefs, const at::Tensor& var, const at::Tensor& l1, const at::Tensor& mult) {
-  return Maps<scalar_t>{coefs.data_ptr<scalar_t>(), var.data_ptr<scalar_t>(), l1.data_ptr<scalar_t>(),
-                        mult.data_ptr<scalar_t>(), coefs.size(1),           coefs.size(2),
-                        coefs.size(3)};
+template <typename T>
+Maps<T> maps_of(const at::Tensor& coefs, const at::Tensor& var, const at::Tensor& l1, const at::Tensor& mult) {
+  return Maps<T>{coefs.data_ptr<T>(), var.data_ptr<T>(), l1.data_ptr<T>(), mult.data_ptr<T>(),
+                 coefs.size(1),       coefs.size(2),     coefs.size(3)};
 }
 
 void check_maps(const at::Tensor& coefs, const at::Tensor& var, const at::Tensor& l1, const at::Tensor& mult) {
@@ -164,20 +213,32 @@ void check_colour_maps(const at::Tensor& coefs, const std::vector<at::Tensor>& m
 
 constexpr int64_t kGrainRows = 4;
 
-// Per-thread row buffers: the slope, a scaled copy, the three source rows' field pointers and their formed rows.
+// Per-thread row buffers: the three offsets' slopes and their scaled copies, the coefficient rows of the centre row,
+// the field rows of the three source rows (and the rows formed for them), and a gradient buffer of the fields.
 template <typename T, typename Fields>
 struct Scratch {
   std::vector<T> slope, scaled, formed, grad;
-  std::vector<const T*> field;  // 3 x K pointers: source rows reflect(y - 1), y, reflect(y + 1)
+  std::vector<const T*> coef, field;  // K pointers; 3 x K pointers: source rows reflect(y - 1), y, reflect(y + 1)
+  T* g[3];
+  T* s[3];
 
   Scratch(int64_t channels, int64_t width, int64_t colours)
-      : slope(width),
-        scaled(width),
+      : slope(3 * width),
+        scaled(3 * width),
         formed(3 * Fields::kBufferRows * colours * width),
         grad(Fields::kGradRows * colours * width),
-        field(3 * channels) {}
+        coef(channels),
+        field(3 * channels) {
+    for (int64_t i = 0; i < 3; ++i) {
+      g[i] = slope.data() + i * width;
+      s[i] = scaled.data() + i * width;
+    }
+  }
   T* formed_row(int64_t index, int64_t colours, int64_t width) {
     return formed.data() + index * Fields::kBufferRows * colours * width;
+  }
+  void coefficient_rows(const Maps<T>& maps, int64_t b, int64_t y) {
+    for (int64_t k = 0; k < maps.channels; ++k) coef[k] = maps.coef_row(b, k, y);
   }
 };
 
@@ -189,16 +250,22 @@ void forward_rows(const Maps<T>& maps, const Fields& fields, int64_t batch, int6
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / height, y = row % height;
       T* o = out_data + row * width;
+      scratch.coefficient_rows(maps, b, y);
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const int64_t source_row = reflect(y + dy, height);
         const T** field = scratch.field.data() + (dy + 1) * channels;
         fields.rows(b, source_row, scratch.formed_row(dy + 1, colours, width), field);
+        slopes(maps, b, y, dy, scratch.coef.data(), field, scratch.g);
         const T* v = maps.var_row(b, source_row);
-        for (int64_t dx = -1; dx <= 1; ++dx) {
-          maps.slope(b, y, dy, dx, field, scratch.slope.data());
-          const T* g = scratch.slope.data();
-          for_columns(width, dx, [&](int64_t x, int64_t xs) { o[x] += g[x] * g[x] * v[xs]; });
+        const T *gm = scratch.g[0], *g0 = scratch.g[1], *gp = scratch.g[2];
+        for (int64_t x = 1; x < width - 1; ++x) {
+          o[x] += gm[x] * gm[x] * v[x - 1];
+          o[x] += g0[x] * g0[x] * v[x];
+          o[x] += gp[x] * gp[x] * v[x + 1];
         }
+        for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
+          o[x] += scratch.g[dx + 1][x] * scratch.g[dx + 1][x] * v[xs];
+        });
       }
     }
   });
@@ -214,27 +281,42 @@ void backward_centres(const Maps<T>& maps, const Fields& fields, int64_t batch, 
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / height, y = row % height;
       const T* up = upstream + row * width;
+      scratch.coefficient_rows(maps, b, y);
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const int64_t source_row = reflect(y + dy, height);
         const T** field = scratch.field.data() + (dy + 1) * channels;
         fields.rows(b, source_row, scratch.formed_row(dy + 1, colours, width), field);
+        slopes(maps, b, y, dy, scratch.coef.data(), field, scratch.g);
         const T* v = maps.var_row(b, source_row);
+        // d var / d g_o = 2 up g_o V(j); the L1 term enters g_0 with weight one, the coefficients with m_o.
         for (int64_t dx = -1; dx <= 1; ++dx) {
-          maps.slope(b, y, dy, dx, field, scratch.slope.data());
-          const T* m = maps.mult_row((dy + 1) * 3 + (dx + 1), y);
-          T* s = scratch.scaled.data();
-          const T* g = scratch.slope.data();
-          // d var / d g_o = 2 up g_o V(j); the L1 term enters g_0 with weight one, the coefficients with m_o.
-          for_columns(width, dx, [&](int64_t x, int64_t xs) { s[x] = 2 * up[x] * g[x] * v[xs]; });
-          if (dy == 0 && dx == 0) {
-            T* gl = g_l1 + row * width;
-            for (int64_t x = 0; x < width; ++x) gl[x] = s[x];
+          const T* g = scratch.g[dx + 1];
+          T* sc = scratch.s[dx + 1];
+          for (int64_t x = 1; x < width - 1; ++x) sc[x] = 2 * up[x] * g[x] * v[x + dx];
+        }
+        for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
+          scratch.s[dx + 1][x] = 2 * up[x] * scratch.g[dx + 1][x] * v[xs];
+        });
+        if (dy == 0) std::copy(scratch.s[1], scratch.s[1] + width, g_l1 + row * width);
+        for (int64_t dx = -1; dx <= 1; ++dx) {
+          const T* m = maps.mult_row(dy, dx, y);
+          T* sc = scratch.s[dx + 1];
+          for (int64_t x = 0; x < width; ++x) sc[x] *= m[x];
+        }
+        const T *sm = scratch.s[0], *s0 = scratch.s[1], *sp = scratch.s[2];
+        for (int64_t k = 0; k < channels; ++k) {
+          T* gc = g_coefs + ((b * channels + k) * height + y) * width;
+          const T* f = field[k];
+          // The first source row assigns, so the gradient needs no zero fill.
+          if (dy == -1) {
+            for (int64_t x = 1; x < width - 1; ++x) gc[x] = sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
+          } else {
+            for (int64_t x = 1; x < width - 1; ++x) gc[x] += sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
           }
-          for (int64_t x = 0; x < width; ++x) s[x] *= m[x];
-          for (int64_t k = 0; k < channels; ++k) {
-            T* gc = g_coefs + ((b * channels + k) * height + y) * width;
-            const T* f = field[k];
-            for_columns(width, dx, [&](int64_t x, int64_t xs) { gc[x] += s[x] * f[xs]; });
+          for (const int64_t x : {int64_t(0), width - 1}) {
+            T sum = 0;
+            for (int64_t dx = -1; dx <= 1; ++dx) sum += scratch.s[dx + 1][x] * f[reflect(x + dx, width)];
+            gc[x] = dy == -1 ? sum : gc[x] + sum;
           }
         }
       }
@@ -260,22 +342,38 @@ void backward_neighbours(const Maps<T>& maps, const Fields& fields, int64_t batc
       for (int64_t y = j - 1; y <= j + 1; ++y) {
         if (y < 0 || y >= height) continue;
         const T* up = upstream + (b * height + y) * width;
+        scratch.coefficient_rows(maps, b, y);
         for (int64_t dy = -1; dy <= 1; ++dy) {
           if (reflect(y + dy, height) != j) continue;
+          slopes(maps, b, y, dy, scratch.coef.data(), field, scratch.g);
+          // Per centre x and offset dx: up g^2 goes to V(xs), 2 up g V(xs) m_o times c(x) to F(xs), xs = r(x + dx).
           for (int64_t dx = -1; dx <= 1; ++dx) {
-            maps.slope(b, y, dy, dx, field, scratch.slope.data());
-            const T* m = maps.mult_row((dy + 1) * 3 + (dx + 1), y);
-            T* s = scratch.scaled.data();
-            const T* g = scratch.slope.data();
-            for_columns(width, dx, [&](int64_t x, int64_t xs) {
-              gv[xs] += up[x] * g[x] * g[x];
-              s[x] = 2 * up[x] * g[x] * v[xs] * m[x];
-            });
-            for (int64_t k = 0; k < channels; ++k) {
-              T* gf = fields.grad_row(b, k, j, scratch.grad.data());
-              const T* c = maps.coef_row(b, k, y);
-              for_columns(width, dx, [&](int64_t x, int64_t xs) { gf[xs] += s[x] * c[x]; });
+            const T *g = scratch.g[dx + 1], *m = maps.mult_row(dy, dx, y);
+            T* sc = scratch.s[dx + 1];
+            for (int64_t x = 1; x < width - 1; ++x) sc[x] = 2 * up[x] * g[x] * v[x + dx] * m[x];
+          }
+          for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
+            scratch.s[dx + 1][x] = 2 * up[x] * scratch.g[dx + 1][x] * v[xs] * maps.mult_row(dy, dx, y)[x];
+          });
+          const T *gm = scratch.g[0], *g0 = scratch.g[1], *gp = scratch.g[2];
+          const T *sm = scratch.s[0], *s0 = scratch.s[1], *sp = scratch.s[2];
+          for (int64_t xs = 2; xs < width - 2; ++xs) {
+            gv[xs] += up[xs + 1] * gm[xs + 1] * gm[xs + 1] + up[xs] * g0[xs] * g0[xs] + up[xs - 1] * gp[xs - 1] * gp[xs - 1];
+          }
+          for (int64_t k = 0; k < channels; ++k) {
+            T* gf = fields.grad_row(b, k, j, scratch.grad.data());
+            const T* c = scratch.coef[k];
+            for (int64_t xs = 2; xs < width - 2; ++xs) {
+              gf[xs] += sm[xs + 1] * c[xs + 1] + s0[xs] * c[xs] + sp[xs - 1] * c[xs - 1];
             }
+          }
+          for (int64_t xs = 0; xs < width; xs = (xs == 1 && width > 4) ? width - 2 : xs + 1) {
+            for_centres_reading(xs, width, [&](int64_t x, int64_t dx) {
+              gv[xs] += up[x] * scratch.g[dx + 1][x] * scratch.g[dx + 1][x];
+              for (int64_t k = 0; k < channels; ++k) {
+                fields.grad_row(b, k, j, scratch.grad.data())[xs] += scratch.s[dx + 1][x] * scratch.coef[k][x];
+              }
+            });
           }
         }
       }
@@ -309,7 +407,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> backward(const at::Te
   const at::Tensor grad_var = grad_var_in.contiguous();
   TORCH_CHECK(grad_var.sizes() == var.sizes() && grad_var.scalar_type() == var.scalar_type(),
               "the gradient must match the output");
-  at::Tensor grad_coefs = at::zeros_like(coefs);
+  at::Tensor grad_coefs = at::empty_like(coefs);  // pass A assigns every element
   at::Tensor grad_fields = at::zeros_like(fields);
   at::Tensor grad_disp_var = at::zeros_like(var);
   at::Tensor grad_l1 = at::empty_like(l1);
@@ -349,7 +447,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> products_
   const at::Tensor grad_var = grad_var_in.contiguous();
   TORCH_CHECK(grad_var.sizes() == var.sizes() && grad_var.scalar_type() == var.scalar_type(),
               "the gradient must match the output");
-  at::Tensor grad_coefs = at::zeros_like(coefs);
+  at::Tensor grad_coefs = at::empty_like(coefs);  // pass A assigns every element
   at::Tensor grad_sens = at::empty_like(sens), grad_x = at::empty_like(x);  // every row written by pass B
   at::Tensor grad_disp_var = at::zeros_like(var);
   at::Tensor grad_l1 = at::empty_like(l1);
