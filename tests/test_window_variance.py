@@ -121,6 +121,7 @@ def test_fused_kernel_passes_gradcheck_and_is_what_window_variance_runs_on_cpu(m
 @needs_compiler
 def test_fused_kernel_gives_the_same_bits_on_any_number_of_threads():
     # Each thread owns whole output rows, so the partition must not change a single value; a race would.
+    assert wv.fused_kernel_available()
     inputs = [t.float() for t in _inputs(batch=3, channels=9, height=40, width=33, seed=5)]
     upstream = torch.randn(3, 1, 40, 33, generator=torch.Generator().manual_seed(6))
     threads = torch.get_num_threads()
@@ -179,6 +180,7 @@ def test_products_kernel_equals_the_window_variance_of_the_stacked_fields_s_xs_y
 
 @needs_compiler
 def test_products_kernel_gives_the_same_bits_on_any_number_of_threads():
+    assert wv.fused_kernel_available()
     inputs = _product_inputs(batch=3, colours=3, height=40, width=33, seed=7, dtype=torch.float32)
     upstream = torch.randn(3, 1, 40, 33, generator=torch.Generator().manual_seed(8))
     ops = torch.ops.mixdepth_kernels
@@ -215,3 +217,29 @@ def test_failed_kernel_build_warns_and_falls_back_to_the_eager_form(monkeypatch)
         assert not wv.fused_kernel_available()  # switched off: no attempt, no warning
     finally:
         wv.fused_kernel_available.cache_clear()
+
+
+def test_a_changed_kernel_header_changes_the_build_flags(monkeypatch, tmp_path):
+    # Torch's builder hashes the sources and the flags, not the headers the sources include; a header edit must
+    # still rebuild the kernels, so its digest rides in the flags.
+    import torch.utils.cpp_extension as cpp_extension
+
+    header = tmp_path / "rows.h"
+    flags = []
+
+    def record_build(**kwargs):
+        flags.append(kwargs["extra_cflags"])
+        raise RuntimeError("recorded")
+
+    monkeypatch.setattr(cpp_extension, "load", record_build)
+    monkeypatch.setattr(wv, "_KERNEL_HEADERS", [header])
+    try:
+        for text in ("int a;", "int b;"):
+            header.write_text(text)
+            wv.fused_kernel_available.cache_clear()
+            with pytest.warns(RuntimeWarning, match="recorded"):
+                wv.fused_kernel_available()
+    finally:
+        wv.fused_kernel_available.cache_clear()
+    digests = [[flag for flag in f if flag.startswith("-DMIXDEPTH_HEADERS_DIGEST=")] for f in flags]
+    assert all(len(d) == 1 for d in digests) and digests[0] != digests[1]

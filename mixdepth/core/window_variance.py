@@ -20,6 +20,7 @@ or ``$TORCH_EXTENSIONS_DIR``); with no C++ compiler the blocked eager form runs 
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
 import os
 import sys
@@ -40,6 +41,8 @@ _KERNEL_SOURCES = [
     Path(__file__).with_name(name)
     for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp", "box_filter_cpu.cpp", "warp_sensitivity_cpu.cpp")
 ]
+# Headers the sources include. Torch's builder hashes only the sources, so their digest goes into the flags.
+_KERNEL_HEADERS = [Path(__file__).with_name("window_variance_rows.h")]
 _FUSED_DTYPES = (torch.float32, torch.float64)
 _log = logging.getLogger(__name__)
 _fused_ready = False  # set once the kernel is loaded and registered
@@ -223,7 +226,7 @@ def fused_kernel_available() -> bool:
         load(
             name=f"mixdepth_window_variance{suffix}",
             sources=[str(path) for path in _KERNEL_SOURCES],
-            extra_cflags=["-O3", "-fopenmp", *isa],
+            extra_cflags=["-O3", "-fopenmp", *isa, f"-DMIXDEPTH_HEADERS_DIGEST={_headers_digest()}"],
             extra_ldflags=["-fopenmp"],
             is_python_module=False,
         )
@@ -241,6 +244,14 @@ def fused_kernel_available() -> bool:
     global _fused_ready
     _fused_ready = True
     return True
+
+
+def _headers_digest() -> str:
+    """A digest of the kernels' headers, so that changing one rebuilds the kernels (torch hashes the flags)."""
+    digest = hashlib.sha256()
+    for path in _KERNEL_HEADERS:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _register_fused_op() -> None:
