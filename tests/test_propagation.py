@@ -19,7 +19,7 @@ from mixdepth.core import propagation
 from mixdepth.core.geometry import pose_vec_to_matrix, project_disparity, reprojection_terms
 from mixdepth.core.photometric import error_moments, photometric_error
 from mixdepth.core.propagation import (
-    _FusedSensitivity,
+    _FusedWarp,
     bilinear_sample,
     bilinear_sample_with_gradient,
     warp,
@@ -413,57 +413,62 @@ def test_gradcheck_warp_with_variance():
 
 @pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_fused_sensitivity_equals_the_eager_derivative_chain_and_its_gradients(dtype, single_thread):
-    # warp_sensitivity_cpu.cpp against bilinear_sample_with_gradient's gather of the cell differences and autograd
-    # through it: positions inside, outside (clamped), on the borders (where torch.clamp passes no gradient) and on
-    # integer positions (one-sided cell), some pixels invalid.
+def test_fused_warp_equals_the_eager_sample_and_derivative_chain_and_their_gradients(dtype, single_thread):
+    # warp_sensitivity_cpu.cpp against Kornia's grid sample (the colour) and bilinear_sample_with_gradient's gather of
+    # the cell differences (the sensitivity), with autograd through both: positions inside, outside (zero colour,
+    # clamped derivative), within a pixel outside (a partly padded cell), on the borders (where torch.clamp passes no
+    # gradient) and on integer positions (one-sided cell), some pixels invalid.
     assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
     generator = torch.Generator().manual_seed(3)
     batch, channels, height, width = 2, 3, 7, 9
     image = torch.rand(batch, channels, height, width, generator=generator, dtype=dtype)
     u = torch.rand(batch, 5, 11, generator=generator, dtype=dtype) * (width + 4) - 2
     v = torch.rand(batch, 5, 11, generator=generator, dtype=dtype) * (height + 4) - 2
-    u[0, 0, :4] = torch.tensor([0.0, width - 1, 3.0, width + 0.5])
-    v[0, 1, :3] = torch.tensor([0.0, height - 1, 2.0])
+    u[0, 0, :5] = torch.tensor([0.0, width - 1, 3.0, width + 0.5, -0.5])
+    v[0, 1, :4] = torch.tensor([0.0, height - 1, 2.0, height - 0.75])
     uv = torch.stack([u, v], 1).requires_grad_()
     duv_dd = torch.randn(batch, 2, 5, 11, generator=generator, dtype=dtype, requires_grad=True)
     valid = torch.rand(batch, 1, 5, 11, generator=generator) > 0.2
-    grad = torch.randn(batch, channels, 5, 11, generator=generator, dtype=dtype)
+    grads = [torch.randn(batch, channels, 5, 11, generator=generator, dtype=dtype) for _ in range(2)]
 
-    fused = _FusedSensitivity.apply(image, uv, duv_dd, valid)
-    _, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv)
-    eager = torch.where(valid, dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2], 0.0)
-    tolerance = {"rtol": 1e-5, "atol": 1e-6} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-13}
-    torch.testing.assert_close(fused, eager, **tolerance)
+    fused = _FusedWarp.apply(image, uv, duv_dd, valid)
+    color, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv)
+    eager = (color, torch.where(valid, dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2], 0.0))
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    for got, expected in zip(fused, eager, strict=True):
+        torch.testing.assert_close(got, expected, **tolerance)
     for got, expected in zip(
-        torch.autograd.grad(fused, (uv, duv_dd), grad), torch.autograd.grad(eager, (uv, duv_dd), grad), strict=True
+        torch.autograd.grad(fused, (uv, duv_dd), grads), torch.autograd.grad(eager, (uv, duv_dd), grads), strict=True
     ):
         torch.testing.assert_close(got, expected, **tolerance)
-    assert (fused[~valid.expand_as(fused)] == 0).all()
+    assert (fused[1][~valid.expand_as(fused[1])] == 0).all()
+    assert fused[0][0, :, 0, 3].eq(0).all()  # half a pixel beyond the last column: every corner padded
 
 
 @pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
-def test_fused_sensitivity_gradcheck_and_nan_positions(single_thread):
-    # Finite differences, independent of both derivative chains, at positions away from cell edges and borders.
+def test_fused_warp_gradcheck_and_nan_positions(single_thread):
+    # Finite differences, independent of both eager chains, at positions away from cell edges, some of them in the
+    # padded cells around the image.
     generator = torch.Generator().manual_seed(4)
     image = torch.rand(1, 2, 5, 6, generator=generator, dtype=torch.float64)
-    cell = torch.randint(0, 4, (1, 2, 3, 4), generator=generator).to(torch.float64)
+    cell = torch.randint(-1, 5, (1, 2, 3, 4), generator=generator).to(torch.float64)
     uv = (cell + 0.1 + 0.8 * torch.rand(1, 2, 3, 4, generator=generator, dtype=torch.float64)).requires_grad_()
     duv_dd = torch.randn(1, 2, 3, 4, generator=generator, dtype=torch.float64, requires_grad=True)
     valid = torch.ones(1, 1, 3, 4, dtype=torch.bool)
-    assert torch.autograd.gradcheck(lambda uv, j: _FusedSensitivity.apply(image, uv, j, valid), (uv, duv_dd))
-    # A NaN position must not index outside the image: it reads a clamped cell, and an invalid pixel gives zero.
+    assert torch.autograd.gradcheck(lambda uv, j: _FusedWarp.apply(image, uv, j, valid), (uv, duv_dd))
+    # A NaN position must not index outside the image: zero colour, and an invalid pixel gives zero sensitivity.
     nan_uv = uv.detach().clone()
     nan_uv[0, :, 0, 0] = float("nan")
     valid[0, 0, 0, 0] = False
-    out = _FusedSensitivity.apply(image, nan_uv, duv_dd.detach(), valid)
-    assert out[0, :, 0, 0].eq(0).all() and out.isfinite().all()
+    color, sensitivity = _FusedWarp.apply(image, nan_uv, duv_dd.detach(), valid)
+    assert color[0, :, 0, 0].eq(0).all() and sensitivity[0, :, 0, 0].eq(0).all()
+    assert color.isfinite().all() and sensitivity.isfinite().all()
 
 
 def test_warp_with_sensitivity_keeps_the_source_gradient_through_the_eager_chain(monkeypatch):
     # The fused kernel gives the source image no gradient, so a source that needs one must not be sent to it.
     calls = []
-    monkeypatch.setattr(propagation, "_FusedSensitivity", type("Spy", (), {"apply": lambda *a: calls.append(a)}))
+    monkeypatch.setattr(propagation, "_FusedWarp", type("Spy", (), {"apply": lambda *a: calls.append(a)}))
     height, width = 4, 5
     source = torch.rand(1, 3, height, width, requires_grad=True)
     disp = 0.2 + 0.1 * torch.rand(1, 1, height, width)

@@ -185,8 +185,8 @@ def warp_with_sensitivity(
     duv_dd = pixel_derivative_wrt_disparity(q, t_prime).to(source.dtype)
     uv = uv.to(source.dtype)
     if _fused_sensitivity_takes(source, uv, duv_dd):
-        sensitivity = _FusedSensitivity.apply(source, uv, duv_dd, valid)
-        return bilinear_sample(source, uv), sensitivity, valid
+        color, sensitivity = _FusedWarp.apply(source, uv, duv_dd, valid)
+        return color, sensitivity, valid
     color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv)
     sensitivity = dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2]
     sensitivity = torch.where(valid, sensitivity, torch.zeros_like(sensitivity))
@@ -194,28 +194,31 @@ def warp_with_sensitivity(
 
 
 def _fused_sensitivity_takes(source: torch.Tensor, uv: torch.Tensor, duv_dd: torch.Tensor) -> bool:
-    """Whether :class:`_FusedSensitivity` can take the call: eager (a compiled graph traces the plain chain), the
-    fused kernels able to take the tensors, and the source image constant (the kernel gives it no gradient)."""
+    """Whether :class:`_FusedWarp` can take the call: eager (a compiled graph traces the plain chain), the fused
+    kernels able to take the tensors, and the source image constant (the kernel gives it no gradient)."""
     if torch.compiler.is_compiling() or source.requires_grad:
         return False
     return fused_kernels_take(source, uv, duv_dd)
 
 
-class _FusedSensitivity(torch.autograd.Function):
-    """``dC/du ju + dC/dv jv`` of :func:`bilinear_sample_with_gradient`, zero where invalid, in one fused CPU pass
-    (``warp_sensitivity_cpu.cpp``): each pixel reads its cell's four corners instead of gathering three stacked
-    difference maps of the whole image. Gradients reach ``uv`` and ``duv_dd``, as through the eager chain."""
+class _FusedWarp(torch.autograd.Function):
+    """The colour of :func:`bilinear_sample` and ``dC/du ju + dC/dv jv`` of :func:`bilinear_sample_with_gradient`
+    (zero where invalid) in one fused CPU pass (``warp_sensitivity_cpu.cpp``): each pixel reads its cell's four
+    corners once, instead of a grid sample plus the eager stack-and-gather of three difference maps of the whole
+    image. Gradients reach ``uv`` and ``duv_dd``, as through the eager chain."""
 
     @staticmethod
     def forward(ctx, source, uv, duv_dd, valid):  # noqa: D102
         inputs = [t.contiguous() for t in (source, uv, duv_dd, valid)]
         ctx.save_for_backward(*inputs)
-        return torch.ops.mixdepth_kernels.warp_sensitivity(*inputs)
+        return torch.ops.mixdepth_kernels.warp_colour_sensitivity(*inputs)
 
     @staticmethod
     @once_differentiable
-    def backward(ctx, grad):  # noqa: D102
-        grad_uv, grad_duv_dd = torch.ops.mixdepth_kernels.warp_sensitivity_backward(grad, *ctx.saved_tensors)
+    def backward(ctx, grad_color, grad_sensitivity):  # noqa: D102 - an unused output's gradient arrives as zeros
+        grad_uv, grad_duv_dd = torch.ops.mixdepth_kernels.warp_colour_sensitivity_backward(
+            grad_color, grad_sensitivity, *ctx.saved_tensors
+        )
         return None, grad_uv, grad_duv_dd, None
 
 

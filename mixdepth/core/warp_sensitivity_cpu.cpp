@@ -1,17 +1,17 @@
-// Fused CPU kernel of the warped colour's derivative with respect to the disparity (mixdepth/core/propagation.py,
-// warp_with_sensitivity; paper eqs. 3-4): per target pixel, the bilinear derivative of the source image at the
-// warped position, dotted with the position's derivative in the disparity,
+// Fused CPU kernel of the warp of mixdepth/core/propagation.py, warp_with_sensitivity (paper eqs. 3-4): per target
+// pixel, the source's bilinear colour at the warped position (zero padded, as grid_sample's bilinear "zeros" mode
+// with align_corners gives it) and the colour's derivative with respect to the disparity,
 //
 //   s_c = (D_u + fy D_uv) ju + (D_v + fx D_uv) jv,   zero where the warp is invalid,
 //
 // with the cell's corner differences D_u = C01 - C00, D_v = C10 - C00, D_uv = C11 - C10 - C01 + C00, the position
 // (u, v) clamped to the image, the cell (floor u, floor v) clamped to the last one, fx = u - floor u, fy = v - floor v,
-// and (ju, jv) = d(u, v) / d disparity. The eager form builds the three difference maps of the whole image, stacks
-// them, gathers them at the cells and combines them: about fifteen passes over (B, C, H, W) maps each way; here each
-// pixel reads its four corners once. The backward gives the gradients of (u, v) (through fx and fy; the cell index
-// has none, and the clamp passes it strictly inside [0, size - 1], as torch.clamp's backward does: measured, it gives
-// zero at both bounds) and of (ju, jv); the image is a
-// constant here (the Python side keeps the eager form where it needs a gradient).
+// and (ju, jv) = d(u, v) / d disparity. The eager form samples the colour with grid_sample, builds the three
+// difference maps of the whole image, stacks them, gathers them at the cells and combines them: about fifteen passes
+// over (B, C, H, W) maps each way; here each pixel reads its four corners once for both. The backward gives the
+// gradients of (u, v) (the colour's, and the sensitivity's through fx and fy; the cell index has none, and the clamp
+// passes it strictly inside [0, size - 1], as torch.clamp's backward does: measured, it gives zero at both bounds)
+// and of (ju, jv); the image is a constant here (the Python side keeps the eager form where it needs a gradient).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
@@ -60,85 +60,144 @@ Sizes check(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac
 
 constexpr int64_t kGrainRows = 8;
 
-// Calls body(b, plane offset of the target pixel p, u axis, v axis, pointer to the cell's C00 in channel 0) for every
-// valid target pixel, rows in parallel.
+// The bilinear colour at the unclamped position with zero padding (grid_sample's bilinear "zeros" mode with
+// align_corners): the four corners' weights, each corner outside the image contributing zero. `gather(weights,
+// corner offsets, inside flags)` receives them; positions with no corner inside (or NaN) give nothing.
+template <typename T>
+struct ZeroPaddedCell {
+  bool any = false;
+  T fx = 0, fy = 0;
+  int64_t offset[4] = {0, 0, 0, 0};  // C00, C01, C10, C11 relative to the plane
+  bool inside[4] = {false, false, false, false};
+
+  ZeroPaddedCell(T u, T v, int64_t height, int64_t width) {
+    if (!(u > T(-1) && u < T(width) && v > T(-1) && v < T(height))) return;  // also false for NaN
+    const T u0 = std::floor(u), v0 = std::floor(v);
+    const int64_t x0 = static_cast<int64_t>(u0), y0 = static_cast<int64_t>(v0);
+    fx = u - u0;
+    fy = v - v0;
+    any = true;
+    for (int64_t corner = 0; corner < 4; ++corner) {
+      const int64_t x = x0 + (corner & 1), y = y0 + (corner >> 1);
+      inside[corner] = x >= 0 && x < width && y >= 0 && y < height;
+      offset[corner] = inside[corner] ? y * width + x : 0;
+    }
+  }
+  // The four corner values of one channel's plane, zero outside.
+  void corners(const T* plane, T* value) const {
+    for (int64_t corner = 0; corner < 4; ++corner) value[corner] = inside[corner] ? plane[offset[corner]] : T(0);
+  }
+};
+
+// Calls body(b, pixel index p, the raw position (u, v)) for every target pixel, rows in parallel.
 template <typename T, typename Body>
-void for_valid_pixels(const Sizes& n, const T* uv, const bool* valid, const T* image, Body body) {
-  const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
+void for_pixels(const Sizes& n, const T* uv, Body body) {
+  const int64_t pixels = n.height * n.width;
   at::parallel_for(0, n.batch * n.height, kGrainRows, [&](int64_t begin, int64_t end) {
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / n.height, first = (row % n.height) * n.width;
       const T* u_row = uv + (2 * b) * pixels + first;
       const T* v_row = uv + (2 * b + 1) * pixels + first;
-      const bool* valid_row = valid + b * pixels + first;
-      for (int64_t x = 0; x < n.width; ++x) {
-        if (!valid_row[x]) continue;
-        const Axis<T> u(u_row[x], n.source_width), v(v_row[x], n.source_height);
-        const T* corner = image + b * n.channels * source_plane + v.cell * n.source_width + u.cell;
-        body(b, first + x, u, v, corner);
-      }
+      for (int64_t x = 0; x < n.width; ++x) body(b, first + x, u_row[x], v_row[x]);
     }
   });
 }
 
-at::Tensor forward(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac, const at::Tensor& valid) {
-  const Sizes n = check(image, uv, jac, valid);
-  at::Tensor sens = at::zeros({n.batch, n.channels, n.height, n.width}, image.options());
-  AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_sensitivity_forward", [&] {
-    using T = scalar_t;
-    const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
-    const int64_t stride = n.source_width;
-    const T* j = jac.data_ptr<T>();
-    T* out = sens.data_ptr<T>();
-    for_valid_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), image.data_ptr<T>(),
-                        [&](int64_t b, int64_t p, const Axis<T>& u, const Axis<T>& v, const T* corner) {
-                          const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
-                          for (int64_t c = 0; c < n.channels; ++c) {
-                            const T* cc = corner + c * source_plane;
-                            const T diff_u = cc[1] - cc[0], diff_v = cc[stride] - cc[0];
-                            const T twist = (cc[stride + 1] - cc[stride]) - diff_u;
-                            out[(b * n.channels + c) * pixels + p] =
-                                (diff_u + v.fraction * twist) * ju + (diff_v + u.fraction * twist) * jv;
-                          }
-                        });
-  });
-  return sens;
+// The sensitivity's cell differences of one channel at the clamped cell: (D_u + fy D_uv, D_v + fx D_uv, D_uv).
+template <typename T>
+inline void cell_derivative(const T* cc, int64_t stride, const Axis<T>& u, const Axis<T>& v, T* out) {
+  const T diff_u = cc[1] - cc[0], diff_v = cc[stride] - cc[0];
+  const T twist = (cc[stride + 1] - cc[stride]) - diff_u;
+  out[0] = diff_u + v.fraction * twist;
+  out[1] = diff_v + u.fraction * twist;
+  out[2] = twist;
 }
 
-// (grad uv (B, 2, H, W), grad jac (B, 2, H, W)); zero where the warp is invalid.
-std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_in, const at::Tensor& image, const at::Tensor& uv,
-                                            const at::Tensor& jac, const at::Tensor& valid) {
+// (colour (B, C, H, W) at the position, zero padded; sensitivity (B, C, H, W), zero where invalid).
+std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac,
+                                           const at::Tensor& valid) {
   const Sizes n = check(image, uv, jac, valid);
-  const at::Tensor grad = grad_in.contiguous();
-  TORCH_CHECK(grad.sizes() == at::IntArrayRef({n.batch, n.channels, n.height, n.width}) &&
-                  grad.scalar_type() == image.scalar_type(),
-              "the gradient must match the output");
-  at::Tensor grad_uv = at::zeros_like(uv), grad_jac = at::zeros_like(jac);
-  AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_sensitivity_backward", [&] {
+  at::Tensor colour = at::empty({n.batch, n.channels, n.height, n.width}, image.options());
+  at::Tensor sens = at::empty_like(colour);
+  AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_colour_sensitivity", [&] {
     using T = scalar_t;
     const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
-    const int64_t stride = n.source_width;
-    const T *j = jac.data_ptr<T>(), *g = grad.data_ptr<T>();
+    const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
+    const bool* ok = valid.data_ptr<bool>();
+    T *out_colour = colour.data_ptr<T>(), *out_sens = sens.data_ptr<T>();
+    for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
+      const ZeroPaddedCell<T> cell(u_raw, v_raw, n.source_height, n.source_width);
+      const bool is_valid = ok[b * pixels + p];
+      const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
+      const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
+      for (int64_t c = 0; c < n.channels; ++c) {
+        const T* plane = img + (b * n.channels + c) * source_plane;
+        const int64_t at = (b * n.channels + c) * pixels + p;
+        T corner[4];
+        cell.corners(plane, corner);
+        // grid_sample's order: nw, ne, sw, se.
+        out_colour[at] = cell.any ? (1 - cell.fx) * (1 - cell.fy) * corner[0] + cell.fx * (1 - cell.fy) * corner[1] +
+                                        (1 - cell.fx) * cell.fy * corner[2] + cell.fx * cell.fy * corner[3]
+                                  : T(0);
+        T d[3];
+        cell_derivative(plane + v.cell * n.source_width + u.cell, n.source_width, u, v, d);
+        out_sens[at] = is_valid ? d[0] * ju + d[1] * jv : T(0);
+      }
+    });
+  });
+  return {colour, sens};
+}
+
+// (grad uv (B, 2, H, W), grad jac (B, 2, H, W)) from those of the colour and the sensitivity.
+std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, const at::Tensor& grad_sens_in,
+                                            const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac,
+                                            const at::Tensor& valid) {
+  const Sizes n = check(image, uv, jac, valid);
+  const at::Tensor grad_colour = grad_colour_in.contiguous(), grad_sens = grad_sens_in.contiguous();
+  for (const at::Tensor* g : {&grad_colour, &grad_sens}) {
+    TORCH_CHECK(g->sizes() == at::IntArrayRef({n.batch, n.channels, n.height, n.width}) &&
+                    g->scalar_type() == image.scalar_type(),
+                "the gradients must match the outputs");
+  }
+  at::Tensor grad_uv = at::empty_like(uv), grad_jac = at::empty_like(jac);
+  AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_colour_sensitivity_backward", [&] {
+    using T = scalar_t;
+    const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
+    const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
+    const T *g_colour = grad_colour.data_ptr<T>(), *g_sens = grad_sens.data_ptr<T>();
+    const bool* ok = valid.data_ptr<bool>();
     T *g_uv = grad_uv.data_ptr<T>(), *g_jac = grad_jac.data_ptr<T>();
-    for_valid_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), image.data_ptr<T>(),
-                        [&](int64_t b, int64_t p, const Axis<T>& u, const Axis<T>& v, const T* corner) {
-                          const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
-                          T sum_du = 0, sum_dv = 0, sum_twist = 0;
-                          for (int64_t c = 0; c < n.channels; ++c) {
-                            const T* cc = corner + c * source_plane;
-                            const T up = g[(b * n.channels + c) * pixels + p];
-                            const T diff_u = cc[1] - cc[0], diff_v = cc[stride] - cc[0];
-                            const T twist = (cc[stride + 1] - cc[stride]) - diff_u;
-                            sum_du += up * (diff_u + v.fraction * twist);
-                            sum_dv += up * (diff_v + u.fraction * twist);
-                            sum_twist += up * twist;
-                          }
-                          g_jac[at_u] = sum_du;
-                          g_jac[at_v] = sum_dv;
-                          // fx moves the v-derivative, fy the u-derivative, each by the twist.
-                          g_uv[at_u] = u.pass * j[at_v] * sum_twist;
-                          g_uv[at_v] = v.pass * j[at_u] * sum_twist;
-                        });
+    for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
+      const ZeroPaddedCell<T> cell(u_raw, v_raw, n.source_height, n.source_width);
+      const bool is_valid = ok[b * pixels + p];
+      const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
+      const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
+      T colour_u = 0, colour_v = 0, sum_du = 0, sum_dv = 0, sum_twist = 0;
+      for (int64_t c = 0; c < n.channels; ++c) {
+        const T* plane = img + (b * n.channels + c) * source_plane;
+        const int64_t at = (b * n.channels + c) * pixels + p;
+        if (cell.any) {
+          T corner[4];
+          cell.corners(plane, corner);
+          const T up = g_colour[at];
+          colour_u += up * ((1 - cell.fy) * (corner[1] - corner[0]) + cell.fy * (corner[3] - corner[2]));
+          colour_v += up * ((1 - cell.fx) * (corner[2] - corner[0]) + cell.fx * (corner[3] - corner[1]));
+        }
+        if (is_valid) {
+          T d[3];
+          cell_derivative(plane + v.cell * n.source_width + u.cell, n.source_width, u, v, d);
+          const T up = g_sens[at];
+          sum_du += up * d[0];
+          sum_dv += up * d[1];
+          sum_twist += up * d[2];
+        }
+      }
+      g_jac[at_u] = sum_du;
+      g_jac[at_v] = sum_dv;
+      // fx moves the v-derivative, fy the u-derivative, each by the twist.
+      g_uv[at_u] = colour_u + u.pass * j[at_v] * sum_twist;
+      g_uv[at_v] = colour_v + v.pass * j[at_u] * sum_twist;
+    });
   });
   return {grad_uv, grad_jac};
 }
@@ -146,12 +205,13 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_in, const at:
 }  // namespace
 
 TORCH_LIBRARY_FRAGMENT(mixdepth_kernels, library) {
-  library.def("warp_sensitivity(Tensor image, Tensor uv, Tensor jac, Tensor valid) -> Tensor");
+  library.def("warp_colour_sensitivity(Tensor image, Tensor uv, Tensor jac, Tensor valid) -> (Tensor, Tensor)");
   library.def(
-      "warp_sensitivity_backward(Tensor grad, Tensor image, Tensor uv, Tensor jac, Tensor valid) -> (Tensor, Tensor)");
+      "warp_colour_sensitivity_backward(Tensor grad_colour, Tensor grad_sensitivity, Tensor image, Tensor uv, "
+      "Tensor jac, Tensor valid) -> (Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(mixdepth_kernels, CPU, library) {
-  library.impl("warp_sensitivity", &forward);
-  library.impl("warp_sensitivity_backward", &backward);
+  library.impl("warp_colour_sensitivity", &forward);
+  library.impl("warp_colour_sensitivity_backward", &backward);
 }
