@@ -70,6 +70,7 @@ struct ZeroPaddedCell {
   int64_t offset[4] = {0, 0, 0, 0};  // C00, C01, C10, C11 relative to the plane
   bool inside[4] = {false, false, false, false};
 
+  ZeroPaddedCell() = default;
   ZeroPaddedCell(T u, T v, int64_t height, int64_t width) {
     if (!(u > T(-1) && u < T(width) && v > T(-1) && v < T(height))) return;  // also false for NaN
     const T u0 = std::floor(u), v0 = std::floor(v);
@@ -103,14 +104,45 @@ void for_pixels(const Sizes& n, const T* uv, Body body) {
   });
 }
 
-// The sensitivity's cell differences of one channel at the clamped cell: (D_u + fy D_uv, D_v + fx D_uv, D_uv).
+// Whether the raw position lies in a cell with all four corners inside and equal to the clamped cell: the common
+// case, where one set of corner loads serves the colour and the sensitivity.
 template <typename T>
-inline void cell_derivative(const T* cc, int64_t stride, const Axis<T>& u, const Axis<T>& v, T* out) {
-  const T diff_u = cc[1] - cc[0], diff_v = cc[stride] - cc[0];
-  const T twist = (cc[stride + 1] - cc[stride]) - diff_u;
+inline bool interior(T u, T v, const Sizes& n) {
+  return u >= 0 && u < T(n.source_width - 1) && v >= 0 && v < T(n.source_height - 1);
+}
+
+// One channel's corners C00, C01, C10, C11.
+template <typename T>
+struct Corners {
+  T c00, c01, c10, c11;
+};
+
+template <typename T>
+inline Corners<T> clamped_corners(const T* plane, int64_t stride, const Axis<T>& u, const Axis<T>& v) {
+  const T* cc = plane + v.cell * stride + u.cell;
+  return {cc[0], cc[1], cc[stride], cc[stride + 1]};
+}
+
+// The colour of one channel from its zero-padded corners, in grid_sample's order (nw, ne, sw, se).
+template <typename T>
+inline T colour_of(const Corners<T>& k, T fx, T fy) {
+  return (1 - fx) * (1 - fy) * k.c00 + fx * (1 - fy) * k.c01 + (1 - fx) * fy * k.c10 + fx * fy * k.c11;
+}
+
+// The sensitivity's cell terms of one channel at the clamped cell: (D_u + fy D_uv, D_v + fx D_uv, D_uv).
+template <typename T>
+inline void cell_derivative(const Corners<T>& k, const Axis<T>& u, const Axis<T>& v, T* out) {
+  const T diff_u = k.c01 - k.c00, twist = (k.c11 - k.c10) - diff_u;
   out[0] = diff_u + v.fraction * twist;
-  out[1] = diff_v + u.fraction * twist;
+  out[1] = (k.c10 - k.c00) + u.fraction * twist;
   out[2] = twist;
+}
+
+template <typename T>
+inline Corners<T> padded_corners(const ZeroPaddedCell<T>& cell, const T* plane) {
+  T value[4];
+  cell.corners(plane, value);
+  return {value[0], value[1], value[2], value[3]};
 }
 
 // (colour (B, C, H, W) at the position, zero padded; sensitivity (B, C, H, W), zero where invalid).
@@ -126,21 +158,22 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
     const bool* ok = valid.data_ptr<bool>();
     T *out_colour = colour.data_ptr<T>(), *out_sens = sens.data_ptr<T>();
     for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
-      const ZeroPaddedCell<T> cell(u_raw, v_raw, n.source_height, n.source_width);
-      const bool is_valid = ok[b * pixels + p];
+      const bool is_valid = ok[b * pixels + p], inner = interior(u_raw, v_raw, n);
       const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
+      const ZeroPaddedCell<T> cell = inner ? ZeroPaddedCell<T>() : ZeroPaddedCell<T>(u_raw, v_raw, n.source_height,
+                                                                                      n.source_width);
       const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
       for (int64_t c = 0; c < n.channels; ++c) {
         const T* plane = img + (b * n.channels + c) * source_plane;
         const int64_t at = (b * n.channels + c) * pixels + p;
-        T corner[4];
-        cell.corners(plane, corner);
-        // grid_sample's order: nw, ne, sw, se.
-        out_colour[at] = cell.any ? (1 - cell.fx) * (1 - cell.fy) * corner[0] + cell.fx * (1 - cell.fy) * corner[1] +
-                                        (1 - cell.fx) * cell.fy * corner[2] + cell.fx * cell.fy * corner[3]
-                                  : T(0);
+        const Corners<T> clamped = clamped_corners(plane, n.source_width, u, v);
+        if (inner) {
+          out_colour[at] = colour_of(clamped, u.fraction, v.fraction);
+        } else {
+          out_colour[at] = cell.any ? colour_of(padded_corners(cell, plane), cell.fx, cell.fy) : T(0);
+        }
         T d[3];
-        cell_derivative(plane + v.cell * n.source_width + u.cell, n.source_width, u, v, d);
+        cell_derivative(clamped, u, v, d);
         out_sens[at] = is_valid ? d[0] * ju + d[1] * jv : T(0);
       }
     });
@@ -168,24 +201,26 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
     const bool* ok = valid.data_ptr<bool>();
     T *g_uv = grad_uv.data_ptr<T>(), *g_jac = grad_jac.data_ptr<T>();
     for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
-      const ZeroPaddedCell<T> cell(u_raw, v_raw, n.source_height, n.source_width);
-      const bool is_valid = ok[b * pixels + p];
+      const bool is_valid = ok[b * pixels + p], inner = interior(u_raw, v_raw, n);
       const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
+      const ZeroPaddedCell<T> cell = inner ? ZeroPaddedCell<T>() : ZeroPaddedCell<T>(u_raw, v_raw, n.source_height,
+                                                                                      n.source_width);
+      const T fx = inner ? u.fraction : cell.fx, fy = inner ? v.fraction : cell.fy;
       const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
       T colour_u = 0, colour_v = 0, sum_du = 0, sum_dv = 0, sum_twist = 0;
       for (int64_t c = 0; c < n.channels; ++c) {
         const T* plane = img + (b * n.channels + c) * source_plane;
         const int64_t at = (b * n.channels + c) * pixels + p;
-        if (cell.any) {
-          T corner[4];
-          cell.corners(plane, corner);
+        const Corners<T> clamped = clamped_corners(plane, n.source_width, u, v);
+        if (inner || cell.any) {
+          const Corners<T> k = inner ? clamped : padded_corners(cell, plane);
           const T up = g_colour[at];
-          colour_u += up * ((1 - cell.fy) * (corner[1] - corner[0]) + cell.fy * (corner[3] - corner[2]));
-          colour_v += up * ((1 - cell.fx) * (corner[2] - corner[0]) + cell.fx * (corner[3] - corner[1]));
+          colour_u += up * ((1 - fy) * (k.c01 - k.c00) + fy * (k.c11 - k.c10));
+          colour_v += up * ((1 - fx) * (k.c10 - k.c00) + fx * (k.c11 - k.c01));
         }
         if (is_valid) {
           T d[3];
-          cell_derivative(plane + v.cell * n.source_width + u.cell, n.source_width, u, v, d);
+          cell_derivative(clamped, u, v, d);
           const T up = g_sens[at];
           sum_du += up * d[0];
           sum_dv += up * d[1];
