@@ -79,6 +79,28 @@ def test_fused_window_moments_equal_the_window_means_of_the_stacked_products(sha
         torch.testing.assert_close(fused, expected, **tolerance)
 
 
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", [(1, 1, 2, 2), (2, 3, 3, 5), (1, 2, 7, 2), (1, 3, 4, 9)])
+def test_fused_window_moments_adjoint_equals_autograd_through_the_stacked_products(shape, dtype):
+    # Reference: autograd of the plain padded-slice box mean of (x, x^2, x y) with respect to x, y held constant.
+    assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    generator = torch.Generator().manual_seed(sum(shape) + 1)
+    x, y = (torch.rand(shape, dtype=dtype, generator=generator) for _ in range(2))
+    batch, colours, height, width = shape
+    grad_stats = torch.randn(batch, 3 * colours, height, width, dtype=dtype, generator=generator)
+    leaf = x.clone().requires_grad_()
+    stacked = (
+        box_filter._box_sum_valid(F.pad(torch.cat([leaf, leaf * leaf, leaf * y], 1), box_filter._PAD, mode="reflect"))
+        / 9
+    )
+    (expected,) = torch.autograd.grad(stacked, leaf, grad_stats)
+    tolerance = {"rtol": 1e-5, "atol": 1e-6} if dtype == torch.float32 else {"rtol": 1e-13, "atol": 1e-14}
+    torch.testing.assert_close(
+        torch.ops.mixdepth_kernels.window_moments_adjoint(grad_stats, x, y), expected, **tolerance
+    )
+
+
 @pytest.mark.parametrize("bad", [torch.rand(3, 4, 4), torch.rand(1, 1, 1, 5), torch.ones(1, 1, 4, 4, dtype=torch.long)])
 def test_box_mean3_rejects_bad_input(bad):
     with pytest.raises(ValueError, match="x must"):

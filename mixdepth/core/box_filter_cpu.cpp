@@ -53,6 +53,13 @@ void add_product_rows(int64_t n, const T* __restrict__ a, const T* __restrict__ 
   for (int64_t x = 0; x < n; ++x) out[x] = (a[x] * a_other[x] + b[x] * b_other[x]) + c[x] * c_other[x];
 }
 
+// out = a + 2 x b + y c: the gradient of x from those of its window means of x, x^2 and x y.
+template <typename T>
+void combine_moment_gradients(int64_t n, const T* __restrict__ a, const T* __restrict__ b, const T* __restrict__ c,
+                              const T* __restrict__ x, const T* __restrict__ y, T* __restrict__ out) {
+  for (int64_t i = 0; i < n; ++i) out[i] = a[i] + 2 * x[i] * b[i] + y[i] * c[i];
+}
+
 // The 3-tap window along a row of column sums t, reflected at both ends, into row.
 template <typename T>
 void window_columns(int64_t width, const T* t, T* row) {
@@ -127,6 +134,22 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> window_moments(const at::Tensor& 
   return {out[0], out[1], out[2]};
 }
 
+// One row y of the adjoint of a plane (height x width) of base: the 1-D adjoint above down the rows, into the column
+// sums t, then along the row into row.
+template <typename T>
+void adjoint_row(const T* base, int64_t height, int64_t width, int64_t y, T* t, T* row) {
+  std::copy(base + y * width, base + (y + 1) * width, t);
+  if (y >= 1) add_row<T>(width, base + (y - 1) * width, t);
+  if (y + 1 < height) add_row<T>(width, base + (y + 1) * width, t);
+  if (y == 1) add_row<T>(width, base, t);
+  if (y == height - 2) add_row<T>(width, base + (height - 1) * width, t);
+  window_row<T>(width, t, row);
+  row[0] = (t[0] + t[1]) / T(9);
+  row[width - 1] = (t[width - 2] + t[width - 1]) / T(9);
+  row[1] += t[0] / T(9);
+  row[width - 2] += t[width - 1] / T(9);
+}
+
 at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
   check_input(grad, "grad");
   at::Tensor out = at::empty_like(grad);
@@ -136,20 +159,41 @@ at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
     const T* in = grad.data_ptr<T>();
     T* result = out.data_ptr<T>();
     for_rows<T>(planes_of(grad), height, width, [&](int64_t plane, int64_t y, T* t) {
-      const T* base = in + plane * plane_size;
-      // Down the rows: the 1-D adjoint above, row by row.
-      std::copy(base + y * width, base + (y + 1) * width, t);
-      if (y >= 1) add_row<T>(width, base + (y - 1) * width, t);
-      if (y + 1 < height) add_row<T>(width, base + (y + 1) * width, t);
-      if (y == 1) add_row<T>(width, base, t);
-      if (y == height - 2) add_row<T>(width, base + (height - 1) * width, t);
-      // Along the row.
-      T* row = result + plane * plane_size + y * width;
-      window_row<T>(width, t, row);
-      row[0] = (t[0] + t[1]) / T(9);
-      row[width - 1] = (t[width - 2] + t[width - 1]) / T(9);
-      row[1] += t[0] / T(9);
-      row[width - 2] += t[width - 1] / T(9);
+      adjoint_row<T>(in + plane * plane_size, height, width, y, t, result + plane * plane_size + y * width);
+    });
+  });
+  return out;
+}
+
+// The gradient of x through window_moments: from those of (mx, mxx, mxy), stacked (B, 3C, H, W) by kind, the
+// adjoint box mean of each, combined as A(g_mx) + 2 x A(g_mxx) + y A(g_mxy) without writing the three adjoints.
+at::Tensor window_moments_adjoint(const at::Tensor& grad_stats, const at::Tensor& x, const at::Tensor& y_in) {
+  check_input(grad_stats, "grad_stats");
+  check_input(x, "x");
+  check_input(y_in, "y");
+  TORCH_CHECK(x.sizes() == y_in.sizes() && x.scalar_type() == y_in.scalar_type(), "x and y must match");
+  const int64_t batch = x.size(0), colours = x.size(1), height = x.size(2), width = x.size(3);
+  TORCH_CHECK(grad_stats.sizes() == at::IntArrayRef({batch, 3 * colours, height, width}) &&
+                  grad_stats.scalar_type() == x.scalar_type(),
+              "grad_stats must be (B, 3C, H, W) with x (B, C, H, W)");
+  at::Tensor out = at::empty_like(x);
+  const int64_t plane_size = height * width;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "window_moments_adjoint", [&] {
+    using T = scalar_t;
+    const T *g = grad_stats.data_ptr<T>(), *px = x.data_ptr<T>(), *py = y_in.data_ptr<T>();
+    T* result = out.data_ptr<T>();
+    at::parallel_for(0, batch * colours * height, 16, [&](int64_t begin, int64_t end) {
+      std::vector<T> t(width), a(3 * width);
+      for (int64_t task = begin; task < end; ++task) {
+        const int64_t plane = task / height, row = task % height, b = plane / colours, c = plane % colours;
+        for (int64_t kind = 0; kind < 3; ++kind) {
+          const T* base = g + (b * 3 * colours + kind * colours + c) * plane_size;
+          adjoint_row<T>(base, height, width, row, t.data(), a.data() + kind * width);
+        }
+        const int64_t at = plane * plane_size + row * width;
+        combine_moment_gradients<T>(width, a.data(), a.data() + width, a.data() + 2 * width, px + at, py + at,
+                                    result + at);
+      }
     });
   });
   return out;
@@ -161,10 +205,12 @@ TORCH_LIBRARY_FRAGMENT(mixdepth_kernels, library) {
   library.def("box_mean3(Tensor x) -> Tensor");
   library.def("box_mean3_adjoint(Tensor grad) -> Tensor");
   library.def("window_moments(Tensor x, Tensor y) -> (Tensor, Tensor, Tensor)");
+  library.def("window_moments_adjoint(Tensor grad_stats, Tensor x, Tensor y) -> Tensor");
 }
 
 TORCH_LIBRARY_IMPL(mixdepth_kernels, CPU, library) {
   library.impl("box_mean3", &box_mean3);
   library.impl("box_mean3_adjoint", &box_mean3_adjoint);
   library.impl("window_moments", &window_moments);
+  library.impl("window_moments_adjoint", &window_moments_adjoint);
 }

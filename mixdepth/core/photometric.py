@@ -18,7 +18,7 @@ from typing import Literal
 
 import torch
 
-from mixdepth.core.box_filter import box_mean3, box_mean3_adjoint
+from mixdepth.core.box_filter import box_mean3
 from mixdepth.core.window_variance import fused_kernels_take, window_variance
 
 __all__ = [
@@ -332,8 +332,6 @@ class _FusedErrorMoments(torch.autograd.Function):
             mxy,
             ctx.ssim_weight,
         )
-        # Through the window means of x, x^2 and x y back to x.
-        grad_mx, grad_mxx, grad_mxy = box_mean3_adjoint(grad_stats).chunk(3, dim=1)
-        grad_x += grad_mx
-        grad_x.addcmul_(grad_mxx, x, value=2.0).addcmul_(grad_mxy, y)
+        # Through the window means of x, x^2 and x y back to x, in one kernel pass (box_filter_cpu.cpp).
+        grad_x += torch.ops.mixdepth_kernels.window_moments_adjoint(grad_stats, x, y)
         return grad_x, grad_sens, grad_disp_var, None, None, None, None, None
