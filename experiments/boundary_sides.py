@@ -133,12 +133,14 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     return {side: _normalise(row) for side, row in {**totals, "all": pooled}.items()}
 
 
-def run_val_split(scored: ScoredRun, samples: int) -> SyntheticDataset:
-    """The validation split of the run's own data settings (never its test split), with the stereo partner that the
-    loss compares against."""
+def run_val_split(scored: ScoredRun, samples: int, split: str = "val") -> SyntheticDataset:
+    """The validation split of the run's own data settings (never its test split), or with ``split="train"`` its
+    first training scenes (un-augmented), with the stereo partner that the loss compares against."""
+    if split not in ("val", "train"):
+        raise ValueError(f"split must be 'val' or 'train' (never the test split), got {split!r}")
     data = scored.dataset
     return SyntheticDataset(
-        "val", samples, data.height, data.width, frame_ids=("0", "s"), seed=data.seed, supersample=data.supersample,
+        split, samples, data.height, data.width, frame_ids=("0", "s"), seed=data.seed, supersample=data.supersample,
         stereo_baseline=data.stereo_baseline, yaw_rate_deg=data.yaw_rate_deg, layout=data.layout,
     )  # fmt: skip
 

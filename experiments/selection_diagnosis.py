@@ -11,7 +11,10 @@ plus how often component 1 is the nearer component and how often the truth and a
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
 
-    python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX]
+    python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX] [--split train]
+
+``--split train`` reads the run's first training scenes instead (un-augmented): whether alpha fits its target on
+images it was trained on, or fits them and does not carry the choice to unseen scenes.
 """
 
 from __future__ import annotations
@@ -79,12 +82,12 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
 
 
 @torch.no_grad()
-def diagnose(run: Path, samples: int, lr_px: float | None = None) -> dict[str, dict[str, float]]:
+def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "val") -> dict[str, dict[str, float]]:
     scored = ScoredRun(run)
     method = scored.system.method
     sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
-    dataset = run_val_split(scored, samples)
+    dataset = run_val_split(scored, samples, split)
     totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
     for index in range(len(dataset)):
         sample = dataset[index]
@@ -111,10 +114,13 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--samples", type=int, default=32, help="validation samples")
     parser.add_argument("--lr-px", type=float, default=None, help="left-right check of the hint (default: the run's)")
+    parser.add_argument(
+        "--split", default="val", choices=["val", "train"], help="val, or the run's first training scenes (fit)"
+    )
     args = parser.parse_args()
     for run in args.runs:
-        for name, values in diagnose(run, args.samples, args.lr_px).items():
-            print(run.name, name, {key: round(value, 1) for key, value in values.items()}, flush=True)
+        for name, values in diagnose(run, args.samples, args.lr_px, args.split).items():
+            print(run.name, args.split, name, {key: round(value, 1) for key, value in values.items()}, flush=True)
 
 
 if __name__ == "__main__":
