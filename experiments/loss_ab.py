@@ -8,7 +8,7 @@ baseline loss runs in the same rounds, so the mixture / baseline ratio of each v
 machine state.
 
     python experiments/loss_ab.py --variant eager_sensitivity \
-        "mixdepth.core.propagation:_fused_sensitivity_takes=lambda *args: False" --rounds 4
+        "mixdepth.core.propagation:_fused_warp_takes=lambda *args: False" --rounds 4
 
 ``--profile NAME`` instead runs the torch profiler over two calls of that variant and prints its top operators.
 """

@@ -577,3 +577,22 @@ def test_first_and_last_fifth_of_a_curve():
     assert fifths([3.0, 4.0]) == (3.0, 4.0)  # fewer than five values: one value each
     with pytest.raises(ValueError, match="empty"):
         fifths([])
+
+
+def test_loss_ab_patches_name_the_bad_part_and_restore_the_attribute():
+    # experiments/loss_ab.py toggles a lever by patching a module attribute; a typo must fail before minutes of
+    # timing, naming the patch, and every patch must be undone after its call.
+    loss_ab = _script("loss_ab")
+    from mixdepth.core import propagation
+
+    with pytest.raises(SystemExit, match="module:attribute=value"):
+        loss_ab.parse_patch("mixdepth.core.propagation._fused_warp_takes")
+    with pytest.raises(SystemExit, match="no attribute 'no_such_lever'"):
+        loss_ab.parse_patch("mixdepth.core.propagation:no_such_lever=False")
+    with pytest.raises(SystemExit, match="does not evaluate"):
+        loss_ab.parse_patch("mixdepth.core.propagation:_fused_warp_takes=lambda *a:")
+    original = propagation._fused_warp_takes
+    patch = loss_ab.parse_patch("mixdepth.core.propagation:_fused_warp_takes=lambda *args: False")
+    with loss_ab.patched([patch]):
+        assert propagation._fused_warp_takes(None) is False
+    assert propagation._fused_warp_takes is original

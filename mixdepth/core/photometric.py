@@ -316,21 +316,9 @@ class _FusedErrorMoments(torch.autograd.Function):
                 grad_var.contiguous(), coefs, sens, x, y, disp_var, l1, multiplicity
             )
         )
+        grads = (grad_mean, grad_coefs, grad_s_fields, grad_x_fields, grad_l1)
         grad_x, grad_sens, grad_stats = torch.ops.mixdepth_kernels.ssim_moment_coefficients_backward(
-            grad_mean,
-            grad_coefs,
-            grad_s_fields,
-            grad_x_fields,
-            grad_l1,
-            x,
-            sens,
-            y,
-            mx,
-            my,
-            mxx,
-            myy,
-            mxy,
-            ctx.ssim_weight,
+            *grads, x, sens, y, mx, my, mxx, myy, mxy, ctx.ssim_weight
         )
         # Through the window means of x, x^2 and x y back to x, in one kernel pass (box_filter_cpu.cpp).
         grad_x += torch.ops.mixdepth_kernels.window_moments_adjoint(grad_stats, x, y)

@@ -184,7 +184,7 @@ def warp_with_sensitivity(
     uv, q, t_prime, valid = _reproject(source, disp_mean, K, T_src_from_tgt)
     duv_dd = pixel_derivative_wrt_disparity(q, t_prime).to(source.dtype)
     uv = uv.to(source.dtype)
-    if _fused_sensitivity_takes(source, uv, duv_dd):
+    if _fused_warp_takes(source, uv, duv_dd):
         color, sensitivity = _FusedWarp.apply(source, uv, duv_dd, valid)
         return color, sensitivity, valid
     color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv)
@@ -193,7 +193,7 @@ def warp_with_sensitivity(
     return color, sensitivity, valid
 
 
-def _fused_sensitivity_takes(source: torch.Tensor, uv: torch.Tensor, duv_dd: torch.Tensor) -> bool:
+def _fused_warp_takes(source: torch.Tensor, uv: torch.Tensor, duv_dd: torch.Tensor) -> bool:
     """Whether :class:`_FusedWarp` can take the call: eager (a compiled graph traces the plain chain), the fused
     kernels able to take the tensors, and the source image constant (the kernel gives it no gradient)."""
     if torch.compiler.is_compiling() or source.requires_grad:

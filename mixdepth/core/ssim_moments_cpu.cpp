@@ -133,8 +133,8 @@ void backward_pixels(int64_t n, T w, T inv_c, const T* __restrict__ x, const T* 
                      const T* __restrict__ mxx, const T* __restrict__ myy, const T* __restrict__ mxy,
                      const T* __restrict__ g_mean, const T* __restrict__ g_l1, const T* __restrict__ g_coef_mx,
                      const T* __restrict__ g_coef_mxx, const T* __restrict__ g_coef_mxy,
-                     const T* __restrict__ g_s_fields, const T* __restrict__ g_x_fields, T* __restrict__ g_x, T* __restrict__ g_s, T* __restrict__ g_mx, T* __restrict__ g_mxx,
-                     T* __restrict__ g_mxy) {
+                     const T* __restrict__ g_s_fields, const T* __restrict__ g_x_fields, T* __restrict__ g_x,
+                     T* __restrict__ g_s, T* __restrict__ g_mx, T* __restrict__ g_mxx, T* __restrict__ g_mxy) {
   for (int64_t p = 0; p < n; ++p) {
     const Ssim<T> ssim(mx[p], my[p], mxx[p], myy[p], mxy[p]);
     const T t = (1 - ssim.s) / 2, diff = x[p] - y[p], sgn = sign(diff);
@@ -196,9 +196,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients(const at::Tensor& x,
 // (window_variance_products_backward).
 std::tuple<at::Tensor, at::Tensor, at::Tensor> coefficients_backward(
     const at::Tensor& grad_mean_in, const at::Tensor& grad_coefs_in, const at::Tensor& grad_s_fields_in,
-    const at::Tensor& grad_x_fields_in, const at::Tensor& grad_l1_in, const at::Tensor& x, const at::Tensor& sens, const at::Tensor& y,
-    const at::Tensor& mx, const at::Tensor& my, const at::Tensor& mxx, const at::Tensor& myy, const at::Tensor& mxy,
-    double ssim_weight) {
+    const at::Tensor& grad_x_fields_in, const at::Tensor& grad_l1_in, const at::Tensor& x, const at::Tensor& sens,
+    const at::Tensor& y, const at::Tensor& mx, const at::Tensor& my, const at::Tensor& mxx, const at::Tensor& myy,
+    const at::Tensor& mxy, double ssim_weight) {
   const Shape shape = check({x, sens, y, mx, my, mxx, myy, mxy}, x);
   const int64_t batch = shape.batch, channels = shape.channels, pixels = shape.pixels;
   const at::Tensor grad_mean = grad_mean_in.contiguous(), grad_l1 = grad_l1_in.contiguous();

@@ -44,7 +44,8 @@ struct Sizes {
 };
 
 Sizes check(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac, const at::Tensor& valid) {
-  TORCH_CHECK(image.dim() == 4 && image.size(2) >= 2 && image.size(3) >= 2, "image must be (B, C, H_s, W_s), H_s, W_s >= 2");
+  TORCH_CHECK(image.dim() == 4 && image.size(2) >= 2 && image.size(3) >= 2,
+              "image must be (B, C, H_s, W_s) with H_s, W_s >= 2");
   const int64_t batch = image.size(0), height = uv.size(2), width = uv.size(3);
   TORCH_CHECK(uv.dim() == 4 && uv.size(0) == batch && uv.size(1) == 2, "uv must be (B, 2, H, W)");
   TORCH_CHECK(jac.sizes() == uv.sizes(), "the position's derivative must be (B, 2, H, W) like uv");
@@ -60,9 +61,9 @@ Sizes check(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac
 
 constexpr int64_t kGrainRows = 8;
 
-// The bilinear colour at the unclamped position with zero padding (grid_sample's bilinear "zeros" mode with
-// align_corners): the four corners' weights, each corner outside the image contributing zero. `gather(weights,
-// corner offsets, inside flags)` receives them; positions with no corner inside (or NaN) give nothing.
+// The cell of the bilinear colour at the unclamped position with zero padding (grid_sample's bilinear "zeros" mode
+// with align_corners): its fractional position, each corner's offset in the plane and whether it lies inside (a
+// corner outside contributes zero); `any` is false where no corner is inside (or the position is NaN).
 template <typename T>
 struct ZeroPaddedCell {
   bool any = false;

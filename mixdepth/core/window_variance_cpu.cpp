@@ -197,7 +197,8 @@ void backward_neighbours(const Maps<T>& maps, const Fields& fields, int64_t batc
           const T *gm = scratch.g[0], *g0 = scratch.g[1], *gp = scratch.g[2];
           const T *sm = scratch.s[0], *s0 = scratch.s[1], *sp = scratch.s[2];
           for (int64_t xs = 2; xs < width - 2; ++xs) {
-            gv[xs] += up[xs + 1] * gm[xs + 1] * gm[xs + 1] + up[xs] * g0[xs] * g0[xs] + up[xs - 1] * gp[xs - 1] * gp[xs - 1];
+            gv[xs] += up[xs + 1] * gm[xs + 1] * gm[xs + 1] + up[xs] * g0[xs] * g0[xs] +
+                      up[xs - 1] * gp[xs - 1] * gp[xs - 1];
           }
           for (int64_t k = 0; k < channels; ++k) {
             T* gf = fields.grad_row(b, k, j, scratch.grad.data());
