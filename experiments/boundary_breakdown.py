@@ -278,7 +278,8 @@ def main() -> None:
     if args.figure is not None:
         figure(args.runs, args.figure, args.images, args.checkpoint, sides=args.sides)
         print(f"wrote {args.figure}")
-        return
+        if args.output is None:  # a figure alone; with --output the breakdown follows
+            return
     results = {}
     for run in args.runs:
         results[run.name] = breakdown(run, args.checkpoint)
