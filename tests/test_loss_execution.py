@@ -88,4 +88,7 @@ def test_recomputed_errors_give_the_same_gradients_and_keep_less_memory():
         torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-15)
     kept = saved_bytes_for_backward(MixtureMethod(), 1, 32, 48, 2, 2)
     kept_recomputed = saved_bytes_for_backward(MixtureMethod(recompute_errors=True), 1, 32, 48, 2, 2)
-    assert kept_recomputed < kept / 3
+    # The plain path's fused CPU kernels (error moments, warp) keep only their inputs, so it keeps little already
+    # (3.0x the checkpointed path here, 2026-12-24; it was more before the fused warp); checkpointing the comparison
+    # must still keep well under half.
+    assert kept_recomputed < kept / 2
