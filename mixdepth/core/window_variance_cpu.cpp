@@ -81,33 +81,45 @@ struct Scratch {
   }
 };
 
-template <typename T, typename Fields>
-void forward_rows(const Maps<T>& maps, const Fields& fields, int64_t batch, int64_t colours, T* out_data) {
+// Calls body(scratch, row, b, y, dy, source_row, field) for every window centre row (image b, row y; rows in
+// parallel, one Scratch per chunk) and window row dy, once the three offsets' slopes of (y, dy) are in scratch.g;
+// field holds the K field rows of source row reflect(y + dy).
+template <typename T, typename Fields, typename Body>
+void for_window_rows(const Maps<T>& maps, const Fields& fields, int64_t batch, int64_t colours, Body body) {
   const int64_t height = maps.height, width = maps.width, channels = maps.channels;
   at::parallel_for(0, batch * height, kGrainRows, [&](int64_t begin, int64_t end) {
     Scratch<T, Fields> scratch(channels, width, colours);
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / height, y = row % height;
-      T* o = out_data + row * width;
       scratch.coefficient_rows(maps, b, y);
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const int64_t source_row = reflect(y + dy, height);
         const T** field = scratch.field.data() + (dy + 1) * channels;
         fields.rows(b, source_row, scratch.formed_row(dy + 1, colours, width), field);
         slopes(maps, b, y, dy, scratch.coef.data(), field, scratch.g);
-        const T* v = maps.var_row(b, source_row);
-        const T *gm = scratch.g[0], *g0 = scratch.g[1], *gp = scratch.g[2];
-        for (int64_t x = 1; x < width - 1; ++x) {
-          o[x] += gm[x] * gm[x] * v[x - 1];
-          o[x] += g0[x] * g0[x] * v[x];
-          o[x] += gp[x] * gp[x] * v[x + 1];
-        }
-        for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
-          o[x] += scratch.g[dx + 1][x] * scratch.g[dx + 1][x] * v[xs];
-        });
+        body(scratch, row, b, y, dy, source_row, field);
       }
     }
   });
+}
+
+template <typename T, typename Fields>
+void forward_rows(const Maps<T>& maps, const Fields& fields, int64_t batch, int64_t colours, T* out_data) {
+  const int64_t width = maps.width;
+  for_window_rows<T>(maps, fields, batch, colours,
+                     [&](auto& scratch, int64_t row, int64_t b, int64_t, int64_t, int64_t source_row, const T**) {
+                       T* o = out_data + row * width;
+                       const T* v = maps.var_row(b, source_row);
+                       const T *gm = scratch.g[0], *g0 = scratch.g[1], *gp = scratch.g[2];
+                       for (int64_t x = 1; x < width - 1; ++x) {
+                         o[x] += gm[x] * gm[x] * v[x - 1];
+                         o[x] += g0[x] * g0[x] * v[x];
+                         o[x] += gp[x] * gp[x] * v[x + 1];
+                       }
+                       for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
+                         o[x] += scratch.g[dx + 1][x] * scratch.g[dx + 1][x] * v[xs];
+                       });
+                     });
 }
 
 // Pass A, over the rows i of the window centres: d var(i) / d c(i) and d var(i) / d L(i).
@@ -115,49 +127,39 @@ template <typename T, typename Fields>
 void backward_centres(const Maps<T>& maps, const Fields& fields, int64_t batch, int64_t colours, const T* upstream,
                       T* g_coefs, T* g_l1) {
   const int64_t height = maps.height, width = maps.width, channels = maps.channels;
-  at::parallel_for(0, batch * height, kGrainRows, [&](int64_t begin, int64_t end) {
-    Scratch<T, Fields> scratch(channels, width, colours);
-    for (int64_t row = begin; row < end; ++row) {
-      const int64_t b = row / height, y = row % height;
-      const T* up = upstream + row * width;
-      scratch.coefficient_rows(maps, b, y);
-      for (int64_t dy = -1; dy <= 1; ++dy) {
-        const int64_t source_row = reflect(y + dy, height);
-        const T** field = scratch.field.data() + (dy + 1) * channels;
-        fields.rows(b, source_row, scratch.formed_row(dy + 1, colours, width), field);
-        slopes(maps, b, y, dy, scratch.coef.data(), field, scratch.g);
-        const T* v = maps.var_row(b, source_row);
-        // d var / d g_o = 2 up g_o V(j); the L1 term enters g_0 with weight one, the coefficients with m_o.
-        for (int64_t dx = -1; dx <= 1; ++dx) {
-          const T* g = scratch.g[dx + 1];
-          T* sc = scratch.s[dx + 1];
-          for (int64_t x = 1; x < width - 1; ++x) sc[x] = 2 * up[x] * g[x] * v[x + dx];
-        }
-        for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
-          scratch.s[dx + 1][x] = 2 * up[x] * scratch.g[dx + 1][x] * v[xs];
-        });
-        if (dy == 0) std::copy(scratch.s[1], scratch.s[1] + width, g_l1 + row * width);
-        for (int64_t dx = -1; dx <= 1; ++dx) {
-          const T* m = maps.mult_row(dy, dx, y);
-          T* sc = scratch.s[dx + 1];
-          for (int64_t x = 0; x < width; ++x) sc[x] *= m[x];
-        }
-        const T *sm = scratch.s[0], *s0 = scratch.s[1], *sp = scratch.s[2];
-        for (int64_t k = 0; k < channels; ++k) {
-          T* gc = g_coefs + ((b * channels + k) * height + y) * width;
-          const T* f = field[k];
-          // The first source row assigns, so the gradient needs no zero fill.
-          if (dy == -1) {
-            for (int64_t x = 1; x < width - 1; ++x) gc[x] = sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
-          } else {
-            for (int64_t x = 1; x < width - 1; ++x) gc[x] += sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
-          }
-          for (const int64_t x : {int64_t(0), width - 1}) {
-            T sum = 0;
-            for (int64_t dx = -1; dx <= 1; ++dx) sum += scratch.s[dx + 1][x] * f[reflect(x + dx, width)];
-            gc[x] = dy == -1 ? sum : gc[x] + sum;
-          }
-        }
+  for_window_rows<T>(maps, fields, batch, colours, [&](auto& scratch, int64_t row, int64_t b, int64_t y, int64_t dy,
+                                                       int64_t source_row, const T** field) {
+    const T* up = upstream + row * width;
+    const T* v = maps.var_row(b, source_row);
+    // d var / d g_o = 2 up g_o V(j); the L1 term enters g_0 with weight one, the coefficients with m_o.
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      const T* g = scratch.g[dx + 1];
+      T* sc = scratch.s[dx + 1];
+      for (int64_t x = 1; x < width - 1; ++x) sc[x] = 2 * up[x] * g[x] * v[x + dx];
+    }
+    for_border_columns(width, [&](int64_t x, int64_t dx, int64_t xs) {
+      scratch.s[dx + 1][x] = 2 * up[x] * scratch.g[dx + 1][x] * v[xs];
+    });
+    if (dy == 0) std::copy(scratch.s[1], scratch.s[1] + width, g_l1 + row * width);
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      const T* m = maps.mult_row(dy, dx, y);
+      T* sc = scratch.s[dx + 1];
+      for (int64_t x = 0; x < width; ++x) sc[x] *= m[x];
+    }
+    const T *sm = scratch.s[0], *s0 = scratch.s[1], *sp = scratch.s[2];
+    for (int64_t k = 0; k < channels; ++k) {
+      T* gc = g_coefs + ((b * channels + k) * height + y) * width;
+      const T* f = field[k];
+      // The first source row assigns, so the gradient needs no zero fill.
+      if (dy == -1) {
+        for (int64_t x = 1; x < width - 1; ++x) gc[x] = sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
+      } else {
+        for (int64_t x = 1; x < width - 1; ++x) gc[x] += sm[x] * f[x - 1] + s0[x] * f[x] + sp[x] * f[x + 1];
+      }
+      for (const int64_t x : {int64_t(0), width - 1}) {
+        T sum = 0;
+        for (int64_t dx = -1; dx <= 1; ++dx) sum += scratch.s[dx + 1][x] * f[reflect(x + dx, width)];
+        gc[x] = dy == -1 ? sum : gc[x] + sum;
       }
     }
   });
