@@ -91,25 +91,44 @@ struct ZeroPaddedCell {
   }
 };
 
-// Calls body(b, pixel index p, the raw position (u, v)) for every target pixel, rows in parallel.
+// Whether the raw position lies in a cell with all four corners inside and equal to the clamped cell: the common
+// case, where one set of corner loads serves the colour and the sensitivity.
+template <typename T>
+inline bool interior(T u, T v, const Sizes& n) {
+  return u >= 0 && u < T(n.source_width - 1) && v >= 0 && v < T(n.source_height - 1);
+}
+
+// One target pixel's sample: its warp's validity, whether its cell is interior, the clamped axes (the
+// sensitivity's cell) and, off the interior, the zero-padded cell of the colour.
+template <typename T>
+struct Sample {
+  bool is_valid, inner;
+  Axis<T> u, v;
+  ZeroPaddedCell<T> cell;
+
+  Sample(T u_raw, T v_raw, bool valid, const Sizes& n)
+      : is_valid(valid),
+        inner(interior(u_raw, v_raw, n)),
+        u(u_raw, n.source_width),
+        v(v_raw, n.source_height),
+        cell(inner ? ZeroPaddedCell<T>() : ZeroPaddedCell<T>(u_raw, v_raw, n.source_height, n.source_width)) {}
+  T fx() const { return inner ? u.fraction : cell.fx; }
+  T fy() const { return inner ? v.fraction : cell.fy; }
+};
+
+// Calls body(b, pixel index p, sample) for every target pixel, rows in parallel.
 template <typename T, typename Body>
-void for_pixels(const Sizes& n, const T* uv, Body body) {
+void for_pixels(const Sizes& n, const T* uv, const bool* valid, Body body) {
   const int64_t pixels = n.height * n.width;
   at::parallel_for(0, n.batch * n.height, kGrainRows, [&](int64_t begin, int64_t end) {
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / n.height, first = (row % n.height) * n.width;
       const T* u_row = uv + (2 * b) * pixels + first;
       const T* v_row = uv + (2 * b + 1) * pixels + first;
-      for (int64_t x = 0; x < n.width; ++x) body(b, first + x, u_row[x], v_row[x]);
+      const bool* valid_row = valid + b * pixels + first;
+      for (int64_t x = 0; x < n.width; ++x) body(b, first + x, Sample<T>(u_row[x], v_row[x], valid_row[x], n));
     }
   });
-}
-
-// Whether the raw position lies in a cell with all four corners inside and equal to the clamped cell: the common
-// case, where one set of corner loads serves the colour and the sensitivity.
-template <typename T>
-inline bool interior(T u, T v, const Sizes& n) {
-  return u >= 0 && u < T(n.source_width - 1) && v >= 0 && v < T(n.source_height - 1);
 }
 
 // One channel's corners C00, C01, C10, C11.
@@ -156,13 +175,9 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
     using T = scalar_t;
     const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
-    const bool* ok = valid.data_ptr<bool>();
     T *out_colour = colour.data_ptr<T>(), *out_sens = sens.data_ptr<T>();
-    for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
-      const bool is_valid = ok[b * pixels + p], inner = interior(u_raw, v_raw, n);
-      const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
-      const ZeroPaddedCell<T> cell = inner ? ZeroPaddedCell<T>() : ZeroPaddedCell<T>(u_raw, v_raw, n.source_height,
-                                                                                      n.source_width);
+    for_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), [&](int64_t b, int64_t p, const Sample<T>& sample) {
+      const auto& [is_valid, inner, u, v, cell] = sample;
       const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
       for (int64_t c = 0; c < n.channels; ++c) {
         const T* plane = img + (b * n.channels + c) * source_plane;
@@ -199,14 +214,10 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
     const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
     const T *g_colour = grad_colour.data_ptr<T>(), *g_sens = grad_sens.data_ptr<T>();
-    const bool* ok = valid.data_ptr<bool>();
     T *g_uv = grad_uv.data_ptr<T>(), *g_jac = grad_jac.data_ptr<T>();
-    for_pixels<T>(n, uv.data_ptr<T>(), [&](int64_t b, int64_t p, T u_raw, T v_raw) {
-      const bool is_valid = ok[b * pixels + p], inner = interior(u_raw, v_raw, n);
-      const Axis<T> u(u_raw, n.source_width), v(v_raw, n.source_height);
-      const ZeroPaddedCell<T> cell = inner ? ZeroPaddedCell<T>() : ZeroPaddedCell<T>(u_raw, v_raw, n.source_height,
-                                                                                      n.source_width);
-      const T fx = inner ? u.fraction : cell.fx, fy = inner ? v.fraction : cell.fy;
+    for_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), [&](int64_t b, int64_t p, const Sample<T>& sample) {
+      const auto& [is_valid, inner, u, v, cell] = sample;
+      const T fx = sample.fx(), fy = sample.fy();
       const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
       T colour_u = 0, colour_v = 0, sum_du = 0, sum_dv = 0, sum_twist = 0;
       for (int64_t c = 0; c < n.channels; ++c) {
