@@ -13,6 +13,7 @@
 
 #include <array>
 #include <tuple>
+#include <type_traits>
 #include <vector>
 
 namespace {
@@ -73,12 +74,12 @@ void check_input(const at::Tensor& x, const char* name) {
   TORCH_CHECK(x.device().is_cpu() && x.is_contiguous(), name, " must be a contiguous CPU tensor");
 }
 
-// Calls body(plane, y, row buffer) for every row y < height of planes planes of width columns, in parallel, each
-// thread with its own buffer.
+// Calls body(plane, y, row buffer) for every row y < height of planes planes, in parallel, each thread with its own
+// buffer of buffer_rows rows of width columns.
 template <typename T, typename Body>
-void for_rows(int64_t planes, int64_t height, int64_t width, Body body) {
+void for_rows(int64_t planes, int64_t height, int64_t width, Body body, int64_t buffer_rows = 1) {
   at::parallel_for(0, planes * height, 16, [&](int64_t begin, int64_t end) {
-    std::vector<T> buffer(width);
+    std::vector<T> buffer(buffer_rows * width);
     for (int64_t task = begin; task < end; ++task) body(task / height, task % height, buffer.data());
   });
 }
@@ -86,22 +87,31 @@ void for_rows(int64_t planes, int64_t height, int64_t width, Body body) {
 // The (B x C) planes of a (B, C, H, W) tensor.
 inline int64_t planes_of(const at::Tensor& x) { return x.size(0) * x.size(1); }
 
-at::Tensor box_mean3(const at::Tensor& x) {
-  check_input(x, "x");
+// out = filter applied plane by plane: filter(plane's input, height, width, y, row buffer, output row) for every
+// row y of every (B x C) plane of the (B, C, H, W) tensor x.
+template <typename Filter>
+at::Tensor filter_planes(const at::Tensor& x, const char* name, Filter filter) {
+  check_input(x, name);
   at::Tensor out = at::empty_like(x);
   const int64_t height = x.size(2), width = x.size(3), plane_size = height * width;
-  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "box_mean3", [&] {
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "filter_planes", [&] {
     using T = scalar_t;
     const T* in = x.data_ptr<T>();
     T* result = out.data_ptr<T>();
     for_rows<T>(planes_of(x), height, width, [&](int64_t plane, int64_t y, T* t) {
-      const T* base = in + plane * plane_size;
-      add_rows<T>(width, base + reflect(y - 1, height) * width, base + y * width,
-                  base + reflect(y + 1, height) * width, t);
-      window_columns<T>(width, t, result + plane * plane_size + y * width);
+      filter(in + plane * plane_size, height, width, y, t, result + plane * plane_size + y * width);
     });
   });
   return out;
+}
+
+at::Tensor box_mean3(const at::Tensor& x) {
+  return filter_planes(x, "x", [](const auto* base, int64_t height, int64_t width, int64_t y, auto* t, auto* row) {
+    using T = std::remove_const_t<std::remove_pointer_t<decltype(base)>>;
+    add_rows<T>(width, base + reflect(y - 1, height) * width, base + y * width, base + reflect(y + 1, height) * width,
+                t);
+    window_columns<T>(width, t, row);
+  });
 }
 
 // The window means of x, x^2 and x y (the prediction's SSIM statistics), each (B, C, H, W): box_mean3 of the stacked
@@ -151,18 +161,8 @@ void adjoint_row(const T* base, int64_t height, int64_t width, int64_t y, T* t, 
 }
 
 at::Tensor box_mean3_adjoint(const at::Tensor& grad) {
-  check_input(grad, "grad");
-  at::Tensor out = at::empty_like(grad);
-  const int64_t height = grad.size(2), width = grad.size(3), plane_size = height * width;
-  AT_DISPATCH_FLOATING_TYPES(grad.scalar_type(), "box_mean3_adjoint", [&] {
-    using T = scalar_t;
-    const T* in = grad.data_ptr<T>();
-    T* result = out.data_ptr<T>();
-    for_rows<T>(planes_of(grad), height, width, [&](int64_t plane, int64_t y, T* t) {
-      adjoint_row<T>(in + plane * plane_size, height, width, y, t, result + plane * plane_size + y * width);
-    });
-  });
-  return out;
+  return filter_planes(grad, "grad", [](const auto* base, int64_t height, int64_t width, int64_t y, auto* t,
+                                        auto* row) { adjoint_row(base, height, width, y, t, row); });
 }
 
 // The gradient of x through window_moments: from those of (mx, mxx, mxy), stacked (B, 3C, H, W) by kind, the
@@ -182,19 +182,17 @@ at::Tensor window_moments_adjoint(const at::Tensor& grad_stats, const at::Tensor
     using T = scalar_t;
     const T *g = grad_stats.data_ptr<T>(), *px = x.data_ptr<T>(), *py = y_in.data_ptr<T>();
     T* result = out.data_ptr<T>();
-    at::parallel_for(0, batch * colours * height, 16, [&](int64_t begin, int64_t end) {
-      std::vector<T> t(width), a(3 * width);
-      for (int64_t task = begin; task < end; ++task) {
-        const int64_t plane = task / height, row = task % height, b = plane / colours, c = plane % colours;
-        for (int64_t kind = 0; kind < 3; ++kind) {
-          const T* base = g + (b * 3 * colours + kind * colours + c) * plane_size;
-          adjoint_row<T>(base, height, width, row, t.data(), a.data() + kind * width);
-        }
-        const int64_t at = plane * plane_size + row * width;
-        combine_moment_gradients<T>(width, a.data(), a.data() + width, a.data() + 2 * width, px + at, py + at,
-                                    result + at);
+    // Per thread: the column sums (one row) and the three adjoint rows.
+    for_rows<T>(batch * colours, height, width, [&](int64_t plane, int64_t row, T* buffer) {
+      const int64_t b = plane / colours, c = plane % colours;
+      T *t = buffer, *a = buffer + width;
+      for (int64_t kind = 0; kind < 3; ++kind) {
+        const T* base = g + (b * 3 * colours + kind * colours + c) * plane_size;
+        adjoint_row<T>(base, height, width, row, t, a + kind * width);
       }
-    });
+      const int64_t at = plane * plane_size + row * width;
+      combine_moment_gradients<T>(width, a, a + width, a + 2 * width, px + at, py + at, result + at);
+    }, 4);
   });
   return out;
 }
