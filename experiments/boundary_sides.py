@@ -133,7 +133,7 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     return {side: _normalise(row) for side, row in {**totals, "all": pooled}.items()}
 
 
-def run_val_split(scored: ScoredRun, samples: int, split: str = "val") -> SyntheticDataset:
+def run_split(scored: ScoredRun, samples: int, split: str = "val") -> SyntheticDataset:
     """The validation split of the run's own data settings (never its test split), or with ``split="train"`` its
     first training scenes (un-augmented), with the stereo partner that the loss compares against."""
     if split not in ("val", "train"):
@@ -148,7 +148,7 @@ def run_val_split(scored: ScoredRun, samples: int, split: str = "val") -> Synthe
 @torch.no_grad()
 def val_split_weights(scored: ScoredRun, samples: int) -> dict[str, dict[str, float]]:
     system = scored.system
-    dataset = run_val_split(scored, samples)
+    dataset = run_split(scored, samples)
     totals = {side: {} for side in (*SIDES, *BY_OBJECT_DEPTH, *BY_ORIENTATION)}
     with captured_selection_weights() as captured:
         for index in range(len(dataset)):

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from boundary_breakdown import ScoredRun, _flying, _other_side, write_grid
-from boundary_sides import SIDES, _sides, run_val_split
+from boundary_sides import SIDES, _sides, run_split
 from omegaconf import OmegaConf
 
 from mixdepth.core.photometric import SSIM_WEIGHT, photometric_error
@@ -93,7 +93,7 @@ def _placement(
 def against_run(run: Path, samples: int, window: str, lr_px: float) -> None:
     """Print where the hint wins against ``run``'s predicted depth on the run's validation split (see the module)."""
     scored = ScoredRun(run)
-    dataset = run_val_split(scored, samples)
+    dataset = run_split(scored, samples)
     keys = ("pixels", "wins", *(f"{who} {place}" for who in ("hint", "pred") for place in ("own", "flying", "other")))
     counts = {kind: dict.fromkeys(keys, 0) for kind in KINDS[:-1]}
     for index in range(len(dataset)):

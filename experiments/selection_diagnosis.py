@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 from boundary_breakdown import ScoredRun, _window_any, object_mask
-from boundary_sides import run_val_split
+from boundary_sides import run_split
 
 from mixdepth.losses.depth_hints import stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
@@ -87,7 +87,7 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
     method = scored.system.method
     sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
-    dataset = run_val_split(scored, samples, split)
+    dataset = run_split(scored, samples, split)
     totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
     for index in range(len(dataset)):
         sample = dataset[index]

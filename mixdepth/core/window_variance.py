@@ -36,7 +36,7 @@ __all__ = ["window_variance", "fused_kernel_available", "fused_kernels_take", "F
 
 FUSED_KERNEL_ENV = "MIXDEPTH_FUSED_KERNEL"
 # The fused CPU kernels: this module's window variance, the per-pixel SSIM moments of photometric.error_moments, the
-# box mean of box_filter.py and the warped colour's disparity derivative of propagation.warp_with_sensitivity.
+# box mean of box_filter.py and the warp (colour and its disparity derivative) of propagation.warp_with_sensitivity.
 _KERNEL_SOURCES = [
     Path(__file__).with_name(name)
     for name in ("window_variance_cpu.cpp", "ssim_moments_cpu.cpp", "box_filter_cpu.cpp", "warp_sensitivity_cpu.cpp")
