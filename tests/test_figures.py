@@ -96,6 +96,11 @@ def test_figure4_profile_follows_the_models_alpha_threshold():
     np.testing.assert_array_equal(_marker_points(paper, COMPONENT_COLORS[1], filled=True)[0], np.arange(12))
     np.testing.assert_array_equal(_marker_points(strict, COMPONENT_COLORS[1], filled=True)[0], np.arange(8, 12))
     np.testing.assert_array_equal(_marker_points(strict, COMPONENT_COLORS[0], filled=True)[0], np.arange(8))
+    # The depth-order rule: component 1 is the nearer (larger disparity), its probability 0.4 in columns 0-7 and
+    # 0.1 in 8-11, so a nearer_threshold of 0.3 takes it only in columns 0-7.
+    nearer = figure4_row_profile(mu, alpha, row, step=1, nearer_threshold=0.3)
+    np.testing.assert_array_equal(_marker_points(nearer, COMPONENT_COLORS[0], filled=True)[0], np.arange(8))
+    np.testing.assert_array_equal(_marker_points(nearer, COMPONENT_COLORS[1], filled=True)[0], np.arange(8, 12))
 
 
 def test_figure4_profile_marks_the_selected_component_in_bold(tmp_path):

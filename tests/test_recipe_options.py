@@ -166,6 +166,42 @@ def test_alpha_threshold_rejects_bad_values(bad):
         MixtureMethod(alpha_threshold=bad)
 
 
+def test_nearer_threshold_selects_by_depth_order_not_by_component_index():
+    # Pixels 0-1: component 2 is the nearer (larger disparity); pixels 2-3: component 1 is. Alpha 0.4 or 0.6.
+    raw = torch.zeros(1, 5, 1, 4)
+    raw[:, 0] = torch.tensor([-1.0, -1.0, 1.0, 1.0])
+    raw[:, 1] = torch.tensor([1.0, 1.0, -1.0, -1.0])
+    raw[:, 4] = torch.logit(torch.tensor([0.4, 0.6, 0.4, 0.6]))
+    out = MixtureMethod(nearer_threshold=0.55).predict(raw, (1, 4))
+    mu = out["mu"][0, :, 0]
+    assert bool((mu[1, :2] > mu[0, :2]).all()) and bool((mu[0, 2:] > mu[1, 2:]).all())
+    # The nearer component's probability per pixel: 0.4, 0.6, 0.6, 0.4; at least 0.55 only at pixels 1 and 2.
+    # Pixel 0 takes the farther (1), pixel 1 the nearer (2), pixel 2 the nearer (1), pixel 3 the farther (2).
+    assert out["second"][0, 0, 0].tolist() == [False, True, False, True]
+    torch.testing.assert_close(out["disp"][0, 0, 0], torch.stack([mu[0, 0], mu[1, 1], mu[0, 2], mu[1, 3]]))
+    torch.testing.assert_close(
+        out["selected_sigma"][0, 0, 0], out["sigma"][0, :, 0].gather(0, out["second"][0, :, 0].long())[0]
+    )
+    # The same rule at 0.8 takes the farther component everywhere; eq. 14 (no rule) follows alpha >= 0.5.
+    farther = MixtureMethod(nearer_threshold=0.8).predict(raw, (1, 4))
+    assert farther["second"][0, 0, 0].tolist() == [False, False, True, True]
+    assert MixtureMethod().predict(raw, (1, 4))["second"][0, 0, 0].tolist() == [False, True, False, True]
+
+
+def test_nearer_threshold_at_one_half_is_eq_14_wherever_alpha_is_not_one_half():
+    torch.manual_seed(0)
+    raw = torch.randn(2, 5, 6, 7) * 2
+    paper = MixtureMethod().predict(raw, (6, 7))
+    assert bool((paper["alpha"] != 0.5).all())
+    assert torch.equal(MixtureMethod(nearer_threshold=0.5).predict(raw, (6, 7))["second"], paper["second"])
+
+
+@pytest.mark.parametrize("bad", [0, -0.5, "high", True])
+def test_nearer_threshold_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match="nearer_threshold"):
+        MixtureMethod(nearer_threshold=bad)
+
+
 def test_alpha_target_gate_trains_alpha_towards_the_gate_decision():
     # With alpha_target="gate", L_alpha is the cross-entropy against the one-hot gate, so its value is
     # -log(alpha_k) of the gated component at every pixel; with "w" it is the soft cross-entropy (larger here).

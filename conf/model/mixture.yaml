@@ -43,6 +43,9 @@ recompute_errors: false
 # Inference selects component 2 where alpha >= alpha_threshold (paper eq. 14: 0.5). Choose another on the validation
 # split only (experiments/selection_threshold.py); training does not use it.
 alpha_threshold: 0.5
+# Or select by depth order: the nearer component only where alpha gives it at least this probability (null: eq. 14
+# with alpha_threshold). Inference only; choose it on the validation split (experiments/selection_threshold.py --rule nearer).
+nearer_threshold: null
 # What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).
 alpha_target: w
 # How L_alpha weighs its pixels: uniform (paper eq. 13) or choice_cost (by what a wrong choice costs there, the

@@ -64,8 +64,13 @@ def main(argv: list[str] | None = None) -> int:
                 if "alpha" not in pred:
                     raise ValueError(f"{args.ckpt} is not a mixture model; the row profile needs two components")
                 row = int(args.row * (images.shape[-2] - 1))
-                threshold = getattr(system.method, "alpha_threshold", 0.5)
-                figure = figure4_row_profile(pred["mu"][0], pred["alpha"][0], row, threshold=threshold)
+                figure = figure4_row_profile(
+                    pred["mu"][0],
+                    pred["alpha"][0],
+                    row,
+                    threshold=getattr(system.method, "alpha_threshold", 0.5),
+                    nearer_threshold=getattr(system.method, "nearer_threshold", None),
+                )
     except (CheckpointError, FileNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

@@ -33,6 +33,7 @@ __all__ = [
     "VarianceModel",
     "decode_mixture",
     "upsample",
+    "second_selected",
     "select_component",
     "mixture_mean",
     "mixture_variance",
@@ -321,21 +322,53 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
 
 
-def select_component(mu: torch.Tensor, alpha: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
-    """Paper eq. 14: ``d* = mu1 if alpha < 0.5 else mu2``; ``threshold`` replaces the 0.5 (an option of this project:
-    component 2 only where alpha is at least that confident).
+def second_selected(
+    mu: torch.Tensor, alpha: torch.Tensor, threshold: float = 0.5, nearer_threshold: float | None = None
+) -> torch.Tensor:
+    """Where inference takes component 2 (paper eq. 14: ``alpha >= 0.5``).
+
+    ``threshold`` replaces the 0.5 (an option of this project: component 2 only where alpha is at least that
+    confident). ``nearer_threshold``, when given, replaces the rule by one about depth order instead of component
+    index: the nearer component (the larger disparity) is taken only where alpha gives it a probability of at least
+    ``nearer_threshold``, the farther one elsewhere; at 0.5 it is eq. 14 except where alpha is exactly 0.5. It
+    exists because alpha was measured to take the foreground hypothesis too often at object outlines
+    (docs/results/synthetic.md, sections 25-26); choose it on the validation split only.
+
+    Args:
+        mu: ``(B, 2, H, W)`` component means (disparities).
+        alpha: ``(B, 1, H, W)`` weight of component 2.
+        threshold: alpha from which component 2 is selected, in ``(0, 1]``; above 1 never.
+        nearer_threshold: ``None`` or the probability from which the nearer component is selected.
+
+    Returns:
+        ``(B, 1, H, W)`` bool, true where component 2 is selected.
+    """
+    if mu.ndim != 4 or mu.shape[1] != 2 or alpha.shape != mu[:, :1].shape:
+        raise ValueError(f"need mu (B, 2, H, W) and alpha (B, 1, H, W), got {tuple(mu.shape)}, {tuple(alpha.shape)}")
+    if nearer_threshold is None:
+        return alpha >= threshold
+    second_nearer = mu[:, 1:2] > mu[:, 0:1]
+    nearer_probability = torch.where(second_nearer, alpha, 1 - alpha)
+    take_nearer = nearer_probability >= nearer_threshold
+    return take_nearer == second_nearer
+
+
+def select_component(
+    mu: torch.Tensor, alpha: torch.Tensor, threshold: float = 0.5, nearer_threshold: float | None = None
+) -> torch.Tensor:
+    """Paper eq. 14: ``d* = mu1 if alpha < 0.5 else mu2``; the options as in :func:`second_selected`.
 
     Args:
         mu: ``(B, 2, H, W)`` component means.
         alpha: ``(B, 1, H, W)`` weight of component 2.
         threshold: alpha from which component 2 is selected, in ``(0, 1]``; above 1 never.
+        nearer_threshold: ``None`` or the probability from which the nearer component is selected.
 
     Returns:
         ``(B, 1, H, W)`` selected disparity.
     """
-    if mu.ndim != 4 or mu.shape[1] != 2 or alpha.shape != mu[:, :1].shape:
-        raise ValueError(f"need mu (B, 2, H, W) and alpha (B, 1, H, W), got {tuple(mu.shape)}, {tuple(alpha.shape)}")
-    return torch.where(alpha < threshold, mu[:, 0:1], mu[:, 1:2])
+    second = second_selected(mu, alpha, threshold, nearer_threshold)
+    return torch.where(second, mu[:, 1:2], mu[:, 0:1])
 
 
 def mixture_mean(mu: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -350,9 +383,11 @@ def mixture_variance(mu: torch.Tensor, var: torch.Tensor, alpha: torch.Tensor) -
     return (second_moment - mixture_mean(mu, alpha).square()).clamp(min=0)
 
 
-def predict_mixture(params: MixtureParams, size: tuple[int, int], threshold: float = 0.5) -> dict[str, torch.Tensor]:
+def predict_mixture(
+    params: MixtureParams, size: tuple[int, int], threshold: float = 0.5, nearer_threshold: float | None = None
+) -> dict[str, torch.Tensor]:
     """Inference outputs at ``size``: upsample ``mu, sigma, alpha`` first, then select (selecting first and then
-    upsampling would blur the edge again); ``threshold``: see :func:`select_component`.
+    upsampling would blur the edge again); ``threshold``, ``nearer_threshold``: see :func:`second_selected`.
 
     Returns:
         dict with ``disp`` ``(B, 1, H, W)`` selected disparity, ``depth`` its inverse, ``mu``/``sigma`` ``(B, 2, H,
@@ -361,7 +396,8 @@ def predict_mixture(params: MixtureParams, size: tuple[int, int], threshold: flo
         bool (where component 2 is selected).
     """
     params = params.resized(size)
-    disp = select_component(params.mu, params.alpha, threshold)
+    second = second_selected(params.mu, params.alpha, threshold, nearer_threshold)
+    disp = torch.where(second, params.mu[:, 1:2], params.mu[:, 0:1])
     sigma = params.var.sqrt()
     return {
         "disp": disp,
@@ -371,6 +407,6 @@ def predict_mixture(params: MixtureParams, size: tuple[int, int], threshold: flo
         "alpha": params.alpha,
         "mixture_mean_disp": mixture_mean(params.mu, params.alpha),
         "uncertainty": mixture_variance(params.mu, params.var, params.alpha).sqrt(),
-        "selected_sigma": select_component(sigma, params.alpha, threshold),
-        "second": params.alpha >= threshold,
+        "selected_sigma": torch.where(second, sigma[:, 1:2], sigma[:, 0:1]),
+        "second": second,
     }

@@ -90,6 +90,9 @@ class MixtureMethod(nn.Module):
         alpha_threshold: inference selects component 2 where ``alpha >= alpha_threshold`` (paper eq. 14: 0.5; an
             option of this project, to be chosen on the validation split: ``experiments/selection_threshold.py``).
             Training is unchanged (the gate follows ``w`` or ``alpha >= 0.5``).
+        nearer_threshold: ``None`` (eq. 14 with ``alpha_threshold``) or a depth-order rule instead: the nearer
+            component only where alpha gives it at least this probability
+            (:func:`mixdepth.core.distribution.second_selected`); inference only, chosen on the validation split.
         alpha_target: what ``L_alpha`` teaches alpha: ``"w"`` (paper eq. 13, the soft weights, near 0.5 wherever
             the error distributions overlap) or ``"gate"`` (the one-hot choice that ``L_mu`` trains, so that alpha
             learns the decision inference makes).
@@ -162,6 +165,7 @@ class MixtureMethod(nn.Module):
         compile: bool = False,
         recompute_errors: bool = False,
         alpha_threshold: float = 0.5,
+        nearer_threshold: float | None = None,
         alpha_target: str = "w",
         alpha_pixel_weight: str = "uniform",
         loser_weight: float = 0.0,
@@ -200,6 +204,13 @@ class MixtureMethod(nn.Module):
         if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
             raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
         self.alpha_threshold = float(alpha_threshold)
+        if nearer_threshold is not None and (
+            isinstance(nearer_threshold, bool)
+            or not isinstance(nearer_threshold, (int, float))
+            or nearer_threshold <= 0
+        ):
+            raise ValueError(f"nearer_threshold must be null or a number above 0, got {nearer_threshold!r}")
+        self.nearer_threshold = None if nearer_threshold is None else float(nearer_threshold)
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
@@ -248,7 +259,7 @@ class MixtureMethod(nn.Module):
 
     def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
         """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
-        return predict_mixture(self.decode(raw), size, self.alpha_threshold)
+        return predict_mixture(self.decode(raw), size, self.alpha_threshold, self.nearer_threshold)
 
     def _component_errors(self, *comparison) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:func:`~mixdepth.methods.mixture_errors.component_errors` of ``comparison`` = ``(params, targets,

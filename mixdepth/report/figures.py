@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
+from mixdepth.core.distribution import second_selected
 from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.report.plots import LineSeries, line_plot, save_plot
 from mixdepth.report.pointcloud_io import depth_to_pointcloud, write_ply
@@ -117,10 +118,12 @@ def figure4_row_profile(
     width: int = 900,
     height: int = 420,
     threshold: float = 0.5,
+    nearer_threshold: float | None = None,
 ) -> Figure:
     """The paper's Figure 4: depth of both mixture components along image row ``row``; the component selected by
-    the mixture weight (component 1 where ``alpha < threshold``, the model's ``alpha_threshold``) is drawn with
-    bold filled markers, the other with thin open ones; ground truth (if given, 0 = invalid) as a black line.
+    the mixture weight (component 1 where ``alpha < threshold``, the model's ``alpha_threshold``, or its
+    ``nearer_threshold`` rule) is drawn with bold filled markers, the other with thin open ones; ground truth (if
+    given, 0 = invalid) as a black line.
 
     Args:
         mu: ``(2, H, W)`` component disparity means (1/m).
@@ -131,6 +134,7 @@ def figure4_row_profile(
         step: plot every ``step``-th column (default: markers at least 12 px apart).
         width, height: size in pixels of the PNG.
         threshold: alpha from which component 2 is the selected one (0.5: paper eq. 14).
+        nearer_threshold: ``None`` or the depth-order rule of :func:`mixdepth.core.distribution.second_selected`.
 
     Returns:
         the matplotlib figure (:func:`mixdepth.report.plots.save_plot` writes PNG and PDF).
@@ -152,7 +156,9 @@ def figure4_row_profile(
         raise ValueError(f"step must be positive, got {step}")
     cols = np.arange(start, stop, step)
     depth_components = 1.0 / np.clip(mu_np[:, row, cols].astype(np.float64), 1e-9, None)
-    selected_second = alpha_np[row, cols] >= threshold
+    row_mu = torch.as_tensor(mu_np[:, row, cols])[None, :, None]
+    row_alpha = torch.as_tensor(alpha_np[row, cols])[None, None, None]
+    selected_second = second_selected(row_mu, row_alpha, threshold, nearer_threshold)[0, 0, 0].numpy()
     series = []
     if depth_gt is not None:
         gt = np.squeeze(_numpy(depth_gt)).astype(np.float64)
@@ -356,9 +362,13 @@ def save_eval_figures(
                 collected["alpha"].append(pred["alpha"][i].cpu())
                 collected["mu"].append(pred["mu"][i].cpu())
                 gt_i = gt[i, 0] if gt is not None else None
-                threshold = getattr(system.method, "alpha_threshold", 0.5)
                 profile = figure4_row_profile(
-                    pred["mu"][i], pred["alpha"][i], int(row * (size[0] - 1)), gt_i, threshold=threshold
+                    pred["mu"][i],
+                    pred["alpha"][i],
+                    int(row * (size[0] - 1)),
+                    gt_i,
+                    threshold=getattr(system.method, "alpha_threshold", 0.5),
+                    nearer_threshold=getattr(system.method, "nearer_threshold", None),
                 )
                 written.extend(save_plot(profile, output_dir / f"{index:03d}_profile.png"))
             if ply:
