@@ -17,17 +17,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import statistics
 from collections.abc import Callable
 from contextlib import contextmanager
 
-os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")  # as the entry layer sets it (mixdepth/cli/__init__.py)
+import torch
 
-import torch  # noqa: E402
-
-from mixdepth.cli.bench_step import raw_outputs, scene, timed_alternating  # noqa: E402
-from mixdepth.methods import BaselineMethod, MixtureMethod  # noqa: E402
+from mixdepth.cli.bench_step import raw_outputs, scene, timed_alternating  # the entry layer: its memory setting
+from mixdepth.methods import BaselineMethod, MixtureMethod
 
 
 def parse_patch(text: str) -> tuple[object, str, object]:

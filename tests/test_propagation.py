@@ -446,6 +446,52 @@ def test_fused_warp_equals_the_eager_sample_and_derivative_chain_and_their_gradi
 
 
 @pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_fused_warp_strips_of_interior_pixels_equal_the_eager_chain(dtype, single_thread):
+    # Rows of 40 target pixels: two strips of 16 (the kernel's vectorised interior path) and a tail of 8. Row 0 is all
+    # interior, with a position on the lower bounds (where the clamp passes no gradient) inside a strip; row 1 has one
+    # position outside the image in its first strip (that strip goes pixel by pixel); row 2 a NaN in its second strip.
+    assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    generator = torch.Generator().manual_seed(5)
+    batch, channels, height, width = 2, 3, 10, 30
+    image = torch.rand(batch, channels, height, width, generator=generator, dtype=dtype)
+    u = torch.rand(batch, 3, 40, generator=generator, dtype=dtype) * (width - 1.001)
+    v = torch.rand(batch, 3, 40, generator=generator, dtype=dtype) * (height - 1.001)
+    u[:, 0, 5], v[:, 0, 5] = 0.0, 0.0
+    u[:, 1, 3] = width - 0.5
+    uv = torch.stack([u, v], 1)
+    valid = torch.rand(batch, 1, 3, 40, generator=generator) > 0.2
+    duv_dd = torch.randn(batch, 2, 3, 40, generator=generator, dtype=dtype)
+    grads = [torch.randn(batch, channels, 3, 40, generator=generator, dtype=dtype) for _ in range(2)]
+    # An integer position (a one-sided cell, where the grid sample's round trip through normalised coordinates may
+    # pick the neighbouring cell) in a strip and, with the same inputs, in the row's tail (pixel by pixel).
+    uv[:, 0, 0, 6] = 7.0
+    for t in (uv, valid, duv_dd, *grads):
+        t[..., 0, 35] = t[..., 0, 6]
+
+    uv_fused, duv_fused = uv.clone().requires_grad_(), duv_dd.clone().requires_grad_()
+    fused = _FusedWarp.apply(image, uv_fused, duv_fused, valid)
+    uv_eager, duv_eager = uv.clone().requires_grad_(), duv_dd.clone().requires_grad_()
+    color, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv_eager)
+    eager = (color, torch.where(valid, dc_du * duv_eager[:, 0:1] + dc_dv * duv_eager[:, 1:2], 0.0))
+    got = torch.autograd.grad(fused, (uv_fused, duv_fused), grads)
+    expected = torch.autograd.grad(eager, (uv_eager, duv_eager), grads)
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    columns = [x for x in range(40) if x not in (6, 35)]
+    for g, e in zip((*fused, *got), (*eager, *expected), strict=True):
+        torch.testing.assert_close(g[..., columns], e[..., columns], **tolerance)
+    for t in (*fused, *got):  # equal to rounding (the compiler contracts vector and scalar code differently)
+        torch.testing.assert_close(t[..., 0, 6], t[..., 0, 35], **tolerance)
+    assert got[0][:, :, 0, 5].abs().max() < got[0][:, :, 0].abs().max()  # the bound's clamp gradient: only the colour's
+
+    nan_uv = uv.clone()
+    nan_uv[0, 0, 2, 20] = float("nan")
+    color, sensitivity = _FusedWarp.apply(image, nan_uv, duv_dd, valid)
+    assert color[0, :, 2, 20].eq(0).all() and color.isfinite().all() and sensitivity.isfinite().all()
+    torch.testing.assert_close(color[:, :, :2], fused[0].detach()[:, :, :2])
+
+
+@pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
 def test_fused_warp_gradcheck_and_nan_positions(single_thread):
     # Finite differences, independent of both eager chains, at positions away from cell edges, some of them in the
     # padded cells around the image.

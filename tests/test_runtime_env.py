@@ -1,52 +1,56 @@
-"""The entry-point layer asks torch's CPU allocator for huge pages before torch allocates anything (mixdepth.cli)."""
+"""The entry-point layer asks glibc to keep freed memory for reuse before torch allocates anything (mixdepth.cli)."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-THP_SETTING = Path("/sys/kernel/mm/transparent_hugepage/enabled")
-
-# Writes a fresh 35 MB map ten times, as the mixture's element-wise chain does, and counts the page faults it costs.
-FAULTS = """
-import resource, sys
+# Ten "steps" that each write five fresh maps of 23-71 MB and free them, as a loss call does, with 4 kB pages; prints
+# the page faults of the ten steps after a first one.
+STEP_FAULTS = """
+import resource
 import mixdepth.cli
 import torch
-x = torch.ones(8, 9, 192, 640)
+x = torch.ones(16, 9, 192, 640)
+def step():
+    maps = [x * 2.0, x[:8] * 2.0, x[:, :3] * 2.0, x * 3.0, x[:8, :3] + 1.0]
+    return sum(float(m[0, 0, 0, 0]) for m in maps)
+step()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(10):
-    y = x * 2.0
+    step()
 print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
 def _python(code: str, **env: str) -> str:
-    environ = {key: value for key, value in os.environ.items() if key != "THP_MEM_ALLOC_ENABLE"} | env
+    settings = ("THP_MEM_ALLOC_ENABLE", "MIXDEPTH_HEAP_REUSE")
+    environ = {key: value for key, value in os.environ.items() if key not in settings} | env
     return subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True, text=True,
                           check=True).stdout.strip()  # fmt: skip
 
 
-def test_entry_layer_sets_the_switch_before_torch_is_imported():
-    # torch reads the variable once, at its first allocation: importing torch from the package root would make the
-    # setting silently useless.
-    code = "import sys, os, mixdepth.cli; print('torch' in sys.modules, os.environ['THP_MEM_ALLOC_ENABLE'])"
-    assert _python(code) == "False 1"
+def test_entry_layer_does_not_import_torch():
+    # The setting must precede torch's first large allocations; importing torch here would allocate first.
+    assert _python("import sys, mixdepth.cli; print('torch' in sys.modules)") == "False"
 
 
-def test_a_users_own_setting_is_kept():
-    assert _python("import os, mixdepth.cli; print(os.environ['THP_MEM_ALLOC_ENABLE'])",
-                   THP_MEM_ALLOC_ENABLE="0") == "0"  # fmt: skip
+def test_the_layer_no_longer_asks_for_huge_pages_but_keeps_a_users_setting():
+    code = "import os, mixdepth.cli; print(os.environ.get('THP_MEM_ALLOC_ENABLE'))"
+    assert _python(code) == "None"
+    assert _python(code, THP_MEM_ALLOC_ENABLE="1") == "1"
 
 
-@pytest.mark.skipif(not THP_SETTING.exists() or "[never]" in THP_SETTING.read_text(),
-                    reason="the kernel offers no transparent huge pages")  # fmt: skip
-def test_huge_pages_cut_the_page_faults_of_fresh_maps():
-    with_pages = int(_python(FAULTS))
-    without = int(_python(FAULTS, THP_MEM_ALLOC_ENABLE="0"))
-    # 4 kB pages: about 86,000 faults for ten 35 MB maps; 2 MB pages: a few thousand at most.
-    assert without > 50_000
-    assert with_pages < without / 5
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt is glibc's")
+def test_freed_memory_is_reused_instead_of_faulted_in_again():
+    # 4 kB pages on both sides: glibc's default maps each map afresh (about 47,000 faults a step), the entry layer's
+    # setting serves the next step from the memory the last one freed.
+    settings = {"THP_MEM_ALLOC_ENABLE": "0"}
+    reused = int(_python(STEP_FAULTS, **settings))
+    fresh = int(_python(STEP_FAULTS, MIXDEPTH_HEAP_REUSE="0", **settings))
+    assert fresh > 200_000
+    assert reused < fresh / 10  # measured 17-55x fewer
+    assert _python("import mixdepth.cli as c; print(c.keep_freed_memory())") == "True"

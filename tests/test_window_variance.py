@@ -97,8 +97,20 @@ needs_compiler = pytest.mark.skipif(
 @needs_compiler
 @pytest.mark.parametrize(
     ("batch", "channels", "height", "width"),
-    # Widths 2-6: borders only or a few interior columns; 17 and 37: one and two 16-column strips plus a tail.
-    [(2, 9, 7, 5), (1, 1, 2, 2), (1, 3, 2, 6), (3, 2, 5, 2), (1, 2, 3, 3), (1, 2, 4, 4), (1, 4, 9, 17), (1, 9, 4, 37)],
+    # Widths 2-6: borders only or a few interior columns; 17 and 37: one and two 16-column strips plus a tail. 2 x 70
+    # rows: three of the backward's 64-row chunks, their shared rows inside an image and across two.
+    [
+        (2, 9, 7, 5),
+        (1, 1, 2, 2),
+        (1, 3, 2, 6),
+        (3, 2, 5, 2),
+        (1, 2, 3, 3),
+        (1, 2, 4, 4),
+        (1, 4, 9, 17),
+        (1, 9, 4, 37),
+        (2, 2, 70, 6),
+        (33, 2, 4, 5),
+    ],
 )
 def test_fused_kernel_equals_the_pixel_loop_and_the_plain_gradients(batch, channels, height, width):
     assert wv.fused_kernel_available(), "the fused kernel did not build although a compiler is present"

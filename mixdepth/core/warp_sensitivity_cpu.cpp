@@ -18,6 +18,7 @@
 #include <torch/library.h>
 
 #include <cmath>
+#include <cstdint>
 #include <tuple>
 
 namespace {
@@ -116,17 +117,60 @@ struct Sample {
   T fy() const { return inner ? v.fraction : cell.fy; }
 };
 
-// Calls body(b, pixel index p, sample) for every target pixel, rows in parallel.
-template <typename T, typename Body>
-void for_pixels(const Sizes& n, const T* uv, const bool* valid, Body body) {
+// Pixels per strip of the interior fast path: where every pixel of a strip lies in an interior cell (the common
+// case), the strip is computed in structure-of-arrays form, which the compiler vectorises; other strips go pixel by
+// pixel through Sample.
+constexpr int64_t kStrip = 16;
+
+// A strip of kStrip interior pixels: each one's C00 offset in the plane and its fractional position. The clamp is
+// the identity there and the cell is floor(u), floor(v), so the values equal Sample's.
+template <typename T>
+struct InteriorStrip {
+  int32_t at[kStrip];
+  T fx[kStrip], fy[kStrip];
+
+  // False (and nothing set) where a pixel of the strip is not interior.
+  bool load(const T* __restrict__ u, const T* __restrict__ v, const Sizes& n) {
+    const T top_u = T(n.source_width - 1), top_v = T(n.source_height - 1);
+    int outside = 0;  // bitwise, not short-circuit, so that the test vectorises
+    for (int64_t i = 0; i < kStrip; ++i) {
+      outside |= int(!(u[i] >= 0)) | int(!(u[i] < top_u)) | int(!(v[i] >= 0)) | int(!(v[i] < top_v));
+    }
+    if (outside) return false;
+    const int32_t width = static_cast<int32_t>(n.source_width);
+    for (int64_t i = 0; i < kStrip; ++i) {
+      const T u0 = std::floor(u[i]), v0 = std::floor(v[i]);
+      fx[i] = u[i] - u0;
+      fy[i] = v[i] - v0;
+      at[i] = static_cast<int32_t>(v0) * width + static_cast<int32_t>(u0);
+    }
+    return true;
+  }
+};
+
+// Calls strip_body(b, p, strip) for each strip of interior pixels starting at pixel index p and
+// body(b, p, sample) for every other target pixel, rows in parallel.
+template <typename T, typename StripBody, typename Body>
+void for_pixels(const Sizes& n, const T* uv, const bool* valid, StripBody strip_body, Body body) {
   const int64_t pixels = n.height * n.width;
+  // The strip's int32 offsets hold any plane this project samples (checked, not assumed).
+  const bool strips = n.source_height * n.source_width < (int64_t(1) << 31);
   at::parallel_for(0, n.batch * n.height, kGrainRows, [&](int64_t begin, int64_t end) {
+    InteriorStrip<T> strip;
     for (int64_t row = begin; row < end; ++row) {
       const int64_t b = row / n.height, first = (row % n.height) * n.width;
       const T* u_row = uv + (2 * b) * pixels + first;
       const T* v_row = uv + (2 * b + 1) * pixels + first;
       const bool* valid_row = valid + b * pixels + first;
-      for (int64_t x = 0; x < n.width; ++x) body(b, first + x, Sample<T>(u_row[x], v_row[x], valid_row[x], n));
+      int64_t x = 0;
+      for (; strips && x + kStrip <= n.width; x += kStrip) {
+        if (strip.load(u_row + x, v_row + x, n)) {
+          strip_body(b, first + x, strip);
+        } else {
+          for (int64_t i = x; i < x + kStrip; ++i) body(b, first + i, Sample<T>(u_row[i], v_row[i], valid_row[i], n));
+        }
+      }
+      for (; x < n.width; ++x) body(b, first + x, Sample<T>(u_row[x], v_row[x], valid_row[x], n));
     }
   });
 }
@@ -137,10 +181,16 @@ struct Corners {
   T c00, c01, c10, c11;
 };
 
+// The corners of the cell at offset `at` of a plane with row stride `stride`.
+template <typename T>
+inline Corners<T> corners_at(const T* plane, int64_t at, int64_t stride) {
+  const T* cc = plane + at;
+  return {cc[0], cc[1], cc[stride], cc[stride + 1]};
+}
+
 template <typename T>
 inline Corners<T> clamped_corners(const T* plane, int64_t stride, const Axis<T>& u, const Axis<T>& v) {
-  const T* cc = plane + v.cell * stride + u.cell;
-  return {cc[0], cc[1], cc[stride], cc[stride + 1]};
+  return corners_at(plane, v.cell * stride + u.cell, stride);
 }
 
 // The colour of one channel from its zero-padded corners, in grid_sample's order (nw, ne, sw, se).
@@ -151,11 +201,18 @@ inline T colour_of(const Corners<T>& k, T fx, T fy) {
 
 // The sensitivity's cell terms of one channel at the clamped cell: (D_u + fy D_uv, D_v + fx D_uv, D_uv).
 template <typename T>
-inline void cell_derivative(const Corners<T>& k, const Axis<T>& u, const Axis<T>& v, T* out) {
+inline void cell_derivative(const Corners<T>& k, T fx, T fy, T* out) {
   const T diff_u = k.c01 - k.c00, twist = (k.c11 - k.c10) - diff_u;
-  out[0] = diff_u + v.fraction * twist;
-  out[1] = (k.c10 - k.c00) + u.fraction * twist;
+  out[0] = diff_u + fy * twist;
+  out[1] = (k.c10 - k.c00) + fx * twist;
   out[2] = twist;
+}
+
+// The colour's derivative with respect to (u, v), times the upstream gradient `up`, added to (du, dv).
+template <typename T>
+inline void add_colour_gradient(const Corners<T>& k, T fx, T fy, T up, T& du, T& dv) {
+  du += up * ((1 - fy) * (k.c01 - k.c00) + fy * (k.c11 - k.c10));
+  dv += up * ((1 - fx) * (k.c10 - k.c00) + fx * (k.c11 - k.c01));
 }
 
 template <typename T>
@@ -176,7 +233,25 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
     const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
     T *out_colour = colour.data_ptr<T>(), *out_sens = sens.data_ptr<T>();
-    for_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), [&](int64_t b, int64_t p, const Sample<T>& sample) {
+    const bool* is_valid_at = valid.data_ptr<bool>();
+    const auto strip_body = [&](int64_t b, int64_t p, const InteriorStrip<T>& strip) {
+      const T *ju = j + 2 * b * pixels + p, *jv = j + (2 * b + 1) * pixels + p;
+      const bool* ok = is_valid_at + b * pixels + p;
+      const int64_t stride = n.source_width;
+      for (int64_t c = 0; c < n.channels; ++c) {
+        const T* plane = img + (b * n.channels + c) * source_plane;
+        T* colour_out = out_colour + (b * n.channels + c) * pixels + p;
+        T* sens_out = out_sens + (b * n.channels + c) * pixels + p;
+        for (int64_t i = 0; i < kStrip; ++i) {
+          const Corners<T> k = corners_at(plane, strip.at[i], stride);
+          colour_out[i] = colour_of(k, strip.fx[i], strip.fy[i]);
+          T d[3];
+          cell_derivative(k, strip.fx[i], strip.fy[i], d);
+          sens_out[i] = ok[i] ? d[0] * ju[i] + d[1] * jv[i] : T(0);
+        }
+      }
+    };
+    for_pixels<T>(n, uv.data_ptr<T>(), is_valid_at, strip_body, [&](int64_t b, int64_t p, const Sample<T>& sample) {
       const auto& [is_valid, inner, u, v, cell] = sample;
       const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
       for (int64_t c = 0; c < n.channels; ++c) {
@@ -189,7 +264,7 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
           out_colour[at] = cell.any ? colour_of(padded_corners(cell, plane), cell.fx, cell.fy) : T(0);
         }
         T d[3];
-        cell_derivative(clamped, u, v, d);
+        cell_derivative(clamped, u.fraction, v.fraction, d);
         out_sens[at] = is_valid ? d[0] * ju + d[1] * jv : T(0);
       }
     });
@@ -215,7 +290,37 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
     const T *g_colour = grad_colour.data_ptr<T>(), *g_sens = grad_sens.data_ptr<T>();
     T *g_uv = grad_uv.data_ptr<T>(), *g_jac = grad_jac.data_ptr<T>();
-    for_pixels<T>(n, uv.data_ptr<T>(), valid.data_ptr<bool>(), [&](int64_t b, int64_t p, const Sample<T>& sample) {
+    const T* uv_at = uv.data_ptr<T>();
+    const bool* is_valid_at = valid.data_ptr<bool>();
+    const auto strip_body = [&](int64_t b, int64_t p, const InteriorStrip<T>& strip) {
+      const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p, stride = n.source_width;
+      const bool* ok = is_valid_at + b * pixels + p;
+      T colour_u[kStrip] = {}, colour_v[kStrip] = {}, sum_du[kStrip] = {}, sum_dv[kStrip] = {}, sum_twist[kStrip] = {};
+      for (int64_t c = 0; c < n.channels; ++c) {
+        const T* plane = img + (b * n.channels + c) * source_plane;
+        const T* up_colour = g_colour + (b * n.channels + c) * pixels + p;
+        const T* up_sens = g_sens + (b * n.channels + c) * pixels + p;
+        for (int64_t i = 0; i < kStrip; ++i) {
+          const Corners<T> k = corners_at(plane, strip.at[i], stride);
+          add_colour_gradient(k, strip.fx[i], strip.fy[i], up_colour[i], colour_u[i], colour_v[i]);
+          T d[3];
+          cell_derivative(k, strip.fx[i], strip.fy[i], d);
+          const T up = ok[i] ? up_sens[i] : T(0);
+          sum_du[i] += up * d[0];
+          sum_dv[i] += up * d[1];
+          sum_twist[i] += up * d[2];
+        }
+      }
+      for (int64_t i = 0; i < kStrip; ++i) {
+        g_jac[at_u + i] = sum_du[i];
+        g_jac[at_v + i] = sum_dv[i];
+        // Interior: the clamp passes the gradient unless the position sits on the lower bound exactly.
+        const T pass_u = T(uv_at[at_u + i] > 0), pass_v = T(uv_at[at_v + i] > 0);
+        g_uv[at_u + i] = colour_u[i] + pass_u * j[at_v + i] * sum_twist[i];
+        g_uv[at_v + i] = colour_v[i] + pass_v * j[at_u + i] * sum_twist[i];
+      }
+    };
+    for_pixels<T>(n, uv_at, is_valid_at, strip_body, [&](int64_t b, int64_t p, const Sample<T>& sample) {
       const auto& [is_valid, inner, u, v, cell] = sample;
       const T fx = sample.fx(), fy = sample.fy();
       const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
@@ -225,14 +330,11 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
         const int64_t at = (b * n.channels + c) * pixels + p;
         const Corners<T> clamped = clamped_corners(plane, n.source_width, u, v);
         if (inner || cell.any) {
-          const Corners<T> k = inner ? clamped : padded_corners(cell, plane);
-          const T up = g_colour[at];
-          colour_u += up * ((1 - fy) * (k.c01 - k.c00) + fy * (k.c11 - k.c10));
-          colour_v += up * ((1 - fx) * (k.c10 - k.c00) + fx * (k.c11 - k.c01));
+          add_colour_gradient(inner ? clamped : padded_corners(cell, plane), fx, fy, g_colour[at], colour_u, colour_v);
         }
         if (is_valid) {
           T d[3];
-          cell_derivative(clamped, u, v, d);
+          cell_derivative(clamped, u.fraction, v.fraction, d);
           const T up = g_sens[at];
           sum_du += up * d[0];
           sum_dv += up * d[1];

@@ -103,7 +103,7 @@ inline void for_centres_reading(int64_t xs, int64_t width, Body body) {
   }
 }
 
-// The fields as stacked (B, K, H, W) maps; their gradient is a (B, K, H, W) map written in place.
+// The fields as stacked (B, K, H, W) maps; their gradient is a (B, K, H, W) map.
 template <typename T>
 struct StackedFields {
   const T* fields;
@@ -111,23 +111,21 @@ struct StackedFields {
   int64_t channels, height, width;
 
   static constexpr int64_t kBufferRows = 0;  // row buffers per field row (none: the rows are in the maps)
-  static constexpr int64_t kGradRows = 0;
 
   // The K field rows of row r of image b (the buffer is unused).
   void rows(int64_t b, int64_t r, T* /*buffer*/, const T** out) const {
     for (int64_t k = 0; k < channels; ++k) out[k] = fields + ((b * channels + k) * height + r) * width;
   }
-  // Where pass B accumulates the gradient of F_k at row j (its rows start at zero).
-  T* grad_row(int64_t b, int64_t k, int64_t j, T* /*buffer*/) const {
-    return grad + ((b * channels + k) * height + j) * width;
+  // Writes the gradient of the fields at row j from its K accumulated rows.
+  void store_grad_row(int64_t b, int64_t j, const T* buffer) const {
+    for (int64_t k = 0; k < channels; ++k) {
+      std::copy(buffer + k * width, buffer + (k + 1) * width, grad + ((b * channels + k) * height + j) * width);
+    }
   }
-  void start_grad_row(T* /*buffer*/) const {}
-  void finish_grad_row(int64_t /*b*/, int64_t /*j*/, const T* /*buffer*/) const {}
 };
 
 // F = (s, x s, y s): F_c = s_c, F_{C + c} = x_c s_c, F_{2C + c} = y_c s_c for the C colour channels. The gradient of
-// F at row j is gathered in a row buffer (3C rows), then turned into those of s (g_F0 + x g_F1 + y g_F2) and x (s
-// g_F1).
+// F at row j, accumulated in 3C rows, is turned into those of s (g_F0 + x g_F1 + y g_F2) and x (s g_F1).
 template <typename T>
 struct ProductFields {
   const T *sens, *x, *y;
@@ -135,7 +133,6 @@ struct ProductFields {
   int64_t colours, height, width;
 
   static constexpr int64_t kBufferRows = 2;  // x s and y s per colour channel
-  static constexpr int64_t kGradRows = 3;
 
   int64_t at(int64_t b, int64_t c, int64_t r) const { return ((b * colours + c) * height + r) * width; }
 
@@ -152,9 +149,7 @@ struct ProductFields {
       out[2 * colours + c] = ys;
     }
   }
-  T* grad_row(int64_t /*b*/, int64_t k, int64_t /*j*/, T* buffer) const { return buffer + k * width; }
-  void start_grad_row(T* buffer) const { std::fill(buffer, buffer + 3 * colours * width, T(0)); }
-  void finish_grad_row(int64_t b, int64_t j, const T* buffer) const {
+  void store_grad_row(int64_t b, int64_t j, const T* buffer) const {
     for (int64_t c = 0; c < colours; ++c) {
       const int64_t row = at(b, c, j);
       const T *g0 = buffer + c * width, *g1 = buffer + (colours + c) * width, *g2 = buffer + (2 * colours + c) * width;
