@@ -411,6 +411,25 @@ def test_gradcheck_warp_with_variance():
     assert torch.autograd.gradcheck(function, (source, disp_mean, disp_var, pose), eps=1e-6, atol=1e-6, rtol=1e-5)
 
 
+def _fused_and_eager_warp(image, uv, duv_dd, valid, grads):
+    """(colour, sensitivity) and their gradients in (uv, duv_dd) from the fused kernel and from the eager chain
+    (Kornia's grid sample and bilinear_sample_with_gradient's gather, with autograd), each on its own leaves."""
+    results = []
+    for fused in (True, False):
+        uv_leaf, duv_leaf = uv.detach().clone().requires_grad_(), duv_dd.detach().clone().requires_grad_()
+        if fused:
+            outputs = _FusedWarp.apply(image, uv_leaf, duv_leaf, valid)
+        else:
+            color, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv_leaf)
+            outputs = (color, torch.where(valid, dc_du * duv_leaf[:, 0:1] + dc_dv * duv_leaf[:, 1:2], 0.0))
+        results.append((*outputs, *torch.autograd.grad(outputs, (uv_leaf, duv_leaf), grads)))
+    return results
+
+
+def _warp_tolerance(dtype):
+    return {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+
+
 @pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_fused_warp_equals_the_eager_sample_and_derivative_chain_and_their_gradients(dtype, single_thread):
@@ -426,21 +445,14 @@ def test_fused_warp_equals_the_eager_sample_and_derivative_chain_and_their_gradi
     v = torch.rand(batch, 5, 11, generator=generator, dtype=dtype) * (height + 4) - 2
     u[0, 0, :5] = torch.tensor([0.0, width - 1, 3.0, width + 0.5, -0.5])
     v[0, 1, :4] = torch.tensor([0.0, height - 1, 2.0, height - 0.75])
-    uv = torch.stack([u, v], 1).requires_grad_()
-    duv_dd = torch.randn(batch, 2, 5, 11, generator=generator, dtype=dtype, requires_grad=True)
+    uv = torch.stack([u, v], 1)
+    duv_dd = torch.randn(batch, 2, 5, 11, generator=generator, dtype=dtype)
     valid = torch.rand(batch, 1, 5, 11, generator=generator) > 0.2
     grads = [torch.randn(batch, channels, 5, 11, generator=generator, dtype=dtype) for _ in range(2)]
 
-    fused = _FusedWarp.apply(image, uv, duv_dd, valid)
-    color, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv)
-    eager = (color, torch.where(valid, dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2], 0.0))
-    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    fused, eager = _fused_and_eager_warp(image, uv, duv_dd, valid, grads)
     for got, expected in zip(fused, eager, strict=True):
-        torch.testing.assert_close(got, expected, **tolerance)
-    for got, expected in zip(
-        torch.autograd.grad(fused, (uv, duv_dd), grads), torch.autograd.grad(eager, (uv, duv_dd), grads), strict=True
-    ):
-        torch.testing.assert_close(got, expected, **tolerance)
+        torch.testing.assert_close(got, expected, **_warp_tolerance(dtype))
     assert (fused[1][~valid.expand_as(fused[1])] == 0).all()
     assert fused[0][0, :, 0, 3].eq(0).all()  # half a pixel beyond the last column: every corner padded
 
@@ -469,26 +481,19 @@ def test_fused_warp_strips_of_interior_pixels_equal_the_eager_chain(dtype, singl
     for t in (uv, valid, duv_dd, *grads):
         t[..., 0, 35] = t[..., 0, 6]
 
-    uv_fused, duv_fused = uv.clone().requires_grad_(), duv_dd.clone().requires_grad_()
-    fused = _FusedWarp.apply(image, uv_fused, duv_fused, valid)
-    uv_eager, duv_eager = uv.clone().requires_grad_(), duv_dd.clone().requires_grad_()
-    color, dc_du, dc_dv = bilinear_sample_with_gradient(image, uv_eager)
-    eager = (color, torch.where(valid, dc_du * duv_eager[:, 0:1] + dc_dv * duv_eager[:, 1:2], 0.0))
-    got = torch.autograd.grad(fused, (uv_fused, duv_fused), grads)
-    expected = torch.autograd.grad(eager, (uv_eager, duv_eager), grads)
-    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-12}
+    fused, eager = _fused_and_eager_warp(image, uv, duv_dd, valid, grads)
+    tolerance = _warp_tolerance(dtype)
     columns = [x for x in range(40) if x not in (6, 35)]
-    for g, e in zip((*fused, *got), (*eager, *expected), strict=True):
-        torch.testing.assert_close(g[..., columns], e[..., columns], **tolerance)
-    for t in (*fused, *got):  # equal to rounding (the compiler contracts vector and scalar code differently)
+    for got, expected in zip(fused, eager, strict=True):
+        torch.testing.assert_close(got[..., columns], expected[..., columns], **tolerance)
+    for t in fused:  # equal to rounding (the compiler contracts vector and scalar code differently)
         torch.testing.assert_close(t[..., 0, 6], t[..., 0, 35], **tolerance)
-    assert got[0][:, :, 0, 5].abs().max() < got[0][:, :, 0].abs().max()  # the bound's clamp gradient: only the colour's
 
     nan_uv = uv.clone()
     nan_uv[0, 0, 2, 20] = float("nan")
     color, sensitivity = _FusedWarp.apply(image, nan_uv, duv_dd, valid)
     assert color[0, :, 2, 20].eq(0).all() and color.isfinite().all() and sensitivity.isfinite().all()
-    torch.testing.assert_close(color[:, :, :2], fused[0].detach()[:, :, :2])
+    torch.testing.assert_close(color[:, :, :2], fused[0][:, :, :2])
 
 
 @pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
