@@ -258,6 +258,14 @@ def check_fraction(name: str, value: object, note: str = "") -> float:
     return float(value)
 
 
+def check_threshold(name: str, value: object, note: str = "") -> float:
+    """``value`` as an inference threshold: a number above 0 (above 1: never met); ``note`` follows the range in
+    the error (e.g. the paper's value)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+        raise ValueError(f"{name} must be a number above 0{note}, got {value!r}")
+    return float(value)
+
+
 def check_weight(name: str, value: object) -> float:
     """``value`` as the weight of a loss term the paper does not have (a finite number ``>= 0``; 0 = off)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):

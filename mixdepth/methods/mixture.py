@@ -26,6 +26,7 @@ from mixdepth.methods.common import (
     check_fraction,
     check_loss_inputs,
     check_loss_resolution,
+    check_threshold,
     check_weight,
     checked_hint_sweep,
     comparisons_by_size,
@@ -201,16 +202,10 @@ class MixtureMethod(nn.Module):
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
-        if isinstance(alpha_threshold, bool) or not isinstance(alpha_threshold, (int, float)) or alpha_threshold <= 0:
-            raise ValueError(f"alpha_threshold must be a number above 0 (0.5: paper eq. 14), got {alpha_threshold!r}")
-        self.alpha_threshold = float(alpha_threshold)
-        if nearer_threshold is not None and (
-            isinstance(nearer_threshold, bool)
-            or not isinstance(nearer_threshold, (int, float))
-            or nearer_threshold <= 0
-        ):
-            raise ValueError(f"nearer_threshold must be null or a number above 0, got {nearer_threshold!r}")
-        self.nearer_threshold = None if nearer_threshold is None else float(nearer_threshold)
+        self.alpha_threshold = check_threshold("alpha_threshold", alpha_threshold, " (0.5: paper eq. 14)")
+        self.nearer_threshold = (
+            None if nearer_threshold is None else check_threshold("nearer_threshold", nearer_threshold, " or null")
+        )
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
