@@ -529,6 +529,40 @@ def test_warp_with_sensitivity_keeps_the_source_gradient_through_the_eager_chain
     assert not calls and source.grad is not None and source.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_warp_with_sensitivity_copies_equal_the_repeated_inputs(monkeypatch, fused):
+    # copies=2 (the mixture's two components reading one source) against the source, K and pose repeated by hand:
+    # the same colour, sensitivity, validity and disparity gradient, on the fused path (which reads source b % B
+    # instead of a copy) and on the eager one (which repeats it).
+    if fused:
+        assert fused_kernel_available(), "the fused kernels did not build although a compiler is present"
+    else:
+        monkeypatch.setattr(propagation, "_fused_warp_takes", lambda *args: False)
+    generator = torch.Generator().manual_seed(6)
+    batch, height, width = 2, 6, 40
+    source = torch.rand(batch, 3, height, width, generator=generator)
+    K = _intrinsics(height, width, batch).float()
+    T = pose_vec_to_matrix(0.02 * torch.randn(batch, 3, generator=generator), torch.tensor([[-0.1, 0.0, 0.0]] * batch))
+    disp = (0.05 + 0.3 * torch.rand(2 * batch, 1, height, width, generator=generator)).requires_grad_()
+    grads = [torch.randn(2 * batch, 3, height, width, generator=generator) for _ in range(2)]
+    results = []
+    for args in ((source, disp, K, T, 2), (source.repeat(2, 1, 1, 1), disp, K.repeat(2, 1, 1), T.repeat(2, 1, 1), 1)):
+        color, sensitivity, valid = warp_with_sensitivity(*args[:4], copies=args[4])
+        (grad,) = torch.autograd.grad((color, sensitivity), disp, grads)
+        results.append((color, sensitivity, valid, grad))
+    assert results[0][2].float().mean() > 0.5  # most pixels land inside the source
+    for got, want in zip(*results, strict=True):
+        assert torch.equal(got, want)
+    with pytest.raises(ValueError, match="disp_mean"):
+        warp_with_sensitivity(source, disp[:3], K, T, copies=2)
+    with pytest.raises(ValueError, match="copies"):
+        warp_with_sensitivity(source, disp, K, T, copies=0)
+    if fused:  # the kernel itself: a position batch that is no multiple of the source's is refused
+        uv, duv = torch.zeros(3, 2, height, width), torch.zeros(3, 2, height, width)
+        with pytest.raises(RuntimeError, match="multiple"):
+            _FusedWarp.apply(source, uv, duv, torch.ones(3, 1, height, width, dtype=torch.bool))
+
+
 # --------------------------------------------------------------------------------------------------------------
 # Input checks
 

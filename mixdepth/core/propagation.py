@@ -49,8 +49,9 @@ def _check_image(image: torch.Tensor, name: str) -> None:
         raise ValueError(f"{name} must be floating point, got dtype {image.dtype}")
 
 
-def _check_map(x: torch.Tensor, name: str, like: torch.Tensor) -> None:
+def _check_map(x: torch.Tensor, name: str, like: torch.Tensor, copies: int = 1) -> None:
     batch, _, height, width = like.shape
+    batch *= copies
     if not isinstance(x, torch.Tensor) or x.shape != (batch, 1, height, width):
         raise ValueError(f"{name} must have shape {(batch, 1, height, width)}, got {getattr(x, 'shape', type(x))}")
 
@@ -131,13 +132,17 @@ def _inside(uv: torch.Tensor, q: torch.Tensor, height: int, width: int) -> torch
 
 
 def _reproject(
-    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor
+    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor, copies: int = 1
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     _check_image(source, "source")
-    _check_map(disp_mean, "disp_mean", source)
+    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
+        raise ValueError(f"copies must be a positive int, got {copies!r}")
+    _check_map(disp_mean, "disp_mean", source, copies)
     batch, _, height, width = source.shape
     check_intrinsics(K, batch)
     check_transform(T_src_from_tgt, batch)
+    if copies > 1:
+        K, T_src_from_tgt = K.repeat(copies, 1, 1), T_src_from_tgt.repeat(copies, 1, 1)
     # The sampling grid stays in float32 (or float64) even under autocast: half precision is off by pixels.
     with torch.autocast(device_type=source.device.type, enabled=False):
         work = torch.promote_types(disp_mean.dtype, torch.float32)
@@ -167,26 +172,31 @@ def warp(
 
 
 def warp_with_sensitivity(
-    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor
+    source: torch.Tensor, disp_mean: torch.Tensor, K: torch.Tensor, T_src_from_tgt: torch.Tensor, copies: int = 1
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Warped colour and its derivative with respect to the disparity (paper eq. 4, ``s'(mu)``).
 
     Args:
         source: ``(B, C, H, W)`` source image.
-        disp_mean: ``(B, 1, H, W)`` target disparity (the component mean).
+        disp_mean: ``(copies B, 1, H, W)`` target disparity (the component mean): ``copies`` consecutive batches
+            that each warp ``source`` with ``K`` and ``T_src_from_tgt`` (the mixture's two components: 2). The
+            fused CPU kernel reads the source for every copy; elsewhere it is repeated.
         K: ``(B, 3, 3)`` intrinsics.
         T_src_from_tgt: ``(B, 4, 4)``.
+        copies: how many batches ``disp_mean`` holds.
 
     Returns:
-        ``color_mean`` ``(B, C, H, W)``, ``sensitivity`` ``(B, C, H, W)`` = ``dC/dd`` per channel (zero where
-        invalid) and ``valid`` ``(B, 1, H, W)`` bool.
+        ``color_mean`` ``(copies B, C, H, W)``, ``sensitivity`` ``(copies B, C, H, W)`` = ``dC/dd`` per channel
+        (zero where invalid) and ``valid`` ``(copies B, 1, H, W)`` bool.
     """
-    uv, q, t_prime, valid = _reproject(source, disp_mean, K, T_src_from_tgt)
+    uv, q, t_prime, valid = _reproject(source, disp_mean, K, T_src_from_tgt, copies)
     duv_dd = pixel_derivative_wrt_disparity(q, t_prime).to(source.dtype)
     uv = uv.to(source.dtype)
     if _fused_warp_takes(source, uv, duv_dd):
         color, sensitivity = _FusedWarp.apply(source, uv, duv_dd, valid)
         return color, sensitivity, valid
+    if copies > 1:
+        source = source.repeat(copies, 1, 1, 1)
     color, dc_du, dc_dv = bilinear_sample_with_gradient(source, uv)
     sensitivity = dc_du * duv_dd[:, 0:1] + dc_dv * duv_dd[:, 1:2]
     sensitivity = torch.where(valid, sensitivity, torch.zeros_like(sensitivity))
@@ -205,7 +215,8 @@ class _FusedWarp(torch.autograd.Function):
     """The colour of :func:`bilinear_sample` and ``dC/du ju + dC/dv jv`` of :func:`bilinear_sample_with_gradient`
     (zero where invalid) in one fused CPU pass (``warp_sensitivity_cpu.cpp``): each pixel reads its cell's four
     corners once, instead of a grid sample plus the eager stack-and-gather of three difference maps of the whole
-    image. Gradients reach ``uv`` and ``duv_dd``, as through the eager chain."""
+    image. Gradients reach ``uv`` and ``duv_dd``, as through the eager chain. The source may hold a divisor of the
+    positions' batch: position batch ``b`` samples source ``b % B_s``."""
 
     @staticmethod
     def forward(ctx, source, uv, duv_dd, valid):  # noqa: D102

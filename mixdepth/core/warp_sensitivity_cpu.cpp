@@ -12,6 +12,8 @@
 // gradients of (u, v) (the colour's, and the sensitivity's through fx and fy; the cell index has none, and the clamp
 // passes it strictly inside [0, size - 1], as torch.clamp's backward does: measured, it gives zero at both bounds)
 // and of (ju, jv); the image is a constant here (the Python side keeps the eager form where it needs a gradient).
+// The image may hold fewer images than the positions (a divisor of their batch): target image b reads image
+// b % B_s, so the mixture's two components sample one source image without a repeated copy.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
@@ -41,14 +43,21 @@ struct Axis {
 };
 
 struct Sizes {
-  int64_t batch, channels, source_height, source_width, height, width;
+  int64_t batch, channels, source_height, source_width, height, width, image_batch;
+
+  // The plane offset of channel c of the source image that target image b samples: image b % image_batch (the
+  // mixture's two components read one source image without a repeated copy).
+  int64_t plane(int64_t b, int64_t c) const {
+    return ((b % image_batch) * channels + c) * source_height * source_width;
+  }
 };
 
 Sizes check(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac, const at::Tensor& valid) {
-  TORCH_CHECK(image.dim() == 4 && image.size(2) >= 2 && image.size(3) >= 2,
-              "image must be (B, C, H_s, W_s) with H_s, W_s >= 2");
-  const int64_t batch = image.size(0), height = uv.size(2), width = uv.size(3);
-  TORCH_CHECK(uv.dim() == 4 && uv.size(0) == batch && uv.size(1) == 2, "uv must be (B, 2, H, W)");
+  TORCH_CHECK(image.dim() == 4 && image.size(0) >= 1 && image.size(2) >= 2 && image.size(3) >= 2,
+              "image must be (B_s, C, H_s, W_s) with H_s, W_s >= 2");
+  const int64_t batch = uv.size(0), height = uv.size(2), width = uv.size(3);
+  TORCH_CHECK(uv.dim() == 4 && uv.size(1) == 2 && batch % image.size(0) == 0,
+              "uv must be (B, 2, H, W) with B a multiple of the image's batch B_s");
   TORCH_CHECK(jac.sizes() == uv.sizes(), "the position's derivative must be (B, 2, H, W) like uv");
   TORCH_CHECK(valid.sizes() == at::IntArrayRef({batch, 1, height, width}) && valid.scalar_type() == at::kBool,
               "valid must be a (B, 1, H, W) bool tensor");
@@ -57,7 +66,7 @@ Sizes check(const at::Tensor& image, const at::Tensor& uv, const at::Tensor& jac
   }
   TORCH_CHECK(uv.scalar_type() == image.scalar_type() && jac.scalar_type() == image.scalar_type(),
               "image, uv and the derivative must share one dtype");
-  return {batch, image.size(1), image.size(2), image.size(3), height, width};
+  return {batch, image.size(1), image.size(2), image.size(3), height, width, image.size(0)};
 }
 
 constexpr int64_t kGrainRows = 8;
@@ -230,7 +239,7 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
   at::Tensor sens = at::empty_like(colour);
   AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_colour_sensitivity", [&] {
     using T = scalar_t;
-    const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
+    const int64_t pixels = n.height * n.width;
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
     T *out_colour = colour.data_ptr<T>(), *out_sens = sens.data_ptr<T>();
     const bool* is_valid_at = valid.data_ptr<bool>();
@@ -239,7 +248,7 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
       const bool* ok = is_valid_at + b * pixels + p;
       const int64_t stride = n.source_width;
       for (int64_t c = 0; c < n.channels; ++c) {
-        const T* plane = img + (b * n.channels + c) * source_plane;
+        const T* plane = img + n.plane(b, c);
         T* colour_out = out_colour + (b * n.channels + c) * pixels + p;
         T* sens_out = out_sens + (b * n.channels + c) * pixels + p;
         for (int64_t i = 0; i < kStrip; ++i) {
@@ -255,7 +264,7 @@ std::tuple<at::Tensor, at::Tensor> forward(const at::Tensor& image, const at::Te
       const auto& [is_valid, inner, u, v, cell] = sample;
       const T ju = j[2 * b * pixels + p], jv = j[(2 * b + 1) * pixels + p];
       for (int64_t c = 0; c < n.channels; ++c) {
-        const T* plane = img + (b * n.channels + c) * source_plane;
+        const T* plane = img + n.plane(b, c);
         const int64_t at = (b * n.channels + c) * pixels + p;
         const Corners<T> clamped = clamped_corners(plane, n.source_width, u, v);
         if (inner) {
@@ -286,7 +295,7 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
   at::Tensor grad_uv = at::empty_like(uv), grad_jac = at::empty_like(jac);
   AT_DISPATCH_FLOATING_TYPES(image.scalar_type(), "warp_colour_sensitivity_backward", [&] {
     using T = scalar_t;
-    const int64_t pixels = n.height * n.width, source_plane = n.source_height * n.source_width;
+    const int64_t pixels = n.height * n.width;
     const T *j = jac.data_ptr<T>(), *img = image.data_ptr<T>();
     const T *g_colour = grad_colour.data_ptr<T>(), *g_sens = grad_sens.data_ptr<T>();
     T *g_uv = grad_uv.data_ptr<T>(), *g_jac = grad_jac.data_ptr<T>();
@@ -297,7 +306,7 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
       const bool* ok = is_valid_at + b * pixels + p;
       T colour_u[kStrip] = {}, colour_v[kStrip] = {}, sum_du[kStrip] = {}, sum_dv[kStrip] = {}, sum_twist[kStrip] = {};
       for (int64_t c = 0; c < n.channels; ++c) {
-        const T* plane = img + (b * n.channels + c) * source_plane;
+        const T* plane = img + n.plane(b, c);
         const T* up_colour = g_colour + (b * n.channels + c) * pixels + p;
         const T* up_sens = g_sens + (b * n.channels + c) * pixels + p;
         for (int64_t i = 0; i < kStrip; ++i) {
@@ -326,7 +335,7 @@ std::tuple<at::Tensor, at::Tensor> backward(const at::Tensor& grad_colour_in, co
       const int64_t at_u = 2 * b * pixels + p, at_v = (2 * b + 1) * pixels + p;
       T colour_u = 0, colour_v = 0, sum_du = 0, sum_dv = 0, sum_twist = 0;
       for (int64_t c = 0; c < n.channels; ++c) {
-        const T* plane = img + (b * n.channels + c) * source_plane;
+        const T* plane = img + n.plane(b, c);
         const int64_t at = (b * n.channels + c) * pixels + p;
         const Corners<T> clamped = clamped_corners(plane, n.source_width, u, v);
         if (inner || cell.any) {

@@ -365,12 +365,9 @@ def pixel_selection_moments(
         ``(mean, var)``, both ``(B, 2, H, W)``.
     """
     mu, var = components_to_batch(params.mu), components_to_batch(params.var)
-    twice = (2, 1, 1, 1)
     means, variances = [], []
     for name, source in images.sources.items():
-        color, sensitivity, _ = warp_with_sensitivity(
-            source.repeat(twice), mu, images.K.repeat(2, 1, 1), transforms[name].repeat(2, 1, 1)
-        )
+        color, sensitivity, _ = warp_with_sensitivity(source, mu, images.K, transforms[name], copies=2)
         mean, error_var = error_moments(color, sensitivity, var, targets, "window", 0.0)
         means.append(batch_to_components(mean))
         variances.append(batch_to_components(error_var))

@@ -55,9 +55,7 @@ def component_errors(
     """
     mu, var = components_to_batch(params.mu), components_to_batch(params.var)
     twice = (2, 1, 1, 1)
-    color, sensitivity, valid = warp_with_sensitivity(
-        source.repeat(twice), mu, K.repeat(2, 1, 1), transform.repeat(2, 1, 1)
-    )
+    color, sensitivity, valid = warp_with_sensitivity(source, mu, K, transform, copies=2)
     # variance_only: the error variance sees the warp through detached copies, so L_sigma moves only var.
     only_var = settings.sigma_loss == "variance_only"
     if settings.ssim_context == "selected":
