@@ -10,7 +10,14 @@ import cv2
 import numpy as np
 import torch
 
-from mixdepth.report.figures import compare_checkpoints, figure3_grid, figure4_row_profile, predict_batch, save_png
+from mixdepth.report.figures import (
+    compare_checkpoints,
+    figure3_grid,
+    figure4_row_profile,
+    predict_batch,
+    save_png,
+    selection_rule,
+)
 from mixdepth.report.plots import save_plot
 
 __all__ = ["main"]
@@ -64,13 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                 if "alpha" not in pred:
                     raise ValueError(f"{args.ckpt} is not a mixture model; the row profile needs two components")
                 row = int(args.row * (images.shape[-2] - 1))
-                figure = figure4_row_profile(
-                    pred["mu"][0],
-                    pred["alpha"][0],
-                    row,
-                    threshold=getattr(system.method, "alpha_threshold", 0.5),
-                    nearer_threshold=getattr(system.method, "nearer_threshold", None),
-                )
+                figure = figure4_row_profile(pred["mu"][0], pred["alpha"][0], row, **selection_rule(system.method))
     except (CheckpointError, FileNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

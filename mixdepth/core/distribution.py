@@ -367,8 +367,12 @@ def select_component(
     Returns:
         ``(B, 1, H, W)`` selected disparity.
     """
-    second = second_selected(mu, alpha, threshold, nearer_threshold)
-    return torch.where(second, mu[:, 1:2], mu[:, 0:1])
+    return _selected(mu, second_selected(mu, alpha, threshold, nearer_threshold))
+
+
+def _selected(pair: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """The ``(B, 1, H, W)`` values of a ``(B, 2, H, W)`` per-component ``pair`` that ``second`` selects."""
+    return torch.where(second, pair[:, 1:2], pair[:, 0:1])
 
 
 def mixture_mean(mu: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -397,7 +401,7 @@ def predict_mixture(
     """
     params = params.resized(size)
     second = second_selected(params.mu, params.alpha, threshold, nearer_threshold)
-    disp = torch.where(second, params.mu[:, 1:2], params.mu[:, 0:1])
+    disp = _selected(params.mu, second)
     sigma = params.var.sqrt()
     return {
         "disp": disp,
@@ -407,6 +411,6 @@ def predict_mixture(
         "alpha": params.alpha,
         "mixture_mean_disp": mixture_mean(params.mu, params.alpha),
         "uncertainty": mixture_variance(params.mu, params.var, params.alpha).sqrt(),
-        "selected_sigma": torch.where(second, sigma[:, 1:2], sigma[:, 0:1]),
+        "selected_sigma": _selected(sigma, second),
         "second": second,
     }

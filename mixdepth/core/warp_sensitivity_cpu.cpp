@@ -103,9 +103,10 @@ struct ZeroPaddedCell {
 
 // Whether the raw position lies in a cell with all four corners inside and equal to the clamped cell: the common
 // case, where one set of corner loads serves the colour and the sensitivity.
+// Bitwise, not short-circuit, so that a strip's test over its pixels has no branches (false for NaN).
 template <typename T>
 inline bool interior(T u, T v, const Sizes& n) {
-  return u >= 0 && u < T(n.source_width - 1) && v >= 0 && v < T(n.source_height - 1);
+  return (u >= 0) & (u < T(n.source_width - 1)) & (v >= 0) & (v < T(n.source_height - 1));
 }
 
 // One target pixel's sample: its warp's validity, whether its cell is interior, the clamped axes (the
@@ -140,12 +141,9 @@ struct InteriorStrip {
 
   // False (and nothing set) where a pixel of the strip is not interior.
   bool load(const T* __restrict__ u, const T* __restrict__ v, const Sizes& n) {
-    const T top_u = T(n.source_width - 1), top_v = T(n.source_height - 1);
-    int outside = 0;  // bitwise, not short-circuit, so that the test vectorises
-    for (int64_t i = 0; i < kStrip; ++i) {
-      outside |= int(!(u[i] >= 0)) | int(!(u[i] < top_u)) | int(!(v[i] >= 0)) | int(!(v[i] < top_v));
-    }
-    if (outside) return false;
+    int inner = 1;
+    for (int64_t i = 0; i < kStrip; ++i) inner &= int(interior(u[i], v[i], n));
+    if (!inner) return false;
     const int32_t width = static_cast<int32_t>(n.source_width);
     for (int64_t i = 0; i < kStrip; ++i) {
       const T u0 = std::floor(u[i]), v0 = std::floor(v[i]);

@@ -31,6 +31,7 @@ __all__ = [
     "COMPONENT_COLORS",
     "figure3_grid",
     "figure4_row_profile",
+    "selection_rule",
     "side_by_side_depth",
     "predict_batch",
     "depth_at_training_size",
@@ -106,6 +107,15 @@ def figure3_grid(
         rows.append([colorize_alpha(alpha[i]) for i in range(n)])
         rows.append([colorize_relative_difference(mu[i]) for i in range(n)])
     return _tile(rows, gap)
+
+
+def selection_rule(method: object) -> dict[str, float | None]:
+    """A mixture method's inference rule (``alpha_threshold``, ``nearer_threshold``) as
+    :func:`figure4_row_profile`'s ``threshold`` and ``nearer_threshold`` (eq. 14 where the method has none)."""
+    return {
+        "threshold": getattr(method, "alpha_threshold", 0.5),
+        "nearer_threshold": getattr(method, "nearer_threshold", None),
+    }
 
 
 def figure4_row_profile(
@@ -367,8 +377,7 @@ def save_eval_figures(
                     pred["alpha"][i],
                     int(row * (size[0] - 1)),
                     gt_i,
-                    threshold=getattr(system.method, "alpha_threshold", 0.5),
-                    nearer_threshold=getattr(system.method, "nearer_threshold", None),
+                    **selection_rule(system.method),
                 )
                 written.extend(save_plot(profile, output_dir / f"{index:03d}_profile.png"))
             if ply:
