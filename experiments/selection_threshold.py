@@ -48,12 +48,23 @@ def with_threshold(system, tau: float, rule: str = "alpha"):
 def evaluate_split(
     run: Path, checkpoint: str, split: str, tau: float, pointcloud: bool, rule: str = "alpha"
 ) -> dict[str, float]:
-    system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt", expected_method="MixtureMethod")
+    """The run's metrics on ``split`` with the selection rule ``rule`` at ``tau``."""
+    return evaluate_configured(
+        run, checkpoint, split, lambda system: with_threshold(system, tau, rule), pointcloud, "MixtureMethod"
+    )
+
+
+def evaluate_configured(
+    run: Path, checkpoint: str, split: str, configure, pointcloud: bool, expected_method: str | None = None
+) -> dict[str, float]:
+    """The run's metrics on ``split`` after ``configure(system)`` (which returns the system to evaluate) has set
+    its inference options; ``expected_method`` checks the checkpoint's method class."""
+    system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt", expected_method=expected_method)
     data = OmegaConf.create(train_cfg["data"])
     dataset = instantiate(data.datamodule[split])
     loader = torch.utils.data.DataLoader(dataset, batch_size=int(data.batch_size), num_workers=0)
     summary, _ = evaluate_with_data_config(
-        with_threshold(system, tau, rule),
+        configure(system),
         loader,
         data,
         bool(train_cfg["mode"]["median_scaling"]),

@@ -131,7 +131,7 @@ class DepthSystem(L.LightningModule):
         """Depth (and mixture maps) for ``image`` ``(B, 3, H, W)`` in ``[0, 1]``, resized to ``size`` (default
         ``(H, W)``) before the component is selected."""
         outputs = self.depth_net(image)
-        return self.method.predict(outputs[0], tuple(size) if size is not None else tuple(image.shape[-2:]))
+        return self.method.predict(outputs[0], tuple(size) if size is not None else tuple(image.shape[-2:]), image)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """Selected depth ``(B, 1, H, W)`` for ``image`` ``(B, 3, H, W)``."""
@@ -184,7 +184,7 @@ class DepthSystem(L.LightningModule):
         if self.yaw_search and temporal_sources:
             target = batch["frames"]["0"]
             with torch.no_grad():
-                depth = self.method.predict(outputs[0].detach(), tuple(target.shape[-2:]))["depth"]
+                depth = self.method.predict(outputs[0].detach(), tuple(target.shape[-2:]), batch["inputs"]["0"])["depth"]
             for source in temporal_sources:
                 offset = search_yaw(sources[source], target, depth, batch["K"], transforms[source].detach())
                 transforms[source] = with_yaw_offset(transforms[source], offset)

@@ -31,3 +31,9 @@ hint_window: centred
 # Left-right check: drop the hint where a sweep from the partner's side disagrees by more than this many pixels
 # (half-occlusions beside objects); 0 = off. Doubles the sweep's cost.
 hint_lr_check_px: 0.0
+# 0 (the paper) or the radius of a colour-guided filter (He et al. 2010) the disparity passes through under the input
+# image at inference: the control for the mixture's alpha_guide_radius. Choose it on the validation split.
+disp_guide_radius: 0
+disp_guide_eps: 1.0e-3
+# Train through the same filter (every scale, at the loss's resolution): the control for alpha_guide_training.
+disp_guide_training: false

@@ -46,6 +46,13 @@ alpha_threshold: 0.5
 # Or select by depth order: the nearer component only where alpha gives it at least this probability (null: eq. 14
 # with alpha_threshold). Inference only; choose it on the validation split (experiments/selection_threshold.py --rule nearer).
 nearer_threshold: null
+# 0 (the paper) or the radius of a colour-guided filter (He et al. 2010) alpha's logit passes through under the input
+# image before eq. 14, so its 0.5 crossing lands on the image's outlines. Inference only; choose radius and eps on the
+# validation split (experiments/guided_selection.py).
+alpha_guide_radius: 0
+alpha_guide_eps: 1.0e-3
+# Train through the same filter too (every scale's alpha at the loss's resolution, a trainable guided-filter layer).
+alpha_guide_training: false
 # What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).
 alpha_target: w
 # How L_alpha weighs its pixels: uniform (paper eq. 13) or choice_cost (by what a wrong choice costs there, the

@@ -13,12 +13,14 @@ from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors,
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     check_choice,
+    check_guide,
     check_loss_inputs,
     check_loss_resolution,
     check_weight,
     checked_hint_sweep,
     comparisons_by_size,
     compiled,
+    guided_by_image,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -55,6 +57,14 @@ class BaselineMethod(nn.Module):
             nine windows containing the pixel, which does not fatten foreground edges).
         hint_lr_check_px: drop the hint where a sweep from the partner's side disagrees by more than this many
             pixels (half-occlusions); 0 = no check, half the sweep's cost.
+        error_window: the photometric error's window (see :class:`~mixdepth.methods.MixtureMethod`).
+        disp_guide_radius: 0 (the paper) or the radius of a colour-guided filter that the disparity passes through
+            at inference, under the input image (:func:`mixdepth.core.guided_filter.guided_filter`): the single
+            output's counterpart of the mixture's ``alpha_guide_radius``, the control that says whether a gain of
+            the guided selection is the mixture's or the filter's (docs/results/synthetic.md, section 28).
+        disp_guide_eps: the filter's ridge penalty, in squared colour units of the ``[0, 1]`` image.
+        disp_guide_training: also train through the filter (every scale's disparity at the loss's resolution,
+            under the target image): the control for the mixture's ``alpha_guide_training``.
     """
 
     out_channels = 1
@@ -76,8 +86,14 @@ class BaselineMethod(nn.Module):
         hint_window: str = "centred",
         hint_lr_check_px: float = 0.0,
         error_window: str = "centred",
+        disp_guide_radius: int = 0,
+        disp_guide_eps: float = 1e-3,
+        disp_guide_training: bool = False,
     ) -> None:
         super().__init__()
+        self.disp_guide_radius, self.disp_guide_eps, self.disp_guide_training = check_guide(
+            "disp_guide", disp_guide_radius, disp_guide_eps, disp_guide_training
+        )
         self.loss_resolution = check_loss_resolution(loss_resolution)
         self.hint_weight = check_weight("hint_weight", hint_weight)
         self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
@@ -118,10 +134,21 @@ class BaselineMethod(nn.Module):
             raise ValueError(f"raw must be (B, 1, h, w), got {tuple(raw.shape)}")
         return disparity_from_logits(raw + self.logit_offset, self.min_depth, self.max_depth)
 
-    def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """``disp`` and ``depth`` ``(B, 1, H, W)`` at ``size``."""
+    def predict(
+        self, raw: torch.Tensor, size: tuple[int, int], image: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """``disp`` and ``depth`` ``(B, 1, H, W)`` at ``size``; ``image`` ``(B, 3, h, w)``, the network's input,
+        guides the disparity where ``disp_guide_radius > 0``."""
         disp = upsample(self.decode(raw), size)
+        if self.disp_guide_radius:
+            disp = self._guided(disp, image)
         return {"disp": disp, "depth": 1.0 / disp}
+
+    def _guided(self, disp: torch.Tensor, image: torch.Tensor | None) -> torch.Tensor:
+        """``disp`` ``(B, 1, H, W)`` through the guided filter under ``image`` (``disp_guide_radius``)."""
+        guided = guided_by_image(disp, image, self.disp_guide_radius, self.disp_guide_eps, "disp_guide")
+        # The filter can overshoot a step a little; a disparity stays inside the output's range.
+        return guided.clamp(1.0 / self.max_depth, 1.0 / self.min_depth)
 
     def forward(
         self,
@@ -148,6 +175,8 @@ class BaselineMethod(nn.Module):
             size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
             at = comparison_at(size)
             disp = upsample(disp_native, size)
+            if self.disp_guide_training:
+                disp = self._guided(disp, at.target)
             errors, valids = [], []
             for name, source in at.sources.items():
                 error, valid = self._error(source, disp, at.K, transforms[name], at.target, at.target_stats)

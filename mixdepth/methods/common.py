@@ -10,8 +10,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
-from mixdepth.core.distribution import MixtureParams, OutputRange, parse_depth_range
+from mixdepth.core.distribution import MixtureParams, OutputRange, parse_depth_range, upsample
 from mixdepth.core.geometry import scale_intrinsics
+from mixdepth.core.guided_filter import guided_filter
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.core.window_variance import fused_kernel_available
@@ -405,3 +406,31 @@ def selection_moments(
     # Where either component was automasked both keep the loss's own (the same unwarped comparison).
     keep_loss = automasked.any(dim=1, keepdim=True)
     return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, var)
+
+
+def check_guide(name: str, radius: object, eps: object, training: object = False) -> tuple[int, float, bool]:
+    """``(radius, eps, training)`` of a guided filter under the input image (``{name}_radius``, ``{name}_eps``,
+    ``{name}_training``): an integer radius ``>= 0`` (0: off, the paper), a number ``eps > 0`` and whether the loss
+    trains through the filter too (which needs a radius)."""
+    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
+        raise ValueError(f"{name}_radius must be an integer >= 0 (0: off, the paper), got {radius!r}")
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not 0 < eps < float("inf"):
+        raise ValueError(f"{name}_eps must be a number > 0, got {eps!r}")
+    if not isinstance(training, bool):
+        raise ValueError(f"{name}_training must be true or false, got {training!r}")
+    if training and radius == 0:
+        raise ValueError(f"{name}_training=true needs {name}_radius >= 1 (the filter it trains through)")
+    return radius, float(eps), training
+
+
+def guided_by_image(
+    source: torch.Tensor, image: torch.Tensor | None, radius: int, eps: float, name: str
+) -> torch.Tensor:
+    """``source`` ``(B, 1, H, W)`` through :func:`~mixdepth.core.guided_filter.guided_filter` under ``image``
+    ``(B, 3, h, w)`` bilinearly resized to ``(H, W)``; ``source`` unchanged when ``radius`` is 0."""
+    if radius == 0:
+        return source
+    if image is None:
+        raise ValueError(f"{name}_radius={radius} filters under the input image, but predict() was given none")
+    guide = upsample(image.to(source.dtype), tuple(source.shape[-2:]))
+    return guided_filter(guide, source, radius, eps)

@@ -24,6 +24,7 @@ from mixdepth.methods.common import (
     check_choice,
     check_count,
     check_fraction,
+    check_guide,
     check_loss_inputs,
     check_loss_resolution,
     check_threshold,
@@ -31,6 +32,7 @@ from mixdepth.methods.common import (
     checked_hint_sweep,
     comparisons_by_size,
     compiled,
+    guided_by_image,
     image_at,
     masked_mean,
     out_of_view_fraction,
@@ -39,6 +41,9 @@ from mixdepth.methods.common import (
 )
 from mixdepth.methods.mixture_errors import component_errors
 from mixdepth.methods.mixture_terms import mixture_terms
+
+# Alpha's logit is taken of alpha clamped this far inside (0, 1): sigmoid(+-13.8) before the guided filter.
+_ALPHA_LOGIT_EPS = 1e-6
 
 __all__ = ["MixtureMethod"]
 
@@ -94,6 +99,16 @@ class MixtureMethod(nn.Module):
         nearer_threshold: ``None`` (eq. 14 with ``alpha_threshold``) or a depth-order rule instead: the nearer
             component only where alpha gives it at least this probability
             (:func:`mixdepth.core.distribution.second_selected`); inference only, chosen on the validation split.
+        alpha_guide_radius: 0 (the paper) or the radius of a colour-guided filter that alpha passes through at
+            inference, under the input image, before eq. 14 selects
+            (:func:`mixdepth.core.guided_filter.guided_filter`, applied to alpha's logit): it moves alpha's 0.5
+            crossing onto the image's outlines, as a matting filter snaps a coarse mask
+            (docs/results/synthetic.md, section 28). Choose it, with ``alpha_guide_eps``, on the validation split
+            (``experiments/guided_selection.py``).
+        alpha_guide_eps: the filter's ridge penalty, in squared colour units of the ``[0, 1]`` image.
+        alpha_guide_training: also train through the filter (every scale's alpha, at the loss's resolution, under
+            the target image; a trainable guided-filter layer, Wu et al. 2018), so the network learns the alpha
+            whose filtered version fits its target instead of placing the crossing itself.
         alpha_target: what ``L_alpha`` teaches alpha: ``"w"`` (paper eq. 13, the soft weights, near 0.5 wherever
             the error distributions overlap) or ``"gate"`` (the one-hot choice that ``L_mu`` trains, so that alpha
             learns the decision inference makes).
@@ -167,6 +182,9 @@ class MixtureMethod(nn.Module):
         recompute_errors: bool = False,
         alpha_threshold: float = 0.5,
         nearer_threshold: float | None = None,
+        alpha_guide_radius: int = 0,
+        alpha_guide_eps: float = 1e-3,
+        alpha_guide_training: bool = False,
         alpha_target: str = "w",
         alpha_pixel_weight: str = "uniform",
         loser_weight: float = 0.0,
@@ -205,6 +223,9 @@ class MixtureMethod(nn.Module):
         self.alpha_threshold = check_threshold("alpha_threshold", alpha_threshold, " (0.5: paper eq. 14)")
         self.nearer_threshold = (
             None if nearer_threshold is None else check_threshold("nearer_threshold", nearer_threshold, " or null")
+        )
+        self.alpha_guide_radius, self.alpha_guide_eps, self.alpha_guide_training = check_guide(
+            "alpha_guide", alpha_guide_radius, alpha_guide_eps, alpha_guide_training
         )
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
@@ -252,9 +273,22 @@ class MixtureMethod(nn.Module):
         """``(B, 5, h, w)`` raw output -> :class:`MixtureParams` at ``(h, w)``."""
         return decode_mixture(raw, self.variance, self.min_depth, self.max_depth, self.component_offsets)
 
-    def predict(self, raw: torch.Tensor, size: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`)."""
-        return predict_mixture(self.decode(raw), size, self.alpha_threshold, self.nearer_threshold)
+    def predict(
+        self, raw: torch.Tensor, size: tuple[int, int], image: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Inference outputs at ``size`` (see :func:`mixdepth.core.distribution.predict_mixture`); ``image``
+        ``(B, 3, h, w)``, the network's input, guides alpha where ``alpha_guide_radius > 0``."""
+        params = self.decode(raw).resized(size)
+        if self.alpha_guide_radius:
+            params = self._guided(params, image)
+        return predict_mixture(params, size, self.alpha_threshold, self.nearer_threshold)
+
+    def _guided(self, params: MixtureParams, image: torch.Tensor | None) -> MixtureParams:
+        """``params`` with alpha's logit through the guided filter under ``image`` (``alpha_guide_radius``): in
+        logit space, so that alpha stays a probability and keeps its gradient where the filter overshoots."""
+        logit = torch.logit(params.alpha, eps=_ALPHA_LOGIT_EPS)
+        guided = guided_by_image(logit, image, self.alpha_guide_radius, self.alpha_guide_eps, "alpha_guide")
+        return MixtureParams(params.mu, params.var, torch.sigmoid(guided))
 
     def _component_errors(self, *comparison) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:func:`~mixdepth.methods.mixture_errors.component_errors` of ``comparison`` = ``(params, targets,
@@ -315,6 +349,8 @@ class MixtureMethod(nn.Module):
             size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
             at, targets, target_stats = comparison_at(size)
             full = params.resized(size)
+            if self.alpha_guide_training:
+                full = self._guided(full, at.target)
             per_source = [
                 self._errors(full, targets, target_stats, at.sources[n], transforms[n], at.K) for n in at.sources
             ]
