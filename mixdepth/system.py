@@ -184,7 +184,8 @@ class DepthSystem(L.LightningModule):
         if self.yaw_search and temporal_sources:
             target = batch["frames"]["0"]
             with torch.no_grad():
-                depth = self.method.predict(outputs[0].detach(), tuple(target.shape[-2:]), batch["inputs"]["0"])["depth"]
+                size = tuple(target.shape[-2:])
+                depth = self.method.predict(outputs[0].detach(), size, batch["inputs"]["0"])["depth"]
             for source in temporal_sources:
                 offset = search_yaw(sources[source], target, depth, batch["K"], transforms[source].detach())
                 transforms[source] = with_yaw_offset(transforms[source], offset)

@@ -42,7 +42,7 @@ def _ridge_by_hand(guide: np.ndarray, source: np.ndarray, radius: int, eps: floa
     return out
 
 
-@pytest.mark.parametrize(("channels", "radius", "eps"), [(3, 1, 1e-3), (3, 2, 1e-2), (1, 2, 1e-4)])
+@pytest.mark.parametrize(("channels", "radius", "eps"), [(3, 1, 1e-3), (3, 2, 1e-2), (1, 2, 1e-4), (2, 1, 1e-3)])
 def test_guided_filter_equals_the_windowed_ridge_regression(channels, radius, eps):
     generator = torch.Generator().manual_seed(3)
     guide = torch.rand(2, channels, 7, 9, generator=generator, dtype=torch.float64)
@@ -59,6 +59,11 @@ def test_box_mean_averages_the_pixels_each_truncated_window_holds():
     out = box_mean(x, 1)
     assert out[0, 0, 0, 0] == (0 + 1 + 4 + 5) / 4  # the corner's window holds four pixels
     assert out[0, 0, 1, 1] == sum([0, 1, 2, 4, 5, 6, 8, 9, 10]) / 9
+    torch.testing.assert_close(box_mean(x, 1), torch.nn.functional.avg_pool2d(x, 3, 1, 1, count_include_pad=False))
+    torch.testing.assert_close(box_mean(x, 7), torch.full_like(x, 5.5))  # wider than the image: the global mean
+    wide = torch.rand(2, 3, 9, 40, dtype=torch.float64)
+    pooled = torch.nn.functional.avg_pool2d(wide, 9, 1, 4, count_include_pad=False)
+    torch.testing.assert_close(box_mean(wide, 4), pooled, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("offset", [-2.0, -1.0, 1.0, 2.0])

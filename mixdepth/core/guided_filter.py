@@ -5,16 +5,17 @@ input map ``p`` on the guide's colours ``I`` (``eps`` penalises ``|a|^2``); each
 coefficients of the windows that contain it. Where the window's colours do not explain ``p`` the output is the
 window mean; where ``p`` changes across a colour edge the output changes *at* that edge. That is what matting uses
 it for (a coarse foreground mask snapped to the image's outlines), and what this project offers for alpha
-(``model.alpha_guide_radius``): research log section 28 (``docs/results/synthetic.md``) found alpha's 0.5 crossing a
-pixel or so off the object outlines while both components hold sharp hypotheses, i.e. a coarse matte.
+(``model.alpha_guide_radius``): the research log (``docs/results/synthetic.md``, sections 25-27) found alpha's 0.5
+crossing a pixel or so off the object outlines while both components hold sharp hypotheses, i.e. a coarse matte;
+section 28 measures the filter.
 
-Windows are truncated at the image border and averaged over the pixels they hold (He et al.'s normalised box).
+Windows are truncated at the image border and averaged over the pixels they hold (He et al.'s normalised box),
+from cumulative sums, so a radius of 8 costs what a radius of 1 does.
 """
 
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
 __all__ = ["box_mean", "guided_filter"]
 
@@ -33,8 +34,31 @@ def box_mean(x: torch.Tensor, radius: int) -> torch.Tensor:
         raise ValueError(f"box_mean needs (B, C, H, W), got {tuple(x.shape)}")
     if isinstance(radius, bool) or not isinstance(radius, int) or radius < 1:
         raise ValueError(f"radius must be an integer >= 1, got {radius!r}")
-    size = 2 * radius + 1
-    return F.avg_pool2d(x, size, stride=1, padding=radius, count_include_pad=False)
+    return _window_sums(_window_sums(x, radius, -1), radius, -2)
+
+
+def _window_sums(x: torch.Tensor, radius: int, dim: int) -> torch.Tensor:
+    """Mean over ``[i - radius, i + radius]`` along ``dim``, truncated at the ends, from a cumulative sum: the cost
+    does not grow with the radius (a pooling kernel's does, with its square)."""
+    length = x.shape[dim]
+    radius = min(radius, length - 1)  # a wider window holds the whole line wherever it is, as this one does
+    cumulative = x.cumsum(dim)
+    # padded[k] = (sum of the first clamp(k - radius, 0, length) elements): then every window's sum is
+    # padded[i + 2 radius + 1] - padded[i], two slices, whichever end truncates it.
+    padded = torch.cat(
+        [
+            torch.zeros_like(x.narrow(dim, 0, 1)).expand_as(x.narrow(dim, 0, radius + 1)),
+            cumulative,
+            cumulative.narrow(dim, length - 1, 1).expand_as(x.narrow(dim, 0, radius)),
+        ],
+        dim,
+    )
+    sums = padded.narrow(dim, 2 * radius + 1, length) - padded.narrow(dim, 0, length)
+    positions = torch.arange(length, device=x.device)
+    counts = ((positions + radius + 1).clamp(max=length) - (positions - radius).clamp(min=0)).to(x.dtype)
+    shape = [1] * x.ndim
+    shape[dim] = length
+    return sums / counts.view(shape)
 
 
 def guided_filter(guide: torch.Tensor, source: torch.Tensor, radius: int, eps: float) -> torch.Tensor:
@@ -55,7 +79,8 @@ def guided_filter(guide: torch.Tensor, source: torch.Tensor, radius: int, eps: f
         ``(B, 1, H, W)`` filtered map.
     """
     if guide.ndim != 4 or source.ndim != 4 or source.shape[1] != 1:
-        raise ValueError(f"need guide (B, C, H, W) and source (B, 1, H, W), got {tuple(guide.shape)}, {tuple(source.shape)}")
+        shapes = f"{tuple(guide.shape)}, {tuple(source.shape)}"
+        raise ValueError(f"need guide (B, C, H, W) and source (B, 1, H, W), got {shapes}")
     if guide.shape[0] != source.shape[0] or guide.shape[-2:] != source.shape[-2:]:
         raise ValueError(f"guide {tuple(guide.shape)} and source {tuple(source.shape)} differ in batch or size")
     if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not eps > 0:
@@ -63,20 +88,45 @@ def guided_filter(guide: torch.Tensor, source: torch.Tensor, radius: int, eps: f
     channels = guide.shape[1]
     image = guide.double()
     p = source.double()
-    mean_i = box_mean(image, radius)
-    mean_p = box_mean(p, radius)
-    cov_ip = box_mean(image * p, radius) - mean_i * mean_p
-    rows, cols = torch.triu_indices(channels, channels)
-    products = torch.cat([image[:, r : r + 1] * image[:, c : c + 1] for r, c in zip(rows.tolist(), cols.tolist())], 1)
-    moments = box_mean(products, radius)
-    batch, _, height, width = image.shape
-    sigma = image.new_zeros(batch, height, width, channels, channels)
-    for index, (r, c) in enumerate(zip(rows.tolist(), cols.tolist())):
-        value = moments[:, index] - mean_i[:, r] * mean_i[:, c]
-        sigma[..., r, c] = value
-        sigma[..., c, r] = value
-    sigma = sigma + eps * torch.eye(channels, dtype=image.dtype, device=image.device)
-    a = torch.linalg.solve(sigma, cov_ip.permute(0, 2, 3, 1).unsqueeze(-1)).squeeze(-1).permute(0, 3, 1, 2)
+    pairs = [(r, c) for r in range(channels) for c in range(r, channels)]
+    products = [image[:, r : r + 1] * image[:, c : c + 1] for r, c in pairs]
+    # One box pass over every moment the windows need: mean I, mean p, mean I p, mean I I^T (upper triangle).
+    means = box_mean(torch.cat([image, p, image * p, *products], 1), radius)
+    mean_i, mean_p = means[:, :channels], means[:, channels : channels + 1]
+    cov_ip = means[:, channels + 1 : 2 * channels + 1] - mean_i * mean_p
+    sigma = {
+        (r, c): means[:, 2 * channels + 1 + index] - mean_i[:, r] * mean_i[:, c] + (eps if r == c else 0.0)
+        for index, (r, c) in enumerate(pairs)
+    }
+    a = _solve_symmetric(sigma, cov_ip)
     b = mean_p - (a * mean_i).sum(1, keepdim=True)
-    q = (box_mean(a, radius) * image).sum(1, keepdim=True) + box_mean(b, radius)
+    smoothed = box_mean(torch.cat([a, b], 1), radius)
+    q = (smoothed[:, :channels] * image).sum(1, keepdim=True) + smoothed[:, channels:]
     return q.to(source.dtype)
+
+
+def _solve_symmetric(sigma: dict[tuple[int, int], torch.Tensor], rhs: torch.Tensor) -> torch.Tensor:
+    """Per pixel ``x = Sigma^{-1} rhs`` for a symmetric positive definite ``Sigma`` given by its upper triangle
+    ``sigma[(r, c)]`` ``(B, H, W)`` (``r <= c``) and ``rhs`` ``(B, C, H, W)``: closed form for one and three
+    channels (the adjugate, element-wise: several times faster than a batched LAPACK solve of 3x3 systems),
+    ``torch.linalg.solve`` otherwise."""
+    channels = rhs.shape[1]
+    if channels == 1:
+        return rhs / sigma[(0, 0)].unsqueeze(1)
+    if channels == 3:
+        a, b, c, d, e, f = (sigma[key] for key in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))
+        cof_aa, cof_ab, cof_ac = d * f - e * e, c * e - b * f, b * e - c * d
+        cof_bb, cof_bc, cof_cc = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * cof_aa + b * cof_ab + c * cof_ac
+        x, y, z = rhs.unbind(1)
+        return torch.stack(
+            [
+                cof_aa * x + cof_ab * y + cof_ac * z,
+                cof_ab * x + cof_bb * y + cof_bc * z,
+                cof_ac * x + cof_bc * y + cof_cc * z,
+            ],
+            1,
+        ) / det.unsqueeze(1)
+    rows = [torch.stack([sigma[min(r, c), max(r, c)] for c in range(channels)], -1) for r in range(channels)]
+    matrix = torch.stack(rows, -2)
+    return torch.linalg.solve(matrix, rhs.permute(0, 2, 3, 1).unsqueeze(-1)).squeeze(-1).permute(0, 3, 1, 2)
