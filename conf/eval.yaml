@@ -14,6 +14,10 @@ input_height: null
 input_width: null
 # null: as in training (monocular -> per-image median scaling; stereo-trained -> metric).
 median_scaling: null
+# Inference options of the checkpoint's method instead of the trained ones, e.g. inference={alpha_guide_radius:8,
+# alpha_guide_eps:1.0e-4} or +inference.alpha_threshold=0.6 for a mixture, inference={disp_guide_radius:1} for a
+# baseline; choose them on the validation split (experiments/selection_threshold.py, experiments/guided_selection.py).
+inference: null
 device: auto
 # Write Figure 3 / Figure 4 style pictures of the first N images under <run dir>/figures (0 = none).
 save_figures: 0

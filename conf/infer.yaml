@@ -22,6 +22,10 @@ skip_non_images: false
 input_height: null
 input_width: null
 device: auto
+# Inference options of the checkpoint's method instead of the trained ones, e.g. inference={alpha_guide_radius:8,
+# alpha_guide_eps:1.0e-4} or +inference.alpha_threshold=0.6 for a mixture, inference={disp_guide_radius:1} for a
+# baseline; choose them on the validation split (experiments/selection_threshold.py, experiments/guided_selection.py).
+inference: null
 progress: true
 # Coloured point cloud per image.
 ply: false

@@ -16,6 +16,9 @@ No training, no change to any run or metric: a reading aid for docs/results/synt
 
     python experiments/boundary_breakdown.py logs/research/RUN [...] [--checkpoint best|last] [--output FILE]
     python experiments/boundary_breakdown.py RUN_A RUN_B --figure FILE.png [--images 0 1 2] [--sides]
+
+A run may carry inference options of its method after ``@`` (``RUN@alpha_guide_radius=8,alpha_guide_eps=1e-4``):
+the same checkpoint is then scored with them, so one call compares a model with and without an inference rule.
 """
 
 from __future__ import annotations
@@ -113,11 +116,28 @@ def _other_side(
     return mask & torch.where(torch.as_tensor(near), depth >= bg - margin, depth <= fg + margin)
 
 
-class ScoredRun:
-    """A run's best (or last) checkpoint with its test split, predicting as the evaluation protocol scores."""
+def run_spec(spec: str) -> tuple[Path, dict[str, float]]:
+    """``"RUN"`` or ``"RUN@key=value,..."`` -> ``(RUN, {key: number})``: a run and inference options of its method."""
+    path, _, options = str(spec).partition("@")
+    parsed = {}
+    for item in filter(None, options.split(",")):
+        key, equals, value = item.partition("=")
+        try:
+            parsed[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+        except ValueError:
+            raise SystemExit(f"{spec}: option {item!r} must be key=number") from None
+        if not equals:
+            raise SystemExit(f"{spec}: option {item!r} must be key=number")
+    return Path(path), parsed
 
-    def __init__(self, run: Path, checkpoint: str = "best"):
-        self.system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt")
+
+class ScoredRun:
+    """A run's best (or last) checkpoint with its test split, predicting as the evaluation protocol scores;
+    ``run`` may carry inference options (:func:`run_spec`)."""
+
+    def __init__(self, run: Path | str, checkpoint: str = "best"):
+        run, options = run_spec(str(run))
+        self.system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt", inference=options)
         self.system.eval()
         data = OmegaConf.create(train_cfg["data"])
         self.dataset = instantiate(data.datamodule["test"])
@@ -265,7 +285,7 @@ def write_grid(rows: list[np.ndarray], path: Path, zoom: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("runs", nargs="+", help="run directories, each optionally RUN@key=value,...")
     parser.add_argument("--checkpoint", default="best", choices=["best", "last"])
     parser.add_argument("--output", type=Path, default=None, help="JSON file for the results (must not exist)")
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the marked discontinuities (must not exist)")
@@ -282,8 +302,9 @@ def main() -> None:
             return
     results = {}
     for run in args.runs:
-        results[run.name] = breakdown(run, args.checkpoint)
-        print(run.name, json.dumps({k: round(v, 2) for k, v in results[run.name].items()}), flush=True)
+        name = Path(run).name
+        results[name] = breakdown(run, args.checkpoint)
+        print(name, json.dumps({k: round(v, 2) for k, v in results[name].items()}), flush=True)
     if args.output is not None:
         args.output.write_text(json.dumps(results, indent=1))
 

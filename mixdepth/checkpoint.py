@@ -6,9 +6,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 
-__all__ = ["CheckpointError", "read_checkpoint", "load_system", "warm_start"]
+__all__ = [
+    "CheckpointError",
+    "read_checkpoint",
+    "load_system",
+    "inference_options",
+    "with_inference_options",
+    "warm_start",
+]
 
 
 class CheckpointError(RuntimeError):
@@ -34,22 +41,28 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return checkpoint
 
 
-def load_system(path: str | Path, expected_method: str | None = None):
+def load_system(path: str | Path, expected_method: str | None = None, inference: dict[str, Any] | None = None):
     """Rebuild the model a checkpoint was trained with and load its weights.
 
     Args:
         path: ``.ckpt`` written by ``mixdepth-train``.
         expected_method: if given (``"MixtureMethod"`` or ``"BaselineMethod"``), raise when the checkpoint holds
             the other kind of model.
+        inference: inference options of the checkpoint's method to use instead of the trained ones (only those
+            the method lists in ``inference_options``, e.g. a mixture's ``alpha_threshold`` or
+            ``alpha_guide_radius``: the weights do not depend on them).
 
     Returns:
-        ``(system, config)``: the :class:`~mixdepth.system.DepthSystem` in eval mode and the training config dict.
+        ``(system, config)``: the :class:`~mixdepth.system.DepthSystem` in eval mode and the training config dict
+        (with ``inference`` applied to its method).
     """
     checkpoint = read_checkpoint(path)
     info = checkpoint["mixdepth"]
     if expected_method is not None and info.get("method") != expected_method:
         raise CheckpointError(f"{path} holds a {info.get('method')} model, expected {expected_method}")
     config = info["config"]
+    if inference:
+        config = with_inference_options(config, inference, path)
     system = instantiate(config["system"])
     state = checkpoint["state_dict"]
     own = system.state_dict()
@@ -64,6 +77,30 @@ def load_system(path: str | Path, expected_method: str | None = None):
     system.load_state_dict(state)
     system.run_config = config
     return system.eval(), config
+
+
+def inference_options(value: Any) -> dict[str, Any]:
+    """A config's ``inference`` entry (``null``, a mapping or an OmegaConf node) as a plain dict of options."""
+    if value is None:
+        return {}
+    if hasattr(value, "items"):
+        return {str(key): (item.item() if hasattr(item, "item") else item) for key, item in dict(value).items()}
+    raise CheckpointError(f"inference must be a mapping of method options (e.g. {{alpha_threshold: 0.6}}), got {value!r}")
+
+
+def with_inference_options(config: dict[str, Any], options: dict[str, Any], path: str | Path) -> dict[str, Any]:
+    """A copy of a checkpoint's training ``config`` whose method takes ``options``; refuses an option that is not
+    one of the method's ``inference_options`` (one that would change what the weights mean), naming it."""
+    method = dict(config["system"]["method"])
+    allowed = tuple(getattr(get_class(method["_target_"]), "inference_options", ()))
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise CheckpointError(
+            f"{path}: {unknown} are not inference options of its {method['_target_'].rsplit('.', 1)[-1]} "
+            f"(those are {list(allowed)})"
+        )
+    method.update(options)
+    return {**config, "system": {**config["system"], "method": method}}
 
 
 # Parameters of the decoders' per-scale output heads (MD2 and HR-Depth both name them so).

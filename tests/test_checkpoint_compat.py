@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from mixdepth.checkpoint import load_system, read_checkpoint
+from mixdepth.checkpoint import CheckpointError, inference_options, load_system, read_checkpoint
+from mixdepth.config import compose_config
 
 DATA = Path(__file__).parent / "data"
 
@@ -63,3 +64,30 @@ def test_the_old_command_still_runs():
     done = subprocess.run([sys.executable, "-m", "mixdepth.infer", "ckpt_path=/no/such.ckpt", "input=/nowhere"],
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert done.returncode != 0 and "checkpoint not found" in done.stderr
+
+
+def test_inference_options_replace_the_trained_ones_and_nothing_else():
+    image = torch.rand(1, 3, 64, 96, generator=torch.Generator().manual_seed(0))
+    plain, _ = load_system(DATA / "old_layout.ckpt")
+    options = {"alpha_guide_radius": 4, "alpha_guide_eps": 1e-3, "alpha_threshold": 0.6}
+    guided, config = load_system(DATA / "old_layout.ckpt", inference=options)
+    assert (guided.method.alpha_guide_radius, guided.method.alpha_threshold) == (4, 0.6)
+    assert config["system"]["method"]["alpha_guide_radius"] == 4
+    with torch.no_grad():
+        before, after = plain.predict_depth(image), guided.predict_depth(image)
+    torch.testing.assert_close(after["mu"], before["mu"])  # the same weights
+    assert not torch.allclose(after["alpha"], before["alpha"])
+    with pytest.raises(CheckpointError, match=r"\['hint_weight'\] are not inference options.*alpha_guide_radius"):
+        load_system(DATA / "old_layout.ckpt", inference={"hint_weight": 1.0})
+    with pytest.raises(Exception, match="alpha_guide_radius must be an integer"):
+        load_system(DATA / "old_layout.ckpt", inference={"alpha_guide_radius": -1})
+
+
+def test_eval_and_infer_configs_take_inference_options_from_the_command_line():
+    cfg = compose_config("eval", ["ckpt_path=x.ckpt", "inference={alpha_guide_radius:8,alpha_guide_eps:1e-4}"])
+    assert inference_options(cfg.inference) == {"alpha_guide_radius": 8, "alpha_guide_eps": 1e-4}
+    assert inference_options(compose_config("infer", ["ckpt_path=x.ckpt", "input=a.png"]).inference) == {}
+    cfg = compose_config("infer", ["ckpt_path=x.ckpt", "+inference.alpha_threshold=0.6"])
+    assert inference_options(cfg.inference) == {"alpha_threshold": 0.6}
+    with pytest.raises(CheckpointError, match="inference must be a mapping"):
+        inference_options(0.6)

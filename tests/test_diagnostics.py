@@ -596,3 +596,15 @@ def test_loss_ab_patches_name_the_bad_part_and_restore_the_attribute():
     with loss_ab.patched([patch]):
         assert propagation._fused_warp_takes(None) is False
     assert propagation._fused_warp_takes is original
+
+
+def test_run_spec_reads_inference_options_after_the_run():
+    run_spec = _script("boundary_breakdown").run_spec
+    assert run_spec("logs/research/a") == (Path("logs/research/a"), {})
+    path, options = run_spec("logs/research/a@alpha_guide_radius=8,alpha_guide_eps=1e-4")
+    assert path == Path("logs/research/a") and options == {"alpha_guide_radius": 8, "alpha_guide_eps": 1e-4}
+    assert isinstance(options["alpha_guide_radius"], int)
+    with pytest.raises(SystemExit, match="key=number"):
+        run_spec("a@alpha_guide_radius")
+    with pytest.raises(SystemExit, match="key=number"):
+        run_spec("a@alpha_guide_radius=wide")

@@ -83,6 +83,16 @@ def test_outputs_for_mixed_sizes_and_formats(mixture_ckpt, image_dir, tmp_path):
         np.testing.assert_array_equal(colors, rgb)
 
 
+def test_inference_options_reach_the_outputs(mixture_ckpt, image_dir, tmp_path):
+    # Component 2 wherever alpha reaches 0.01 (all but everywhere) against eq. 14: the same checkpoint, another selection.
+    run_infer(_cfg(mixture_ckpt, image_dir / "small.png", tmp_path / "plain"))
+    run_infer(_cfg(mixture_ckpt, image_dir / "small.png", tmp_path / "first", inference={"alpha_threshold": 0.01}))
+    plain, first = (np.load(tmp_path / folder / "small_depth.npy") for folder in ("plain", "first"))
+    assert not np.array_equal(plain, first)
+    with pytest.raises(CheckpointError, match="not inference options"):
+        run_infer(_cfg(mixture_ckpt, image_dir / "small.png", tmp_path / "bad", inference={"alpha_weight": 2.0}))
+
+
 def test_single_file_with_given_intrinsics(mixture_ckpt, image_dir, tmp_path):
     out = tmp_path / "single"
     result = run_infer(_cfg(mixture_ckpt, image_dir / "small.png", out, ply=True, ply_binary=False, fx=100.0))

@@ -10,7 +10,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from mixdepth.checkpoint import load_system
+from mixdepth.checkpoint import inference_options, load_system
 from mixdepth.config import CONFIG_DIR, refuse_unused_groups
 from mixdepth.evaluation import evaluate_with_data_config, write_results
 
@@ -26,7 +26,7 @@ def _device(name: str) -> torch.device:
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
     """Rebuild the model from ``cfg.ckpt_path``, evaluate ``cfg.split`` of ``cfg.data`` and write
     ``metrics.json``, ``per_image.csv`` and ``eval_config.json`` under ``cfg.paths.output_dir``."""
-    system, train_cfg = load_system(cfg.ckpt_path)
+    system, train_cfg = load_system(cfg.ckpt_path, inference=inference_options(cfg.get("inference")))
     trained = train_cfg["data"]
     with open_dict(cfg):
         cfg.data.height = cfg.input_height or trained["height"]

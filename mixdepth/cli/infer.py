@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from mixdepth.checkpoint import CheckpointError, load_system
+from mixdepth.checkpoint import CheckpointError, inference_options, load_system
 from mixdepth.cli.infer_paths import (
     MIN_IMAGE_SIDE,
     InferPathError,
@@ -257,7 +257,7 @@ def run_infer(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
         raise InferPathError(
             f"output={output_dir} already holds outputs ({shown}): set overwrite=true or choose another output"
         )
-    system, train_config = load_system(get("ckpt_path"))
+    system, train_config = load_system(get("ckpt_path"), inference=inference_options(get("inference")))
     device = _device(get("device", "auto"))
     system.to(device)
     trained = train_config.get("data") or {}

@@ -68,6 +68,8 @@ class BaselineMethod(nn.Module):
     """
 
     out_channels = 1
+    # Options that change only how a trained model predicts (mixdepth-eval / mixdepth-infer ``inference=...``).
+    inference_options = ("disp_guide_radius", "disp_guide_eps")
 
     def __init__(
         self,

@@ -155,6 +155,8 @@ class MixtureMethod(nn.Module):
     """
 
     out_channels = MIXTURE_CHANNELS
+    # Options that change only how a trained model predicts (mixdepth-eval / mixdepth-infer ``inference=...``).
+    inference_options = ("alpha_threshold", "nearer_threshold", "alpha_guide_radius", "alpha_guide_eps")
 
     def __init__(
         self,
