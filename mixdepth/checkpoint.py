@@ -85,7 +85,9 @@ def inference_options(value: Any) -> dict[str, Any]:
         return {}
     if hasattr(value, "items"):
         return {str(key): (item.item() if hasattr(item, "item") else item) for key, item in dict(value).items()}
-    raise CheckpointError(f"inference must be a mapping of method options (e.g. {{alpha_threshold: 0.6}}), got {value!r}")
+    raise CheckpointError(
+        f"inference must be a mapping of method options (e.g. {{alpha_threshold: 0.6}}), got {value!r}"
+    )
 
 
 def with_inference_options(config: dict[str, Any], options: dict[str, Any], path: str | Path) -> dict[str, Any]:

@@ -84,7 +84,7 @@ def test_outputs_for_mixed_sizes_and_formats(mixture_ckpt, image_dir, tmp_path):
 
 
 def test_inference_options_reach_the_outputs(mixture_ckpt, image_dir, tmp_path):
-    # Component 2 wherever alpha reaches 0.01 (all but everywhere) against eq. 14: the same checkpoint, another selection.
+    # Component 2 wherever alpha reaches 0.01 (all but everywhere) against eq. 14: one checkpoint, two selections.
     run_infer(_cfg(mixture_ckpt, image_dir / "small.png", tmp_path / "plain"))
     run_infer(_cfg(mixture_ckpt, image_dir / "small.png", tmp_path / "first", inference={"alpha_threshold": 0.01}))
     plain, first = (np.load(tmp_path / folder / "small_depth.npy") for folder in ("plain", "first"))
