@@ -121,13 +121,11 @@ def run_spec(spec: str) -> tuple[Path, dict[str, float]]:
     path, _, options = str(spec).partition("@")
     parsed = {}
     for item in filter(None, options.split(",")):
-        key, equals, value = item.partition("=")
+        key, _, value = item.partition("=")  # without "=" the value is empty, which is no number
         try:
             parsed[key] = int(value) if value.lstrip("-").isdigit() else float(value)
         except ValueError:
             raise SystemExit(f"{spec}: option {item!r} must be key=number") from None
-        if not equals:
-            raise SystemExit(f"{spec}: option {item!r} must be key=number")
     return Path(path), parsed
 
 

@@ -22,19 +22,19 @@ from pathlib import Path
 
 from selection_threshold import evaluate_configured
 
+from mixdepth.checkpoint import read_checkpoint
+
 RADII = (1, 2, 4, 8, 16)
 EPSILONS = (1e-4, 1e-3, 1e-2)
 KEYS = ("AbsRel", "RMSE", "EdgeEntropy", "EdgeComp", "FlyingPoints", "ComponentSplit")
 OFF = (0, EPSILONS[1])
 
 
-def with_guide(system, radius: int, eps: float):
-    """The same model with its inference filter at ``(radius, eps)``: alpha for a mixture, the disparity for the
-    baseline (radius 0: off)."""
-    prefix = "alpha_guide" if hasattr(system.method, "alpha_guide_radius") else "disp_guide"
-    setattr(system.method, f"{prefix}_radius", int(radius))
-    setattr(system.method, f"{prefix}_eps", float(eps))
-    return system
+def guide_options(method: str, radius: int, eps: float) -> dict[str, float]:
+    """The inference options of the filter at ``(radius, eps)`` for a checkpoint's ``method`` class name: alpha's
+    for a mixture, the disparity's for the baseline (radius 0: off)."""
+    prefix = "alpha_guide" if method == "MixtureMethod" else "disp_guide"
+    return {f"{prefix}_radius": int(radius), f"{prefix}_eps": float(eps)}
 
 
 def label(setting: tuple[int, float]) -> str:
@@ -46,8 +46,10 @@ def label(setting: tuple[int, float]) -> str:
 def sweep(run: Path, checkpoint: str) -> dict:
     """The validation grid, the chosen setting and the test split at off and chosen, for one run."""
 
+    method = read_checkpoint(run / "checkpoints" / f"{checkpoint}.ckpt")["mixdepth"]["method"]
+
     def evaluate(split: str, setting: tuple[int, float]) -> dict[str, float]:
-        summary = evaluate_configured(run, checkpoint, split, lambda system: with_guide(system, *setting), True)
+        summary = evaluate_configured(run, checkpoint, split, guide_options(method, *setting), True)
         return {key: summary[key] for key in KEYS if key in summary}
 
     settings = [OFF, *((radius, eps) for radius in RADII for eps in EPSILONS)]

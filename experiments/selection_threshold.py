@@ -32,39 +32,34 @@ THRESHOLDS = {
 }
 
 
-def with_threshold(system, tau: float, rule: str = "alpha"):
-    """The same model, selecting component 2 only where ``alpha >= tau`` (``model.alpha_threshold``), or with
-    ``rule="nearer"`` the nearer component only where its probability is at least ``tau``
+def threshold_options(tau: float, rule: str = "alpha") -> dict[str, float | None]:
+    """The inference options that select component 2 only where ``alpha >= tau`` (``model.alpha_threshold``), or
+    with ``rule="nearer"`` the nearer component only where its probability is at least ``tau``
     (``model.nearer_threshold``)."""
     if rule == "alpha":
-        system.method.alpha_threshold = float(tau)
-        system.method.nearer_threshold = None
-    else:
-        system.method.alpha_threshold = 0.5
-        system.method.nearer_threshold = float(tau)
-    return system
+        return {"alpha_threshold": float(tau), "nearer_threshold": None}
+    return {"alpha_threshold": 0.5, "nearer_threshold": float(tau)}
 
 
 def evaluate_split(
     run: Path, checkpoint: str, split: str, tau: float, pointcloud: bool, rule: str = "alpha"
 ) -> dict[str, float]:
     """The run's metrics on ``split`` with the selection rule ``rule`` at ``tau``."""
-    return evaluate_configured(
-        run, checkpoint, split, lambda system: with_threshold(system, tau, rule), pointcloud, "MixtureMethod"
-    )
+    return evaluate_configured(run, checkpoint, split, threshold_options(tau, rule), pointcloud, "MixtureMethod")
 
 
 def evaluate_configured(
-    run: Path, checkpoint: str, split: str, configure, pointcloud: bool, expected_method: str | None = None
+    run: Path, checkpoint: str, split: str, inference: dict, pointcloud: bool, expected_method: str | None = None
 ) -> dict[str, float]:
-    """The run's metrics on ``split`` after ``configure(system)`` (which returns the system to evaluate) has set
-    its inference options; ``expected_method`` checks the checkpoint's method class."""
-    system, train_cfg = load_system(run / "checkpoints" / f"{checkpoint}.ckpt", expected_method=expected_method)
+    """The run's metrics on ``split`` with the method's ``inference`` options (checked as ``mixdepth-eval
+    inference=...`` checks them); ``expected_method`` checks the checkpoint's method class."""
+    path = run / "checkpoints" / f"{checkpoint}.ckpt"
+    system, train_cfg = load_system(path, expected_method=expected_method, inference=inference)
     data = OmegaConf.create(train_cfg["data"])
     dataset = instantiate(data.datamodule[split])
     loader = torch.utils.data.DataLoader(dataset, batch_size=int(data.batch_size), num_workers=0)
     summary, _ = evaluate_with_data_config(
-        configure(system),
+        system,
         loader,
         data,
         bool(train_cfg["mode"]["median_scaling"]),

@@ -427,9 +427,7 @@ def guided_by_image(
     source: torch.Tensor, image: torch.Tensor | None, radius: int, eps: float, name: str
 ) -> torch.Tensor:
     """``source`` ``(B, 1, H, W)`` through :func:`~mixdepth.core.guided_filter.guided_filter` under ``image``
-    ``(B, 3, h, w)`` bilinearly resized to ``(H, W)``; ``source`` unchanged when ``radius`` is 0."""
-    if radius == 0:
-        return source
+    ``(B, 3, h, w)`` bilinearly resized to ``(H, W)``; ``radius >= 1`` (the methods skip the filter at 0)."""
     if image is None:
         raise ValueError(f"{name}_radius={radius} filters under the input image, but predict() was given none")
     guide = upsample(image.to(source.dtype), tuple(source.shape[-2:]))
