@@ -54,15 +54,15 @@ def load_system(path: str | Path, expected_method: str | None = None, inference:
 
     Returns:
         ``(system, config)``: the :class:`~mixdepth.system.DepthSystem` in eval mode and the training config dict
-        (with ``inference`` applied to its method).
+        as trained (``system.run_config`` is the same with ``inference`` applied to its method, what the system
+        predicts with).
     """
     checkpoint = read_checkpoint(path)
     info = checkpoint["mixdepth"]
     if expected_method is not None and info.get("method") != expected_method:
         raise CheckpointError(f"{path} holds a {info.get('method')} model, expected {expected_method}")
-    config = info["config"]
-    if inference:
-        config = with_inference_options(config, inference, path)
+    trained = info["config"]
+    config = with_inference_options(trained, inference, path) if inference else trained
     system = instantiate(config["system"])
     state = checkpoint["state_dict"]
     own = system.state_dict()
@@ -76,7 +76,7 @@ def load_system(path: str | Path, expected_method: str | None = None, inference:
         )
     system.load_state_dict(state)
     system.run_config = config
-    return system.eval(), config
+    return system.eval(), trained
 
 
 def inference_options(value: Any) -> dict[str, Any]:

@@ -72,7 +72,9 @@ def test_inference_options_replace_the_trained_ones_and_nothing_else():
     options = {"alpha_guide_radius": 4, "alpha_guide_eps": 1e-3, "alpha_threshold": 0.6}
     guided, config = load_system(DATA / "old_layout.ckpt", inference=options)
     assert (guided.method.alpha_guide_radius, guided.method.alpha_threshold) == (4, 0.6)
-    assert config["system"]["method"]["alpha_guide_radius"] == 4
+    # The returned config is the one trained (what eval_config.json's "train" records); the system's own has them.
+    assert config["system"]["method"].get("alpha_guide_radius", 0) == 0
+    assert guided.run_config["system"]["method"]["alpha_guide_radius"] == 4
     with torch.no_grad():
         before, after = plain.predict_depth(image), guided.predict_depth(image)
     torch.testing.assert_close(after["mu"], before["mu"])  # the same weights

@@ -608,3 +608,12 @@ def test_run_spec_reads_inference_options_after_the_run():
         run_spec("a@alpha_guide_radius")
     with pytest.raises(SystemExit, match="key=number"):
         run_spec("a@alpha_guide_radius=wide")
+
+
+def test_guided_selection_reads_back_the_labels_it_writes(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # guided_selection imports its sibling selection_threshold
+    script = _script("guided_selection")
+    for setting in [(8, 1e-3), (8, 1e-4), (1, 1e-2), script.OFF]:
+        assert script.parse_label(script.label(setting)) == setting
+    # The knob's grid runs from the filter everywhere (None) towards eq. 14, each point a valid option value.
+    assert script.KNOWN[0] is None and all(0 < k <= 1 for k in script.KNOWN[1:])

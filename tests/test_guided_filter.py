@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from mixdepth.core.guided_filter import box_mean, guided_filter
+from mixdepth.core.guided_filter import box_mean, guided_filter, keep_known
 from mixdepth.methods import BaselineMethod, MixtureMethod
 
 LIMITS = (3.0, 75.0)
@@ -127,6 +127,39 @@ def test_alpha_guide_moves_the_selection_onto_the_image_edge():
     torch.testing.assert_close(guided["mu"], plain["mu"])
     assert ((guided["disp"] == guided["mu"][:, :1]) | (guided["disp"] == guided["mu"][:, 1:])).all()
     assert ((guided["alpha"] >= 0) & (guided["alpha"] <= 1)).all()
+
+
+def test_keep_known_keeps_the_decisive_pixels_of_the_matte():
+    matte = torch.tensor([0.02, 0.2, 0.5, 0.85, 0.99]).view(1, 1, 1, 5)
+    filtered = torch.full_like(matte, 0.7)
+    # |2 matte - 1| = 0.96, 0.6, 0, 0.7, 0.98: known from 0.7 on.
+    expected = torch.tensor([0.02, 0.7, 0.7, 0.85, 0.99]).view(1, 1, 1, 5)
+    torch.testing.assert_close(keep_known(matte, filtered, 0.7), expected)
+    torch.testing.assert_close(keep_known(matte, filtered, 1.5), filtered)
+    with pytest.raises(ValueError, match="known must be a number above 0"):
+        keep_known(matte, filtered, 0.0)
+    with pytest.raises(ValueError, match="differ"):
+        keep_known(matte, filtered[..., :4], 0.5)
+
+
+def test_alpha_guide_known_filters_only_where_alpha_is_undecided():
+    image, raw = _step_scene()
+    options = {"depth_range": LIMITS, "alpha_guide_radius": 4, "alpha_guide_eps": 1e-4}
+    everywhere = MixtureMethod(**options).predict(raw, (8, 16), image)
+    # Alpha's logit is 2 (column - 9.5): |2 alpha - 1| = tanh(|column - 9.5|), 0.905 at column 8 and 0.462 at 9.
+    loose = MixtureMethod(**options, alpha_guide_known=0.95).predict(raw, (8, 16), image)
+    tight = MixtureMethod(**options, alpha_guide_known=0.5).predict(raw, (8, 16), image)
+    columns = torch.arange(16)
+    torch.testing.assert_close(loose["second"], everywhere["second"])
+    assert torch.equal(everywhere["second"][0, 0, 4], columns >= 8)
+    # Column 8 is decisive at 0.5 and keeps eq. 14's first component; column 9 is not and takes the filter's.
+    assert torch.equal(tight["second"][0, 0, 4], columns >= 9)
+    decided = (2 * torch.sigmoid(raw[:, 4:5]) - 1).abs() >= 0.5
+    torch.testing.assert_close(tight["alpha"][decided], torch.sigmoid(raw[:, 4:5])[decided])
+    with pytest.raises(ValueError, match="alpha_guide_known=0.5 needs alpha_guide_radius"):
+        MixtureMethod(depth_range=LIMITS, alpha_guide_known=0.5)
+    with pytest.raises(ValueError, match="alpha_guide_known must be a number above 0"):
+        MixtureMethod(**options, alpha_guide_known=-0.1)
 
 
 def test_disp_guide_filters_the_baseline_within_its_output_range():

@@ -51,6 +51,9 @@ nearer_threshold: null
 # validation split (experiments/guided_selection.py).
 alpha_guide_radius: 0
 alpha_guide_eps: 1.0e-3
+# null (every pixel filtered) or the confidence |2 alpha - 1| from which a pixel keeps its own alpha (a matting
+# trimap's known region): a knob between eq. 14 and the filter everywhere, wherever the filter applies.
+alpha_guide_known: null
 # Train through the same filter too (every scale's alpha at the loss's resolution, a trainable guided-filter layer).
 alpha_guide_training: false
 # What L_alpha teaches alpha: w (paper eq. 13, soft weights) or gate (the one-hot choice L_mu trains).

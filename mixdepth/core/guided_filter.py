@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["box_mean", "guided_filter"]
+__all__ = ["box_mean", "guided_filter", "keep_known"]
 
 
 def box_mean(x: torch.Tensor, radius: int) -> torch.Tensor:
@@ -130,3 +130,25 @@ def _solve_symmetric(sigma: dict[tuple[int, int], torch.Tensor], rhs: torch.Tens
     rows = [torch.stack([sigma[min(r, c), max(r, c)] for c in range(channels)], -1) for r in range(channels)]
     matrix = torch.stack(rows, -2)
     return torch.linalg.solve(matrix, rhs.permute(0, 2, 3, 1).unsqueeze(-1)).squeeze(-1).permute(0, 3, 1, 2)
+
+
+def keep_known(matte: torch.Tensor, filtered: torch.Tensor, known: float) -> torch.Tensor:
+    """A matting trimap drawn from a soft matte's own confidence: where ``|2 matte - 1| >= known`` (the trimap's
+    known region) a pixel keeps ``matte``; elsewhere (the unknown band) it takes ``filtered``.
+
+    Matting runs its filter only on the unknown band of a trimap; here the band is where the matte itself is
+    undecided, so a decisive choice is not smeared across an outline by a window that reaches over it.
+
+    Args:
+        matte: ``(B, 1, H, W)`` in ``[0, 1]``.
+        filtered: ``(B, 1, H, W)``, e.g. ``matte`` through :func:`guided_filter`.
+        known: confidence ``> 0`` from which a pixel is known (above 1: none is, ``filtered`` everywhere).
+
+    Returns:
+        ``(B, 1, H, W)``.
+    """
+    if matte.shape != filtered.shape:
+        raise ValueError(f"matte {tuple(matte.shape)} and filtered {tuple(filtered.shape)} differ")
+    if isinstance(known, bool) or not isinstance(known, (int, float)) or known <= 0:
+        raise ValueError(f"known must be a number above 0, got {known!r}")
+    return torch.where((2 * matte - 1).abs() >= known, matte, filtered)

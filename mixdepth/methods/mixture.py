@@ -14,6 +14,7 @@ from mixdepth.core.distribution import (
     output_range,
     predict_mixture,
 )
+from mixdepth.core.guided_filter import keep_known
 from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
 from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, selection_weights
@@ -106,6 +107,9 @@ class MixtureMethod(nn.Module):
             (docs/results/synthetic.md, section 28). Choose it, with ``alpha_guide_eps``, on the validation split
             (``experiments/guided_selection.py``).
         alpha_guide_eps: the filter's ridge penalty, in squared colour units of the ``[0, 1]`` image.
+        alpha_guide_known: ``None`` (every pixel takes the filtered alpha) or the confidence ``|2 alpha - 1|`` from
+            which a pixel keeps its own alpha, as a matting trimap's known region
+            (:func:`mixdepth.core.guided_filter.keep_known`); a knob between eq. 14 and the filter everywhere.
         alpha_guide_training: also train through the filter (every scale's alpha, at the loss's resolution, under
             the target image; a trainable guided-filter layer, Wu et al. 2018), so the network learns the alpha
             whose filtered version fits its target instead of placing the crossing itself.
@@ -156,7 +160,13 @@ class MixtureMethod(nn.Module):
 
     out_channels = MIXTURE_CHANNELS
     # Options that change only how a trained model predicts (mixdepth-eval / mixdepth-infer ``inference=...``).
-    inference_options = ("alpha_threshold", "nearer_threshold", "alpha_guide_radius", "alpha_guide_eps")
+    inference_options = (
+        "alpha_threshold",
+        "nearer_threshold",
+        "alpha_guide_radius",
+        "alpha_guide_eps",
+        "alpha_guide_known",
+    )
 
     def __init__(
         self,
@@ -186,6 +196,7 @@ class MixtureMethod(nn.Module):
         nearer_threshold: float | None = None,
         alpha_guide_radius: int = 0,
         alpha_guide_eps: float = 1e-3,
+        alpha_guide_known: float | None = None,
         alpha_guide_training: bool = False,
         alpha_target: str = "w",
         alpha_pixel_weight: str = "uniform",
@@ -228,6 +239,11 @@ class MixtureMethod(nn.Module):
         )
         self.alpha_guide_radius, self.alpha_guide_eps, self.alpha_guide_training = check_guide(
             "alpha_guide", alpha_guide_radius, alpha_guide_eps, alpha_guide_training
+        )
+        if alpha_guide_known is not None and not self.alpha_guide_radius:
+            raise ValueError(f"alpha_guide_known={alpha_guide_known!r} needs alpha_guide_radius >= 1 (its filter)")
+        self.alpha_guide_known = (
+            None if alpha_guide_known is None else check_threshold("alpha_guide_known", alpha_guide_known, " or null")
         )
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
@@ -290,7 +306,10 @@ class MixtureMethod(nn.Module):
         logit space, so that alpha stays a probability and keeps its gradient where the filter overshoots."""
         logit = torch.logit(params.alpha, eps=_ALPHA_LOGIT_EPS)
         guided = guided_by_image(logit, image, self.alpha_guide_radius, self.alpha_guide_eps, "alpha_guide")
-        return MixtureParams(params.mu, params.var, torch.sigmoid(guided))
+        alpha = torch.sigmoid(guided)
+        if self.alpha_guide_known is not None:
+            alpha = keep_known(params.alpha, alpha, self.alpha_guide_known)
+        return MixtureParams(params.mu, params.var, alpha)
 
     def _component_errors(self, *comparison) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:func:`~mixdepth.methods.mixture_errors.component_errors` of ``comparison`` = ``(params, targets,
