@@ -136,6 +136,12 @@ def test_keep_known_keeps_the_decisive_pixels_of_the_matte():
     expected = torch.tensor([0.02, 0.7, 0.7, 0.85, 0.99]).view(1, 1, 1, 5)
     torch.testing.assert_close(keep_known(matte, filtered, 0.7), expected)
     torch.testing.assert_close(keep_known(matte, filtered, 1.5), filtered)
+    # Each pixel's gradient goes to the one it took: the matte where known, the filter's output elsewhere.
+    matte.requires_grad_(True), filtered.requires_grad_(True)
+    keep_known(matte, filtered, 0.7).sum().backward()
+    known = torch.tensor([1.0, 0.0, 0.0, 1.0, 1.0]).view(1, 1, 1, 5)
+    torch.testing.assert_close(matte.grad, known)
+    torch.testing.assert_close(filtered.grad, 1 - known)
     with pytest.raises(ValueError, match="known must be a number above 0"):
         keep_known(matte, filtered, 0.0)
     with pytest.raises(ValueError, match="differ"):
