@@ -12,12 +12,7 @@ from mixdepth.losses.depth_hints import hint_loss_map
 from mixdepth.losses.reprojection import ERROR_WINDOWS, best_ssim_window_errors, best_window_errors, min_over_sources
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
-    check_choice,
-    check_guide,
     check_loss_inputs,
-    check_loss_resolution,
-    check_weight,
-    checked_hint_sweep,
     comparisons_by_size,
     compiled,
     guided_by_image,
@@ -25,6 +20,7 @@ from mixdepth.methods.common import (
     masked_mean,
     out_of_view_fraction,
 )
+from mixdepth.methods.options import check_choice, check_guide, check_loss_resolution, check_weight, checked_hint_sweep
 
 __all__ = ["BaselineMethod"]
 

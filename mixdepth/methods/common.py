@@ -1,4 +1,5 @@
-"""Pieces shared by the mixture and baseline methods: input checks, identity errors, per-scale images."""
+"""Pieces shared by the mixture and baseline methods: a loss call's input checks, identity errors, per-scale
+images (the options' checks are in :mod:`mixdepth.methods.options`)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,16 @@ import torch
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint
 
-from mixdepth.core.distribution import MixtureParams, OutputRange, parse_depth_range, upsample
+from mixdepth.core.distribution import MixtureParams, upsample
 from mixdepth.core.geometry import scale_intrinsics
 from mixdepth.core.guided_filter import guided_filter
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, error_moments, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp_with_sensitivity
 from mixdepth.core.window_variance import fused_kernel_available
-from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep, StereoHint, stereo_hint
-from mixdepth.losses.hypotheses import check_count
+from mixdepth.losses.depth_hints import HintSweep, StereoHint, stereo_hint
 from mixdepth.losses.reprojection import best_window_errors, identity_errors, min_over_sources
 from mixdepth.losses.selection import weighted_mean
 
-LOSS_RESOLUTIONS = ("full", "scale")
 # What the mixture's selection weights compare (``MixtureMethod(selection_error=...)``).
 SELECTION_ERRORS = ("loss", "pixel", "shiftable")
 
@@ -30,15 +29,8 @@ __all__ = [
     "automask_errors",
     "compiled",
     "image_at",
-    "LOSS_RESOLUTIONS",
     "ComparisonImages",
-    "check_choice",
-    "check_count",
-    "check_fraction",
-    "check_loss_resolution",
     "check_hint_sources",
-    "check_weight",
-    "checked_hint_sweep",
     "comparison_images",
     "comparisons_by_size",
     "masked_mean",
@@ -245,50 +237,6 @@ def comparisons_by_size(
     return at
 
 
-def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
-    """``value`` if it is one of ``choices``, else a ``ValueError`` naming the option ``name``."""
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-    return value
-
-
-def check_fraction(name: str, value: object, note: str = "") -> float:
-    """``value`` as a number in ``[0, 1)``; ``note`` follows the range in the error (e.g. the paper's value)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
-        raise ValueError(f"{name} must be a number in [0, 1){note}, got {value!r}")
-    return float(value)
-
-
-def check_threshold(name: str, value: object, note: str = "") -> float:
-    """``value`` as an inference threshold: a number above 0 (above 1: never met); ``note`` follows the range in
-    the error (e.g. the paper's value)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
-        raise ValueError(f"{name} must be a number above 0{note}, got {value!r}")
-    return float(value)
-
-
-def check_weight(name: str, value: object) -> float:
-    """``value`` as the weight of a loss term the paper does not have (a finite number ``>= 0``; 0 = off)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
-        raise ValueError(f"{name} must be a number >= 0 (0: off, the paper), got {value!r}")
-    return float(value)
-
-
-def checked_hint_sweep(depth_range: object, output: OutputRange, window: str, lr_check_px: object) -> HintSweep:
-    """How a method sweeps its stereo hint: over the data's expected ``depth_range`` when given, else the output's
-    range, with the SSIM ``window`` (``model.hint_window``) and the left-right check's tolerance
-    (``model.hint_lr_check_px``), both checked here."""
-    if window not in HINT_WINDOWS:
-        raise ValueError(f"hint_window must be one of {HINT_WINDOWS}, got {window!r}")
-    if isinstance(lr_check_px, bool) or not isinstance(lr_check_px, (int, float)) or not 0 <= lr_check_px < 1e3:
-        raise ValueError(f"hint_lr_check_px must be a number >= 0 (0: no left-right check), got {lr_check_px!r}")
-    if depth_range is not None:
-        depths = parse_depth_range(depth_range, "model.depth_range")
-    else:
-        depths = (output.min_depth, output.max_depth)
-    return HintSweep(depths, window, float(lr_check_px))
-
-
 def check_hint_sources(uses_hint: bool, sources: dict[str, torch.Tensor]) -> None:
     """Raise when depth hints are on without a stereo partner to sweep."""
     if uses_hint and "s" not in sources:
@@ -296,13 +244,6 @@ def check_hint_sources(uses_hint: bool, sources: dict[str, torch.Tensor]) -> Non
             "depth hints (model.hint_weight > 0 or model.hint_alpha) sweep the stereo source 's' (mode S or MS); "
             f"sources are {sorted(sources)}"
         )
-
-
-def check_loss_resolution(value: str) -> str:
-    """``value`` if it names a loss resolution (``"full"``: Monodepth2, ``"scale"``: Monodepth / SfMLearner)."""
-    if value not in LOSS_RESOLUTIONS:
-        raise ValueError(f"loss_resolution must be one of {LOSS_RESOLUTIONS}, got {value!r}")
-    return value
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -406,21 +347,6 @@ def selection_moments(
     # Where either component was automasked both keep the loss's own (the same unwarped comparison).
     keep_loss = automasked.any(dim=1, keepdim=True)
     return torch.where(keep_loss, loss_mean, mean), torch.where(keep_loss, loss_var, var)
-
-
-def check_guide(name: str, radius: object, eps: object, training: object = False) -> tuple[int, float, bool]:
-    """``(radius, eps, training)`` of a guided filter under the input image (``{name}_radius``, ``{name}_eps``,
-    ``{name}_training``): an integer radius ``>= 0`` (0: off, the paper), a number ``eps > 0`` and whether the loss
-    trains through the filter too (which needs a radius)."""
-    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
-        raise ValueError(f"{name}_radius must be an integer >= 0 (0: off, the paper), got {radius!r}")
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not 0 < eps < float("inf"):
-        raise ValueError(f"{name}_eps must be a number > 0, got {eps!r}")
-    if not isinstance(training, bool):
-        raise ValueError(f"{name}_training must be true or false, got {training!r}")
-    if training and radius == 0:
-        raise ValueError(f"{name}_training=true needs {name}_radius >= 1 (the filter it trains through)")
-    return radius, float(eps), training
 
 
 def guided_by_image(

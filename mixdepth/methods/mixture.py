@@ -22,26 +22,28 @@ from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     SELECTION_ERRORS,
     ComparisonImages,
-    check_choice,
-    check_count,
-    check_fraction,
-    check_guide,
     check_loss_inputs,
-    check_loss_resolution,
-    check_threshold,
-    check_weight,
-    checked_hint_sweep,
     comparisons_by_size,
     compiled,
     guided_by_image,
     image_at,
     masked_mean,
-    out_of_view_fraction,
     recomputed,
     selection_moments,
 )
 from mixdepth.methods.mixture_errors import component_errors
-from mixdepth.methods.mixture_terms import mixture_terms
+from mixdepth.methods.mixture_terms import mixture_terms, training_stats
+from mixdepth.methods.options import (
+    check_choice,
+    check_count,
+    check_fraction,
+    check_guide,
+    check_guide_known,
+    check_loss_resolution,
+    check_threshold,
+    check_weight,
+    checked_hint_sweep,
+)
 
 # Alpha's logit is taken of alpha clamped this far inside (0, 1): sigmoid(+-13.8) before the guided filter.
 _ALPHA_LOGIT_EPS = 1e-6
@@ -240,11 +242,7 @@ class MixtureMethod(nn.Module):
         self.alpha_guide_radius, self.alpha_guide_eps, self.alpha_guide_training = check_guide(
             "alpha_guide", alpha_guide_radius, alpha_guide_eps, alpha_guide_training
         )
-        if alpha_guide_known is not None and not self.alpha_guide_radius:
-            raise ValueError(f"alpha_guide_known={alpha_guide_known!r} needs alpha_guide_radius >= 1 (its filter)")
-        self.alpha_guide_known = (
-            None if alpha_guide_known is None else check_threshold("alpha_guide_known", alpha_guide_known, " or null")
-        )
+        self.alpha_guide_known = check_guide_known("alpha_guide", alpha_guide_known, self.alpha_guide_radius)
         self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
         self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
         check_choice("ssim_context", ssim_context, ("component", "selected"))
@@ -405,13 +403,6 @@ class MixtureMethod(nn.Module):
             for key, value in terms.items():
                 accumulate(f"loss/{key}", value.detach())
             accumulate("loss/smooth", (smooth / scale_factor).detach())
-            with torch.no_grad():
-                accumulate("stats/automasked", automasked.float().mean())
-                accumulate("stats/out_of_view", out_of_view_fraction(valids))
-                accumulate("stats/w1", weights[:, 0].mean())
-                accumulate("stats/alpha", full.alpha.mean())
-                accumulate("stats/sigma_disp", full.var.sqrt().mean())
-                accumulate("stats/error_std", var.sqrt().mean())
-                gap = (full.mu[:, 0] - full.mu[:, 1]).abs() / full.mu.mean(1).clamp(min=1e-6)
-                accumulate("stats/component_gap", gap.mean())
+            for key, value in training_stats(full, weights, var, automasked, valids).items():
+                accumulate(f"stats/{key}", value)
         return totals

@@ -15,7 +15,7 @@ from mixdepth.core.distribution import MixtureParams
 from mixdepth.losses.depth_hints import StereoHint, hint_alpha_targets, mixture_hint_map
 from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.selection import choice_cost, mixture_loss_maps, occluding_loser, weighted_mean
-from mixdepth.methods.common import masked_mean
+from mixdepth.methods.common import masked_mean, out_of_view_fraction
 
 __all__ = ["TermSettings", "mixture_terms"]
 
@@ -105,3 +105,33 @@ def mixture_terms(
         )
         terms["propagation"] = masked_mean(loser_propagation_map(params.mu, gate, target_hypothesis), both_usable)
     return terms
+
+
+@torch.no_grad()
+def training_stats(
+    params: MixtureParams,
+    weights: torch.Tensor,
+    error_var: torch.Tensor,
+    automasked: torch.Tensor,
+    valids: list[torch.Tensor],
+) -> dict[str, torch.Tensor]:
+    """One scale's detached diagnostics, logged under ``train/stats/``: the automasked and out-of-view fractions,
+    the mean ``w_1``, alpha, disparity std and error std, and the components' relative disparity gap.
+
+    Args:
+        params: the mixture at the comparison resolution ``(B, 2, H, W)`` per field (alpha ``(B, 1, H, W)``).
+        weights: selection weights ``(B, 2, H, W)``.
+        error_var: the error variance after the minimum over sources ``(B, 2, H, W)``.
+        automasked: where an identity error won the minimum ``(B, 2, H, W)``.
+        valids: per source, where each component's warp lands in view ``(B, 2, H, W)``.
+    """
+    gap = (params.mu[:, 0] - params.mu[:, 1]).abs() / params.mu.mean(1).clamp(min=1e-6)
+    return {
+        "automasked": automasked.float().mean(),
+        "out_of_view": out_of_view_fraction(valids),
+        "w1": weights[:, 0].mean(),
+        "alpha": params.alpha.mean(),
+        "sigma_disp": params.var.sqrt().mean(),
+        "error_std": error_var.sqrt().mean(),
+        "component_gap": gap.mean(),
+    }
