@@ -17,7 +17,7 @@ from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothes
 from mixdepth.losses.selection import choice_cost, mixture_loss_maps, occluding_loser, weighted_mean
 from mixdepth.methods.common import masked_mean, out_of_view_fraction
 
-__all__ = ["TermSettings", "mixture_terms"]
+__all__ = ["TermSettings", "mixture_terms", "training_stats"]
 
 
 class TermSettings(Protocol):

@@ -55,8 +55,7 @@ def checked_hint_sweep(depth_range: object, output: OutputRange, window: str, lr
     """How a method sweeps its stereo hint: over the data's expected ``depth_range`` when given, else the output's
     range, with the SSIM ``window`` (``model.hint_window``) and the left-right check's tolerance
     (``model.hint_lr_check_px``), both checked here."""
-    if window not in HINT_WINDOWS:
-        raise ValueError(f"hint_window must be one of {HINT_WINDOWS}, got {window!r}")
+    check_choice("hint_window", window, HINT_WINDOWS)
     if isinstance(lr_check_px, bool) or not isinstance(lr_check_px, (int, float)) or not 0 <= lr_check_px < 1e3:
         raise ValueError(f"hint_lr_check_px must be a number >= 0 (0: no left-right check), got {lr_check_px!r}")
     if depth_range is not None:
@@ -68,9 +67,7 @@ def checked_hint_sweep(depth_range: object, output: OutputRange, window: str, lr
 
 def check_loss_resolution(value: str) -> str:
     """``value`` if it names a loss resolution (``"full"``: Monodepth2, ``"scale"``: Monodepth / SfMLearner)."""
-    if value not in LOSS_RESOLUTIONS:
-        raise ValueError(f"loss_resolution must be one of {LOSS_RESOLUTIONS}, got {value!r}")
-    return value
+    return check_choice("loss_resolution", value, LOSS_RESOLUTIONS)
 
 
 def check_guide(name: str, radius: object, eps: object, training: object = False) -> tuple[int, float, bool]:
