@@ -8,8 +8,9 @@ import sys
 
 import pytest
 
-# Ten "steps" that each write five fresh maps of 23-71 MB and free them, as a loss call does, with 4 kB pages; prints
-# the page faults of the ten steps after a first one.
+# Twenty "steps" that each write five fresh maps of 23-71 MB and free them, as a loss call does, with 4 kB pages;
+# prints the median page faults of a step after a first one. The median, because glibc's heap may still grow in a few
+# of the early steps (fragmentation; measured 0-17,000 faults in 0-4 of them, varying across machines and runs).
 STEP_FAULTS = """
 import resource
 import mixdepth.cli
@@ -19,10 +20,12 @@ def step():
     maps = [x * 2.0, x[:8] * 2.0, x[:, :3] * 2.0, x * 3.0, x[:8, :3] + 1.0]
     return sum(float(m[0, 0, 0, 0]) for m in maps)
 step()
-before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(10):
+faults = []
+for _ in range(20):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     step()
-print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(sorted(faults)[10])
 """
 
 
@@ -46,11 +49,11 @@ def test_the_layer_no_longer_asks_for_huge_pages_but_keeps_a_users_setting():
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt is glibc's")
 def test_freed_memory_is_reused_instead_of_faulted_in_again():
-    # 4 kB pages on both sides: glibc's default maps each map afresh (about 47,000 faults a step), the entry layer's
-    # setting serves the next step from the memory the last one freed.
+    # 4 kB pages on both sides: glibc's default maps each map afresh (35,000-48,000 faults a step), the entry layer's
+    # setting serves most steps entirely from the memory the last one freed.
     settings = {"THP_MEM_ALLOC_ENABLE": "0"}
     reused = int(_python(STEP_FAULTS, **settings))
     fresh = int(_python(STEP_FAULTS, MIXDEPTH_HEAP_REUSE="0", **settings))
-    assert fresh > 200_000
-    assert reused < fresh / 10  # measured 17-55x fewer
+    assert fresh > 20_000
+    assert reused < fresh / 10  # measured: a median of 0 faults
     assert _python("import mixdepth.cli as c; print(c.keep_freed_memory())") == "True"
