@@ -374,3 +374,37 @@ def test_selected_ssim_context_equals_the_paper_form_when_both_components_agree(
     torch.testing.assert_close(terms["selected"], terms["component"], rtol=1e-10, atol=1e-12)
     with pytest.raises(ValueError, match="ssim_context"):
         MixtureMethod(ssim_context="neighbours")
+
+
+def test_mixture_total_loss_is_the_weighted_sum_of_its_reported_terms():
+    # The total of MixtureMethod.forward must weigh every term as the docstring's L = L_mu + L_sigma +
+    # lambda_alpha L_alpha + lambda_s L_s (+ the propagation option), with L_s divided by 2^scale; a wrong weight,
+    # a missing term or a scale factor applied twice shows as a mismatch. The smoothness is recomputed here from
+    # the decoded means at each decoder scale.
+    dtype = torch.float64
+    height, width = 12, 16
+    target, source, K = _scene(dtype, height, width)
+    T = pose_vec_to_matrix(torch.tensor([[0.0, 0.0, 0.0]], dtype=dtype), torch.tensor([[-0.1, 0.0, 0.0]], dtype=dtype))
+    generator = torch.Generator().manual_seed(3)
+    raws = [torch.randn(1, 5, height // 2**s, width // 2**s, generator=generator, dtype=dtype) for s in range(2)]
+    weights = {"alpha_weight": 0.3, "smoothness_weight": 0.05, "propagation_weight": 0.2}
+    plain = MixtureMethod(**weights)
+    out = plain(raws, target, {"s": source}, {"s": T}, K)
+    expected = out["loss/mu"] + out["loss/sigma"] + 0.3 * out["loss/alpha"] + 0.05 * out["loss/smooth"]
+    assert out["loss/propagation"] > 0
+    torch.testing.assert_close(out["loss"], expected + 0.2 * out["loss/propagation"], rtol=1e-12, atol=1e-12)
+
+    def by_hand(field) -> torch.Tensor:
+        total = torch.zeros((), dtype=dtype)
+        for scale, raw in enumerate(raws):
+            maps = field(plain.decode(raw))
+            image = torch.nn.functional.interpolate(target, size=raw.shape[-2:], mode="area")
+            total = total + sum(edge_aware_smoothness(maps[:, k : k + 1], image) for k in range(2)) / 2.0**scale
+        return total / len(raws)
+
+    torch.testing.assert_close(out["loss/smooth"], by_hand(lambda params: params.mu), rtol=1e-12, atol=1e-12)
+    # The log-variance smoothness (the released code's term) adds its weight times L_s of the log variances.
+    with_log_var = MixtureMethod(log_var_smoothness_weight=0.7, **weights)(raws, target, {"s": source}, {"s": T}, K)
+    added = with_log_var["loss"] - out["loss"]
+    torch.testing.assert_close(added, 0.7 * by_hand(lambda params: params.var.log()), rtol=1e-9, atol=1e-12)
+    assert added > 0

@@ -18,7 +18,6 @@ from mixdepth.core.guided_filter import keep_known
 from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
 from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, selection_weights
-from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import (
     SELECTION_ERRORS,
     ComparisonImages,
@@ -32,7 +31,7 @@ from mixdepth.methods.common import (
     selection_moments,
 )
 from mixdepth.methods.mixture_errors import component_errors
-from mixdepth.methods.mixture_terms import mixture_terms, training_stats
+from mixdepth.methods.mixture_terms import mixture_smoothness, mixture_terms, scale_loss, training_stats
 from mixdepth.methods.options import (
     check_choice,
     check_count,
@@ -358,13 +357,9 @@ class MixtureMethod(nn.Module):
         for scale, raw in enumerate(outputs):
             params = self.decode(raw)
             scaled_target = image_at(target, tuple(raw.shape[-2:]))
-            smooth = sum(edge_aware_smoothness(params.mu[:, k : k + 1], scaled_target) for k in range(2))
-            if self.log_var_smoothness_weight > 0:
-                log_var_smooth = sum(
-                    edge_aware_smoothness(params.var[:, k : k + 1].log(), scaled_target) for k in range(2)
-                )
-            else:
-                log_var_smooth = torch.zeros((), device=raw.device)
+            smooth, log_var_smooth = mixture_smoothness(
+                params, scaled_target, scale, with_log_var=self.log_var_smoothness_weight > 0
+            )
             size = tuple(target.shape[-2:]) if self.loss_resolution == "full" else tuple(raw.shape[-2:])
             at, targets, target_stats = comparison_at(size)
             full = params.resized(size)
@@ -387,22 +382,10 @@ class MixtureMethod(nn.Module):
                 with torch.no_grad():
                     hint_used = (at.hint.error < mean).any(1, keepdim=True).float()
                     accumulate("stats/hint_used", masked_mean(hint_used, usable.any(dim=1, keepdim=True)))
-            scale_factor = 2.0**scale
-            scale_loss = (
-                terms["mu"]
-                + terms["sigma"]
-                + self.alpha_weight * terms["alpha"]
-                + self.smoothness_weight * smooth / scale_factor
-                + self.log_var_smoothness_weight * log_var_smooth / scale_factor
-            )
-            if "hint" in terms:
-                scale_loss = scale_loss + self.hint_weight * terms["hint"]
-            if "propagation" in terms:
-                scale_loss = scale_loss + self.propagation_weight * terms["propagation"]
-            accumulate("loss", scale_loss)
+            accumulate("loss", scale_loss(self, terms, smooth, log_var_smooth))
             for key, value in terms.items():
                 accumulate(f"loss/{key}", value.detach())
-            accumulate("loss/smooth", (smooth / scale_factor).detach())
+            accumulate("loss/smooth", smooth.detach())
             for key, value in training_stats(full, weights, var, automasked, valids).items():
                 accumulate(f"stats/{key}", value)
         return totals

@@ -15,9 +15,10 @@ from mixdepth.core.distribution import MixtureParams
 from mixdepth.losses.depth_hints import StereoHint, hint_alpha_targets, mixture_hint_map
 from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.selection import choice_cost, mixture_loss_maps, occluding_loser, weighted_mean
+from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import masked_mean, out_of_view_fraction
 
-__all__ = ["TermSettings", "mixture_terms", "training_stats"]
+__all__ = ["LossWeights", "TermSettings", "mixture_smoothness", "mixture_terms", "scale_loss", "training_stats"]
 
 
 class TermSettings(Protocol):
@@ -37,6 +38,16 @@ class TermSettings(Protocol):
     propagation_radius: int
     propagation_min_weight: float
     propagation_min_support: int
+
+
+class LossWeights(Protocol):
+    """What :func:`scale_loss` reads from the method: the weights of the terms."""
+
+    alpha_weight: float
+    smoothness_weight: float
+    log_var_smoothness_weight: float
+    hint_weight: float
+    propagation_weight: float
 
 
 def mixture_terms(
@@ -105,6 +116,50 @@ def mixture_terms(
         )
         terms["propagation"] = masked_mean(loser_propagation_map(params.mu, gate, target_hypothesis), both_usable)
     return terms
+
+
+def mixture_smoothness(
+    params: MixtureParams, image: torch.Tensor, scale: int, with_log_var: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``L_s`` of one scale: the edge-aware smoothness of both means, and of both log variances where
+    ``with_log_var`` (else a zero), under ``image`` at the decoder's resolution, each divided by ``2^scale`` as in
+    Monodepth2.
+
+    Args:
+        params: the mixture at the decoder's resolution ``(B, 2, h, w)`` per field.
+        image: the target at the same resolution ``(B, 3, h, w)``.
+        scale: the decoder scale ``s`` (resolution ``1/2^s`` of the input).
+        with_log_var: also smooth the log variances (the released code's 1e-3 term; the paper has none).
+
+    Returns:
+        Two scalars: the means' and the log variances' smoothness.
+    """
+    factor = 2.0**scale
+    smooth = sum(edge_aware_smoothness(params.mu[:, k : k + 1], image) for k in range(2)) / factor
+    if not with_log_var:
+        return smooth, torch.zeros((), device=image.device)
+    log_var = sum(edge_aware_smoothness(params.var[:, k : k + 1].log(), image) for k in range(2)) / factor
+    return smooth, log_var
+
+
+def scale_loss(
+    weights: LossWeights, terms: dict[str, torch.Tensor], smooth: torch.Tensor, log_var_smooth: torch.Tensor
+) -> torch.Tensor:
+    """One scale's loss, ``L_mu + L_sigma + lambda_alpha L_alpha + lambda_s L_s`` (the total loss of
+    :class:`~mixdepth.methods.MixtureMethod`), plus the options' weighted terms where :func:`mixture_terms`
+    returned them (``hint``, ``propagation``) and the log-variance smoothness; a scalar."""
+    total = (
+        terms["mu"]
+        + terms["sigma"]
+        + weights.alpha_weight * terms["alpha"]
+        + weights.smoothness_weight * smooth
+        + weights.log_var_smoothness_weight * log_var_smooth
+    )
+    if "hint" in terms:
+        total = total + weights.hint_weight * terms["hint"]
+    if "propagation" in terms:
+        total = total + weights.propagation_weight * terms["propagation"]
+    return total
 
 
 @torch.no_grad()
