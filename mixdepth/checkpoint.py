@@ -141,7 +141,7 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
         )
     own_range = getattr(system.method, "output_range", None)
     if own_range is not None and source_method:
-        from mixdepth.core.distribution import output_range
+        from mixdepth.core.output_range import output_range
 
         # The methods' config keys -> output_range's arguments; keys the old config lacks keep output_range's
         # own defaults, as they did when that model was built.

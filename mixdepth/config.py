@@ -11,7 +11,7 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from mixdepth.core.distribution import parse_depth_range
+from mixdepth.core.output_range import parse_depth_range
 
 __all__ = [
     "CONFIG_DIR",

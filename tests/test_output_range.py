@@ -1,4 +1,4 @@
-"""The output parametrisation follows the data's depth range (mixdepth.distribution.output_range, data configs)."""
+"""The output parametrisation follows the data's depth range (mixdepth.core.output_range, data configs)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mixdepth.config import DEFAULT_DEPTH_RANGE, compose_config, resolve_depth_range
-from mixdepth.core.distribution import disparity_from_logits, output_range
+from mixdepth.core.output_range import disparity_from_logits, output_range
 from mixdepth.data.calibration import CalibrationError, read_folder_calibration
 from mixdepth.methods import BaselineMethod, MixtureMethod
 

@@ -1,7 +1,7 @@
 # Single-disparity Monodepth2 loss: the paper's "MD2" / "HR-Depth" rows.
 _target_: mixdepth.methods.BaselineMethod
 # Output parametrisation: the disparity sigmoid spans [min / range_margin, max * range_margin] of the data's expected
-# depths and starts at their geometric mean (mixdepth.core.distribution.output_range). min_depth / max_depth / init_depth
+# depths and starts at their geometric mean (mixdepth.core.output_range.output_range). min_depth / max_depth / init_depth
 # override it (init_depth: auto = derived, null = the sigmoid's mid-range, or a depth in metres).
 depth_range: ${data.depth_range}
 range_margin: 2.0

@@ -22,7 +22,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from mixdepth.config import resolve_depth_range
-from mixdepth.core.distribution import output_range
+from mixdepth.core.output_range import output_range
 from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
 

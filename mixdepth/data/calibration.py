@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mixdepth.core.distribution import parse_depth_range
+from mixdepth.core.output_range import parse_depth_range
 from mixdepth.data.images import DatasetError
 
 __all__ = [

@@ -5,7 +5,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mixdepth.core.distribution import disparity_from_logits, output_range, upsample
+from mixdepth.core.distribution import upsample
+from mixdepth.core.output_range import disparity_from_logits, output_range
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.losses.depth_hints import hint_loss_map
@@ -30,7 +31,7 @@ class BaselineMethod(nn.Module):
 
     Args:
         depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
-            it (see :func:`mixdepth.core.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+            it (see :func:`mixdepth.core.output_range.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
         range_margin: factor between the data range and the disparity sigmoid's range.
         min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``

@@ -9,12 +9,11 @@ from mixdepth.core.distribution import (
     MIXTURE_CHANNELS,
     MixtureParams,
     VarianceModel,
-    component_logit_offsets,
     decode_mixture,
-    output_range,
     predict_mixture,
 )
 from mixdepth.core.guided_filter import keep_known
+from mixdepth.core.output_range import component_logit_offsets, output_range
 from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
 from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, selection_weights
@@ -58,14 +57,14 @@ class MixtureMethod(nn.Module):
     Args:
         variance: disparity variance model (ablation variant); default per-pixel.
         depth_range: the data's expected depth range ``[min, max]`` (metres); the output parametrisation follows
-            it (see :func:`mixdepth.core.distribution.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
+            it (see :func:`mixdepth.core.output_range.output_range`). ``None``: the fixed ``[0.1, 100]`` m from 10 m.
         range_margin: factor between the data range and the disparity sigmoid's range.
         min_depth, max_depth: explicit range of the disparity sigmoid (``None``: from ``depth_range``).
         init_depth: depth that a raw output of 0 means: ``"auto"`` (from ``depth_range``), a depth, or ``None``
             (the sigmoid's mid-range).
         init_spread: factor ``>= 1`` between the components' starting depths and ``init_depth``: component 1
             starts at ``init_depth / init_spread``, component 2 at ``init_depth * init_spread`` (paper: 1, both at
-            the same start; see :func:`~mixdepth.core.distribution.component_logit_offsets`).
+            the same start; see :func:`~mixdepth.core.output_range.component_logit_offsets`).
         error_variance: ``"window"`` (first-order over the SSIM window, default) or ``"center"`` (released code).
         selection: ``"cdf"`` (paper eq. 10) or ``"posterior"`` (released code, ``alpha * Phi``).
         gate: ``"w"`` (round(w_k), paper) or ``"alpha"`` (round(alpha), released code).

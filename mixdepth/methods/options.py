@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mixdepth.core.distribution import OutputRange, parse_depth_range
+from mixdepth.core.output_range import OutputRange, parse_depth_range
 from mixdepth.losses.depth_hints import HINT_WINDOWS, HintSweep
 from mixdepth.losses.hypotheses import check_count
 
