@@ -32,7 +32,8 @@ import torch.nn.functional as F
 
 from mixdepth.core.photometric import photometric_error
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.data.synthetic_scene import STEREO_BASELINE, SceneLayout
+from mixdepth.data.synthetic_layout import SceneLayout
+from mixdepth.data.synthetic_scene import STEREO_BASELINE
 
 REGIONS = ("object 0-10 m", "object 10-20 m", "object >= 20 m", "rest")
 

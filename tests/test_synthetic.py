@@ -17,16 +17,9 @@ from mixdepth.data.augment import (
     sample_color_jitter_params,
 )
 from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.data.synthetic_layout import STREET, SceneLayout, scene_layout
 from mixdepth.data.synthetic_render import render_view
-from mixdepth.data.synthetic_scene import (
-    STREET,
-    YAW_RATE_DEG,
-    SceneLayout,
-    generate_scene,
-    kitti_intrinsics,
-    scene_layout,
-    scene_rng,
-)
+from mixdepth.data.synthetic_scene import YAW_RATE_DEG, generate_scene, kitti_intrinsics, scene_rng
 
 H, W = 96, 320
 ALL_SOURCES = ["-1", "1", "s"]

@@ -13,7 +13,7 @@ train_samples: 2000
 val_samples: 32
 test_samples: 64
 supersample: 2
-# Street geometry ranges that differ from the KITTI-like street (mixdepth.data.synthetic_scene.SceneLayout fields:
+# Street geometry ranges that differ from the KITTI-like street (mixdepth.data.synthetic_layout.SceneLayout fields:
 # facade_x, background_z, object_z, object_texture_scale, object_texture_falloff), e.g. data.layout={object_z:[10,40]}; null = the street.
 layout: null
 

@@ -27,17 +27,15 @@ import torch
 from torch.utils.data import Dataset
 
 from mixdepth.data.augment import augment_training_sample
+from mixdepth.data.synthetic_layout import STREET, SceneLayout, scene_layout
 from mixdepth.data.synthetic_render import render_view
 from mixdepth.data.synthetic_scene import (
     MAX_SAMPLES_PER_SPLIT,
     SPLIT_OFFSETS,
-    STREET,
     YAW_RATE_DEG,
-    SceneLayout,
     SyntheticScene,
     generate_scene,
     kitti_intrinsics,
-    scene_layout,
     scene_rng,
 )
 
@@ -70,8 +68,8 @@ class SyntheticDataset(Dataset):
         cache: keep rendered samples in memory.
         stereo_baseline: distance of the right camera in metres (``None``: the KITTI-like 0.54 m).
         yaw_rate_deg: range of the camera's heading change per frame, degrees (random sign).
-        layout: the geometry's ranges (:data:`~mixdepth.data.synthetic_scene.STREET` by default), or a mapping of
-            :class:`~mixdepth.data.synthetic_scene.SceneLayout` fields that differ from the street's (``data.layout``
+        layout: the geometry's ranges (:data:`~mixdepth.data.synthetic_layout.STREET` by default), or a mapping of
+            :class:`~mixdepth.data.synthetic_layout.SceneLayout` fields that differ from the street's (``data.layout``
             in the config, e.g. ``{object_z: [10, 40]}``); ``None`` is the street.
 
     A sample is a dict (see the project's data sample format):

@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 
 from mixdepth.data.synthetic import SyntheticDataset
-from mixdepth.data.synthetic_scene import NEAR, NEAREST_OBJECT_Z, STEREO_BASELINE, STREET, kitti_intrinsics
+from mixdepth.data.synthetic_layout import NEAR, NEAREST_OBJECT_Z, STREET
+from mixdepth.data.synthetic_scene import STEREO_BASELINE, kitti_intrinsics
 
 __all__ = ["SCENES", "write_synthetic_folder", "main"]
 
