@@ -7,7 +7,11 @@ the run's training sweeps it: its depth range, SSIM weight, window and left-righ
 overrides) this prints, away from the objects and near them (the object mask's 3x3 window), the share of decisive
 pixels the hint matched, how often the component nearer the hint is the one nearer the truth (the target is right),
 how often alpha's choice is (the selection is right) and how often alpha agrees with its target (alpha learnt it),
-plus how often component 1 is the nearer component and how often the truth and alpha take the nearer one.
+plus how often component 1 is the nearer component and how often the truth and alpha take the nearer one. The
+photometric selection weights ``w`` (paper eqs. 8-10, the target of ``L_alpha`` without the hint) are read from the
+run's own loss on the same images: how often ``w``'s choice (component 2 where ``w_2 >= 0.5``) is right, how often it
+is decided (``|2 w_2 - 1| >= 0.6``) and right when decided, and how often it is right where the hint's target is
+wrong.
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
 
@@ -23,7 +27,7 @@ import argparse
 from pathlib import Path
 
 import torch
-from boundary_breakdown import ScoredRun, _window_any, object_mask
+from boundary_breakdown import ScoredRun, _window_any, captured_selection_weights, object_mask
 from boundary_sides import run_split
 
 from mixdepth.losses.depth_hints import stereo_hint
@@ -32,6 +36,10 @@ from mixdepth.losses.reprojection import INVALID_ERROR
 COUNTS = ("decisive", "matched", "target_right", "alpha_right", "alpha_learnt", "first_nearer", "truth_nearer",
           "alpha_nearer")  # fmt: skip
 DECISIVE_GAP = 0.1  # components further apart than this fraction of the GT depth
+WEIGHT_COUNTS = ("decisive", "w_right", "w_decided", "w_decided_right", "target_wrong", "w_right_target_wrong")
+DECIDED = 0.6  # |2 w_2 - 1| at least this: w gives one component at least 80 %
+# Each share's base among WEIGHT_COUNTS (the rest are shares of the decisive pixels).
+WEIGHT_BASES = {"w_decided_right": "w_decided", "w_right_target_wrong": "target_wrong"}
 
 
 def choice_counts(
@@ -71,6 +79,42 @@ def choice_counts(
     return {key: int(masks[key].sum()) for key in COUNTS}
 
 
+def weight_counts(
+    components: torch.Tensor, w2: torch.Tensor, gt: torch.Tensor, hint_depth: torch.Tensor, matched: torch.Tensor,
+    region: torch.Tensor,
+) -> dict[str, int]:  # fmt: skip
+    """Counts of :data:`WEIGHT_COUNTS` over the decisive pixels of ``region``: the photometric target's choice.
+
+    Args:
+        components, gt, hint_depth, matched, region: as in :func:`choice_counts`.
+        w2: ``(H, W)`` the loss's selection weight of component 2 (its choice: ``w2 >= 0.5``).
+
+    ``target_wrong`` counts the matched decisive pixels where the hint's target is not the component nearer the
+    truth; ``w_right_target_wrong`` those of them where ``w`` chooses the nearer one.
+    """
+    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
+    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
+    log_components, log_hint = components.log(), hint_depth.log()
+    hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
+    w_right = decisive & ((w2 >= 0.5) == truth_second)
+    decided = decisive & ((2.0 * w2 - 1.0).abs() >= DECIDED)
+    target_wrong = decisive & matched & (hint_second != truth_second)
+    masks = {
+        "decisive": decisive,
+        "w_right": w_right,
+        "w_decided": decided,
+        "w_decided_right": decided & w_right,
+        "target_wrong": target_wrong,
+        "w_right_target_wrong": target_wrong & w_right,
+    }
+    return {key: int(masks[key].sum()) for key in WEIGHT_COUNTS}
+
+
+def weight_shares(counts: dict[str, int]) -> dict[str, float]:
+    """Percentages of :func:`weight_counts`, each of its base (:data:`WEIGHT_BASES`, else the decisive pixels)."""
+    return {key: 100.0 * counts[key] / max(counts[WEIGHT_BASES.get(key, "decisive")], 1) for key in WEIGHT_COUNTS[1:]}
+
+
 def shares(counts: dict[str, int]) -> dict[str, float]:
     """Percentages: ``matched`` and every count that concerns all decisive pixels of the decisive ones,
     ``target_right`` and ``alpha_learnt`` of the matched ones."""
@@ -88,12 +132,21 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
     sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
     dataset = run_split(scored, samples, split)
-    totals = {"away from objects": dict.fromkeys(COUNTS, 0), "near objects": dict.fromkeys(COUNTS, 0)}
+    regions = ("away from objects", "near objects")
+    totals = {name: dict.fromkeys(COUNTS, 0) for name in regions}
+    weight_totals = {name: dict.fromkeys(WEIGHT_COUNTS, 0) for name in regions}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
         prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
         frames = sample["frames"]
+        with captured_selection_weights() as captured:
+            outputs = scored.system.depth_net(sample["inputs"]["0"][None])
+            method(outputs, frames["0"][None], {"s": frames["s"][None]}, {"s": sample["T_stereo"][None]},
+                   sample["K"][None])  # fmt: skip
+        w2 = captured[0][0, 1]  # the finest scale's weights, at the input resolution (loss_resolution="full")
+        if tuple(w2.shape) != tuple(gt.shape):
+            raise ValueError(f"{run}: selection weights {tuple(w2.shape)} are not at the GT's {tuple(gt.shape)}")
         hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
                            sweep.depths, method.ssim_weight, window=sweep.window,
                            lr_check_px=lr_check_px)  # fmt: skip
@@ -106,7 +159,12 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
             )  # fmt: skip
             for key, value in counts.items():
                 totals[name][key] += value
-    return {name: shares(counts) for name, counts in totals.items()}
+            counts = weight_counts(
+                1.0 / prediction["mu"][0], w2, gt, 1.0 / hint.disp[0, 0], hint.error[0, 0] < INVALID_ERROR, region
+            )
+            for key, value in counts.items():
+                weight_totals[name][key] += value
+    return {name: shares(totals[name]) | weight_shares(weight_totals[name]) for name in regions}
 
 
 def main() -> None:

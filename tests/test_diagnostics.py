@@ -141,6 +141,27 @@ def test_choice_counts_by_hand(monkeypatch):
     assert diagnosis.choice_counts(components, alpha, gt, hint, matched, region)["decisive"] == 2
 
 
+def test_weight_counts_by_hand(monkeypatch):
+    """The photometric target's choice on four pixels: decisive with w wrong where the hint is right, decisive with
+    w right where the hint is wrong, components within 10 % (not counted), decisive and unmatched with w right but
+    undecided (w_2 = 0.7)."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    diagnosis = _script("selection_diagnosis")
+    components = torch.tensor([[10.0, 10.0, 10.0, 30.0], [20.0, 20.0, 10.5, 15.0]]).view(2, 1, 4)
+    gt = torch.tensor([[10.0, 20.0, 10.0, 15.0]])
+    hint = torch.tensor([[11.0, 11.0, 10.0, 16.0]])
+    w2 = torch.tensor([[0.9, 0.9, 0.5, 0.7]])
+    matched = torch.tensor([[True, True, True, False]])
+    counts = diagnosis.weight_counts(components, w2, gt, hint, matched, torch.ones(1, 4, dtype=torch.bool))
+    assert counts == {"decisive": 3, "w_right": 2, "w_decided": 2, "w_decided_right": 1, "target_wrong": 1,
+                      "w_right_target_wrong": 1}  # fmt: skip
+    shares = diagnosis.weight_shares(counts)
+    assert shares["w_right"] == pytest.approx(200 / 3) and shares["w_decided_right"] == pytest.approx(50.0)
+    assert shares["w_right_target_wrong"] == pytest.approx(100.0)
+    region = torch.tensor([[True, False, True, True]])
+    assert diagnosis.weight_counts(components, w2, gt, hint, matched, region)["target_wrong"] == 0
+
+
 def test_alpha_truth_fit_teaches_the_component_nearer_the_ground_truth():
     truth_fit = _script("alpha_truth_fit")
     # Three pixels: GT 10 m (component 1 at 10 m is nearer), GT 20 m (component 2), no GT (the given targets stay).
