@@ -122,44 +122,49 @@ def test_breakdown_away_from_objects_separates_the_choice_from_the_components(mo
     assert result["away_from_objects_decisive_wrong_choice"] == pytest.approx(50.0)
 
 
+# Four pixels of the selection diagnoses: components 10/20 m at two decisive pixels (the truth 10 m, then 20 m), two
+# that agree within 10 % (not decisive), and 30/15 m at a decisive pixel without a hint match (the truth 15 m).
+FOUR_COMPONENTS = torch.tensor([[10.0, 10.0, 10.0, 30.0], [20.0, 20.0, 10.5, 15.0]]).view(2, 1, 4)
+FOUR_GT = torch.tensor([[10.0, 20.0, 10.0, 15.0]])
+FOUR_MATCHED = torch.tensor([[True, True, True, False]])
+EVERYWHERE = torch.ones(1, 4, dtype=torch.bool)
+
+
+def _selection_diagnosis(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # selection_diagnosis imports boundary_breakdown and others
+    return _script("selection_diagnosis")
+
+
 def test_choice_counts_by_hand(monkeypatch):
     """Four pixels: two decisive with a hint that is right at both but which alpha contradicts at both, one whose
     components agree within 10 %, one decisive without a hint match, where alpha is right."""
-    monkeypatch.syspath_prepend(str(EXPERIMENTS))  # selection_diagnosis imports boundary_breakdown and others
-    diagnosis = _script("selection_diagnosis")
-    components = torch.tensor([[10.0, 10.0, 10.0, 30.0], [20.0, 20.0, 10.5, 15.0]]).view(2, 1, 4)
-    gt = torch.tensor([[10.0, 20.0, 10.0, 15.0]])
+    diagnosis = _selection_diagnosis(monkeypatch)
     hint = torch.tensor([[11.0, 18.0, 10.0, 16.0]])
     alpha = torch.tensor([[0.7, 0.2, 0.5, 0.9]])
-    matched = torch.tensor([[True, True, True, False]])
-    counts = diagnosis.choice_counts(components, alpha, gt, hint, matched, torch.ones(1, 4, dtype=torch.bool))
+    counts = diagnosis.choice_counts(FOUR_COMPONENTS, alpha, FOUR_GT, hint, FOUR_MATCHED, EVERYWHERE)
     assert counts == {"decisive": 3, "matched": 2, "target_right": 2, "alpha_right": 1, "alpha_learnt": 0,
                       "first_nearer": 2, "truth_nearer": 2, "alpha_nearer": 2}  # fmt: skip
     shares = diagnosis.shares(counts)
     assert shares["target_right"] == pytest.approx(100.0) and shares["alpha_right"] == pytest.approx(100 / 3)
     region = torch.tensor([[False, True, True, True]])
-    assert diagnosis.choice_counts(components, alpha, gt, hint, matched, region)["decisive"] == 2
+    assert diagnosis.choice_counts(FOUR_COMPONENTS, alpha, FOUR_GT, hint, FOUR_MATCHED, region)["decisive"] == 2
 
 
 def test_weight_counts_by_hand(monkeypatch):
     """The photometric target's choice on four pixels: decisive with w wrong where the hint is right, decisive with
     w right where the hint is wrong, components within 10 % (not counted), decisive and unmatched with w right but
     undecided (w_2 = 0.7)."""
-    monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    diagnosis = _script("selection_diagnosis")
-    components = torch.tensor([[10.0, 10.0, 10.0, 30.0], [20.0, 20.0, 10.5, 15.0]]).view(2, 1, 4)
-    gt = torch.tensor([[10.0, 20.0, 10.0, 15.0]])
+    diagnosis = _selection_diagnosis(monkeypatch)
     hint = torch.tensor([[11.0, 11.0, 10.0, 16.0]])
     w2 = torch.tensor([[0.9, 0.9, 0.5, 0.7]])
-    matched = torch.tensor([[True, True, True, False]])
-    counts = diagnosis.weight_counts(components, w2, gt, hint, matched, torch.ones(1, 4, dtype=torch.bool))
+    counts = diagnosis.weight_counts(FOUR_COMPONENTS, w2, FOUR_GT, hint, FOUR_MATCHED, EVERYWHERE)
     assert counts == {"decisive": 3, "w_right": 2, "w_decided": 2, "w_decided_right": 1, "target_wrong": 1,
                       "w_right_target_wrong": 1}  # fmt: skip
     shares = diagnosis.weight_shares(counts)
     assert shares["w_right"] == pytest.approx(200 / 3) and shares["w_decided_right"] == pytest.approx(50.0)
     assert shares["w_right_target_wrong"] == pytest.approx(100.0)
     region = torch.tensor([[True, False, True, True]])
-    assert diagnosis.weight_counts(components, w2, gt, hint, matched, region)["target_wrong"] == 0
+    assert diagnosis.weight_counts(FOUR_COMPONENTS, w2, FOUR_GT, hint, FOUR_MATCHED, region)["target_wrong"] == 0
 
 
 def test_alpha_truth_fit_teaches_the_component_nearer_the_ground_truth():
