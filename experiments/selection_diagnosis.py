@@ -42,6 +42,18 @@ DECIDED = 0.6  # |2 w_2 - 1| at least this: w gives one component at least 80 %
 WEIGHT_BASES = {"w_decided_right": "w_decided", "w_right_target_wrong": "target_wrong"}
 
 
+def _choice_masks(
+    components: torch.Tensor, gt: torch.Tensor, hint_depth: torch.Tensor, region: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(H, W)`` bool masks shared by the counts: the decisive pixels of ``region``, where component 2 is the one
+    nearer the truth, and where it is the one nearer the hint (the hint's target; in log depth, as training)."""
+    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
+    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
+    log_components, log_hint = components.log(), hint_depth.log()
+    hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
+    return decisive, truth_second, hint_second
+
+
 def choice_counts(
     components: torch.Tensor, alpha: torch.Tensor, gt: torch.Tensor, hint_depth: torch.Tensor, matched: torch.Tensor,
     region: torch.Tensor,
@@ -55,10 +67,7 @@ def choice_counts(
 
     ``target_right`` and ``alpha_learnt`` count matched decisive pixels only (elsewhere there is no hint target).
     """
-    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
-    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
-    log_components, log_hint = components.log(), hint_depth.log()
-    hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
+    decisive, truth_second, hint_second = _choice_masks(components, gt, hint_depth, region)
     alpha_second = alpha >= 0.5
     first_nearer = components[0] < components[1]
     with_hint = decisive & matched
@@ -92,10 +101,7 @@ def weight_counts(
     ``target_wrong`` counts the matched decisive pixels where the hint's target is not the component nearer the
     truth; ``w_right_target_wrong`` those of them where ``w`` chooses the nearer one.
     """
-    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
-    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
-    log_components, log_hint = components.log(), hint_depth.log()
-    hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
+    decisive, truth_second, hint_second = _choice_masks(components, gt, hint_depth, region)
     w_right = decisive & ((w2 >= 0.5) == truth_second)
     decided = decisive & ((2.0 * w2 - 1.0).abs() >= DECIDED)
     target_wrong = decisive & matched & (hint_second != truth_second)
@@ -138,10 +144,11 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
-        prediction = scored.system.predict_depth(sample["inputs"]["0"][None], size=tuple(gt.shape))
+        image = sample["inputs"]["0"][None]
         frames = sample["frames"]
+        outputs = scored.system.depth_net(image)  # once: for the prediction and for the loss's weights
+        prediction = method.predict(outputs[0], tuple(gt.shape), image)  # as system.predict_depth
         with captured_selection_weights() as captured:
-            outputs = scored.system.depth_net(sample["inputs"]["0"][None])
             method(outputs, frames["0"][None], {"s": frames["s"][None]}, {"s": sample["T_stereo"][None]},
                    sample["K"][None])  # fmt: skip
         w2 = captured[0][0, 1]  # the finest scale's weights, at the input resolution (loss_resolution="full")
@@ -152,16 +159,13 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
                            lr_check_px=lr_check_px)  # fmt: skip
         near_object = _window_any(object_mask(dataset, index))
         valid = gt > 0
+        components, hint_depth = 1.0 / prediction["mu"][0], 1.0 / hint.disp[0, 0]
+        matched = hint.error[0, 0] < INVALID_ERROR
         for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
-            counts = choice_counts(
-                1.0 / prediction["mu"][0], prediction["alpha"][0, 0], gt, 1.0 / hint.disp[0, 0],
-                hint.error[0, 0] < INVALID_ERROR, region,
-            )  # fmt: skip
+            counts = choice_counts(components, prediction["alpha"][0, 0], gt, hint_depth, matched, region)
             for key, value in counts.items():
                 totals[name][key] += value
-            counts = weight_counts(
-                1.0 / prediction["mu"][0], w2, gt, 1.0 / hint.disp[0, 0], hint.error[0, 0] < INVALID_ERROR, region
-            )
+            counts = weight_counts(components, w2, gt, hint_depth, matched, region)
             for key, value in counts.items():
                 weight_totals[name][key] += value
     return {name: shares(totals[name]) | weight_shares(weight_totals[name]) for name in regions}
