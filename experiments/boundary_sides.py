@@ -133,14 +133,17 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
     return {side: _normalise(row) for side, row in {**totals, "all": pooled}.items()}
 
 
-def run_split(scored: ScoredRun, samples: int, split: str = "val") -> SyntheticDataset:
+def run_split(
+    scored: ScoredRun, samples: int, split: str = "val", frame_ids: tuple[str, ...] = ("s",)
+) -> SyntheticDataset:
     """The validation split of the run's own data settings (never its test split), or with ``split="train"`` its
-    first training scenes (un-augmented), with the stereo partner that the loss compares against."""
+    first training scenes (un-augmented), with the stereo partner that the loss compares against (and the temporal
+    neighbours with their true poses where ``frame_ids`` names them)."""
     if split not in ("val", "train"):
         raise ValueError(f"split must be 'val' or 'train' (never the test split), got {split!r}")
     data = scored.dataset
     return SyntheticDataset(
-        split, samples, data.height, data.width, frame_ids=("0", "s"), seed=data.seed, supersample=data.supersample,
+        split, samples, data.height, data.width, frame_ids=frame_ids, seed=data.seed, supersample=data.supersample,
         stereo_baseline=data.stereo_baseline, yaw_rate_deg=data.yaw_rate_deg, layout=data.layout,
     )  # fmt: skip
 

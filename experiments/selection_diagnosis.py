@@ -11,11 +11,15 @@ plus how often component 1 is the nearer component and how often the truth and a
 photometric selection weights ``w`` (paper eqs. 8-10, the target of ``L_alpha`` without the hint) are read from the
 run's own loss on the same images: how often ``w``'s choice (component 2 where ``w_2 >= 0.5``) is right, how often it
 is decided (``|2 w_2 - 1| >= 0.6``) and right when decided, and how often it is right where the hint's target is
-wrong.
+wrong. ``--sources`` reads ``w`` once per set of sources the loss compares against, the temporal neighbours at their
+true poses (``-1,1`` alone, or ``-1,1,s`` as mode MS would with a perfect pose network): for each set after the
+first, also how often it is right where the first set's ``w`` is wrong (would evidence from other views rescue the
+stereo partner's choice?).
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
 
     python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX] [--split train]
+        [--sources=s --sources=-1,1 --sources=-1,1,s]
 
 ``--split train`` reads the run's first training scenes instead (un-augmented): whether alpha fits its target on
 images it was trained on, or fits them and does not carry the choice to unseen scenes.
@@ -24,6 +28,7 @@ images it was trained on, or fits them and does not carry the choice to unseen s
 from __future__ import annotations
 
 import argparse
+import copy
 from pathlib import Path
 
 import torch
@@ -36,10 +41,18 @@ from mixdepth.losses.reprojection import INVALID_ERROR
 COUNTS = ("decisive", "matched", "target_right", "alpha_right", "alpha_learnt", "first_nearer", "truth_nearer",
           "alpha_nearer")  # fmt: skip
 DECISIVE_GAP = 0.1  # components further apart than this fraction of the GT depth
-WEIGHT_COUNTS = ("decisive", "w_right", "w_decided", "w_decided_right", "target_wrong", "w_right_target_wrong")
+WEIGHT_COUNTS = ("decisive", "w_right", "w_decided", "w_decided_right", "target_wrong", "w_right_target_wrong",
+                 "matched", "deferred_right")  # fmt: skip
 DECIDED = 0.6  # |2 w_2 - 1| at least this: w gives one component at least 80 %
 # Each share's base among WEIGHT_COUNTS (the rest are shares of the decisive pixels).
-WEIGHT_BASES = {"w_decided_right": "w_decided", "w_right_target_wrong": "target_wrong"}
+WEIGHT_BASES = {"w_decided_right": "w_decided", "w_right_target_wrong": "target_wrong", "deferred_right": "matched"}
+RESCUE_COUNTS = ("decisive", "first_wrong", "right_first_wrong")
+
+
+def _truth_masks(components: torch.Tensor, gt: torch.Tensor, region: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(H, W)`` bool: the decisive pixels of ``region`` and where component 2 is the one nearer the truth."""
+    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
+    return decisive, (components[1] - gt).abs() < (components[0] - gt).abs()
 
 
 def _choice_masks(
@@ -47,8 +60,7 @@ def _choice_masks(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(H, W)`` bool masks shared by the counts: the decisive pixels of ``region``, where component 2 is the one
     nearer the truth, and where it is the one nearer the hint (the hint's target; in log depth, as training)."""
-    decisive = region & ((components[0] - components[1]).abs() > DECISIVE_GAP * gt)
-    truth_second = (components[1] - gt).abs() < (components[0] - gt).abs()
+    decisive, truth_second = _truth_masks(components, gt, region)
     log_components, log_hint = components.log(), hint_depth.log()
     hint_second = (log_components[1] - log_hint).abs() < (log_components[0] - log_hint).abs()
     return decisive, truth_second, hint_second
@@ -90,7 +102,7 @@ def choice_counts(
 
 def weight_counts(
     components: torch.Tensor, w2: torch.Tensor, gt: torch.Tensor, hint_depth: torch.Tensor, matched: torch.Tensor,
-    region: torch.Tensor,
+    region: torch.Tensor, decided_at: float = DECIDED,
 ) -> dict[str, int]:  # fmt: skip
     """Counts of :data:`WEIGHT_COUNTS` over the decisive pixels of ``region``: the photometric target's choice.
 
@@ -99,11 +111,13 @@ def weight_counts(
         w2: ``(H, W)`` the loss's selection weight of component 2 (its choice: ``w2 >= 0.5``).
 
     ``target_wrong`` counts the matched decisive pixels where the hint's target is not the component nearer the
-    truth; ``w_right_target_wrong`` those of them where ``w`` chooses the nearer one.
+    truth; ``w_right_target_wrong`` those of them where ``w`` chooses the nearer one; ``deferred_right`` the
+    matched decisive pixels where ``model.hint_alpha_decided_w=decided_at`` would teach the nearer one (``w``'s
+    choice where it is decided, ``|2 w_2 - 1| >= decided_at``, the hint's elsewhere).
     """
     decisive, truth_second, hint_second = _choice_masks(components, gt, hint_depth, region)
     w_right = decisive & ((w2 >= 0.5) == truth_second)
-    decided = decisive & ((2.0 * w2 - 1.0).abs() >= DECIDED)
+    decided = decisive & ((2.0 * w2 - 1.0).abs() >= decided_at)
     target_wrong = decisive & matched & (hint_second != truth_second)
     masks = {
         "decisive": decisive,
@@ -112,8 +126,31 @@ def weight_counts(
         "w_decided_right": decided & w_right,
         "target_wrong": target_wrong,
         "w_right_target_wrong": target_wrong & w_right,
+        "matched": decisive & matched,
+        "deferred_right": decisive & matched & torch.where(decided, w_right, hint_second == truth_second),
     }
     return {key: int(masks[key].sum()) for key in WEIGHT_COUNTS}
+
+
+def rescue_counts(
+    components: torch.Tensor, w2_first: torch.Tensor, w2_other: torch.Tensor, gt: torch.Tensor, region: torch.Tensor
+) -> dict[str, int]:
+    """Counts of :data:`RESCUE_COUNTS` over the decisive pixels of ``region``: where the first set of sources' ``w``
+    chooses the component farther from the truth (``first_wrong``), how often another set's ``w`` chooses the nearer
+    one (``right_first_wrong``).
+
+    Args:
+        components, gt, region: as in :func:`choice_counts`; ``w2_first``, ``w2_other``: ``(H, W)`` component 2's
+            selection weight from the loss with each set of sources.
+    """
+    decisive, truth_second = _truth_masks(components, gt, region)
+    first_wrong = decisive & ((w2_first >= 0.5) != truth_second)
+    masks = {
+        "decisive": decisive,
+        "first_wrong": first_wrong,
+        "right_first_wrong": first_wrong & ((w2_other >= 0.5) == truth_second),
+    }
+    return {key: int(masks[key].sum()) for key in RESCUE_COUNTS}
 
 
 def weight_shares(counts: dict[str, int]) -> dict[str, float]:
@@ -131,16 +168,48 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
     return out
 
 
+def _loss_weights(method, outputs: list[torch.Tensor], sample: dict, sources: tuple[str, ...]) -> torch.Tensor:
+    """``(H, W)``: component 2's selection weight at the finest scale from the run's loss comparing the target with
+    ``sources`` (the stereo partner at its extrinsics, temporal neighbours at their true poses)."""
+    frames = sample["frames"]
+    transforms = {fid: sample["T_stereo"] if fid == "s" else sample["poses_gt"][fid] for fid in sources}
+    if "s" not in sources:  # the hint sweeps the stereo partner; w does not depend on it (eqs. 8-10)
+        method = copy.copy(method)
+        method.hint_weight, method.hint_alpha = 0.0, False
+    with captured_selection_weights() as captured:
+        method(outputs, frames["0"][None], {fid: frames[fid][None] for fid in sources},
+               {fid: T[None] for fid, T in transforms.items()}, sample["K"][None])  # fmt: skip
+    return captured[0][0, 1]  # at the input resolution (loss_resolution="full"; checked by the caller)
+
+
+def _add(total: dict[str, int], counts: dict[str, int]) -> None:
+    for key, value in counts.items():
+        total[key] += value
+
+
+def _source_set_name(sources: tuple[str, ...]) -> str:
+    return ",".join(sources)
+
+
 @torch.no_grad()
-def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "val") -> dict[str, dict[str, float]]:
+def diagnose(
+    run: Path, samples: int, lr_px: float | None = None, split: str = "val",
+    source_sets: tuple[tuple[str, ...], ...] = (("s",),), decided_at: float = DECIDED,
+) -> dict[str, dict[str, float]]:  # fmt: skip
+    """Shares by region (:func:`shares`, :func:`weight_shares` of the first source set; for each other set the same
+    weight shares and ``right where <first> wrong`` under the key prefix ``"<set>: "``)."""
+    if not source_sets or "s" not in source_sets[0]:
+        raise ValueError(f"the first source set must hold the stereo partner 's' (the hint's), got {source_sets}")
     scored = ScoredRun(run)
     method = scored.system.method
     sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
-    dataset = run_split(scored, samples, split)
+    frame_ids = tuple(sorted({fid for sources in source_sets for fid in sources}))
+    dataset = run_split(scored, samples, split, frame_ids)
     regions = ("away from objects", "near objects")
     totals = {name: dict.fromkeys(COUNTS, 0) for name in regions}
-    weight_totals = {name: dict.fromkeys(WEIGHT_COUNTS, 0) for name in regions}
+    weight_totals = {(name, sources): dict.fromkeys(WEIGHT_COUNTS, 0) for name in regions for sources in source_sets}
+    rescue_totals = {(name, sources): dict.fromkeys(RESCUE_COUNTS, 0) for name in regions for sources in source_sets}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
@@ -148,12 +217,10 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
         frames = sample["frames"]
         outputs = scored.system.depth_net(image)  # once: for the prediction and for the loss's weights
         prediction = method.predict(outputs[0], tuple(gt.shape), image)  # as system.predict_depth
-        with captured_selection_weights() as captured:
-            method(outputs, frames["0"][None], {"s": frames["s"][None]}, {"s": sample["T_stereo"][None]},
-                   sample["K"][None])  # fmt: skip
-        w2 = captured[0][0, 1]  # the finest scale's weights, at the input resolution (loss_resolution="full")
-        if tuple(w2.shape) != tuple(gt.shape):
-            raise ValueError(f"{run}: selection weights {tuple(w2.shape)} are not at the GT's {tuple(gt.shape)}")
+        weights = {sources: _loss_weights(method, outputs, sample, sources) for sources in source_sets}
+        w2_first = weights[source_sets[0]]
+        if tuple(w2_first.shape) != tuple(gt.shape):
+            raise ValueError(f"{run}: selection weights {tuple(w2_first.shape)} are not at the GT's {tuple(gt.shape)}")
         hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
                            sweep.depths, method.ssim_weight, window=sweep.window,
                            lr_check_px=lr_check_px)  # fmt: skip
@@ -162,13 +229,31 @@ def diagnose(run: Path, samples: int, lr_px: float | None = None, split: str = "
         components, hint_depth = 1.0 / prediction["mu"][0], 1.0 / hint.disp[0, 0]
         matched = hint.error[0, 0] < INVALID_ERROR
         for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
-            counts = choice_counts(components, prediction["alpha"][0, 0], gt, hint_depth, matched, region)
-            for key, value in counts.items():
-                totals[name][key] += value
-            counts = weight_counts(components, w2, gt, hint_depth, matched, region)
-            for key, value in counts.items():
-                weight_totals[name][key] += value
-    return {name: shares(totals[name]) | weight_shares(weight_totals[name]) for name in regions}
+            _add(totals[name], choice_counts(components, prediction["alpha"][0, 0], gt, hint_depth, matched, region))
+            for sources, w2 in weights.items():
+                counts = weight_counts(components, w2, gt, hint_depth, matched, region, decided_at)
+                _add(weight_totals[name, sources], counts)
+                _add(rescue_totals[name, sources], rescue_counts(components, w2_first, w2, gt, region))
+    first = _source_set_name(source_sets[0])
+    results = {}
+    for name in regions:
+        results[name] = shares(totals[name]) | weight_shares(weight_totals[name, source_sets[0]])
+        for sources in source_sets[1:]:
+            prefix = f"{_source_set_name(sources)}: "
+            rescue = rescue_totals[name, sources]
+            results[name] |= {prefix + key: value for key, value in weight_shares(weight_totals[name, sources]).items()}
+            results[name][f"{prefix}right where {first} wrong"] = (
+                100.0 * rescue["right_first_wrong"] / max(rescue["first_wrong"], 1)
+            )
+    return results
+
+
+def _source_set(text: str) -> tuple[str, ...]:
+    sources = tuple(fid.strip() for fid in text.split(",") if fid.strip())
+    unknown = [fid for fid in sources if fid not in ("-1", "1", "s")]
+    if not sources or unknown:
+        raise argparse.ArgumentTypeError(f"a source set is frame ids among -1, 1, s joined by commas, got {text!r}")
+    return sources
 
 
 def main() -> None:
@@ -179,9 +264,18 @@ def main() -> None:
     parser.add_argument(
         "--split", default="val", choices=["val", "train"], help="val, or the run's first training scenes (fit)"
     )
+    parser.add_argument(
+        "--sources", action="append", type=_source_set, default=None,
+        help="a set of sources for w, repeated (the first must hold s; default s alone); temporal ones at their true "
+        "poses; write --sources=-1,1 (with '=') for a set that starts with -1",
+    )  # fmt: skip
+    parser.add_argument(
+        "--decided", type=float, default=DECIDED, help="|2 w_2 - 1| from which w counts as decided (default 0.6)"
+    )
     args = parser.parse_args()
+    source_sets = tuple(args.sources or [("s",)])
     for run in args.runs:
-        for name, values in diagnose(run, args.samples, args.lr_px, args.split).items():
+        for name, values in diagnose(run, args.samples, args.lr_px, args.split, source_sets, args.decided).items():
             print(run.name, args.split, name, {key: round(value, 1) for key, value in values.items()}, flush=True)
 
 

@@ -15,6 +15,7 @@ from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
 from mixdepth.losses.depth_hints import (
     StereoHint,
+    hint_alpha_targets,
     hint_loss_map,
     left_right_consistent,
     nearest_to_hint,
@@ -336,6 +337,59 @@ def test_hint_alpha_teaches_alpha_the_component_nearer_the_hint():
     assert (grad[changed & second_nearer] < 0).all()
     assert (grad[changed & ~second_nearer] > 0).all()
     assert not changed[~matched].any()
+
+
+def test_hint_alpha_targets_defer_to_a_decided_w_by_hand():
+    """Four pixels: matched with w undecided (the hint's choice), matched with w decided against the hint (w's
+    choice), unmatched with w undecided (the given targets), unmatched with w decided (w's choice)."""
+    mu = torch.tensor([[0.1, 0.1, 0.1, 0.1], [0.5, 0.5, 0.5, 0.5]]).view(1, 2, 1, 4)
+    matched, unmatched = 0.0, INVALID_ERROR
+    hint = StereoHint(
+        torch.full((1, 1, 1, 4), 0.45), torch.tensor([matched, matched, unmatched, unmatched]).view(1, 1, 1, 4)
+    )
+    w2 = torch.tensor([0.7, 0.1, 0.6, 0.85])  # |w_2 - w_1| = 0.4, 0.8, 0.2, 0.7
+    weights = torch.stack([1 - w2, w2]).view(1, 2, 1, 4)
+    given = torch.full((1, 2, 1, 4), 0.5)
+    second = torch.tensor([1.0, 1.0, 0.5, 0.5])  # the hint (nearer component 2) where matched, given elsewhere
+    torch.testing.assert_close(hint_alpha_targets(mu, hint, given)[0, 1, 0], second)
+    deferred = hint_alpha_targets(mu, hint, given, weights, decided=0.6)
+    torch.testing.assert_close(deferred[0, 1, 0], torch.tensor([1.0, 0.0, 0.5, 1.0]))
+    torch.testing.assert_close(deferred.sum(1), torch.ones(1, 1, 4))
+    assert torch.equal(hint_alpha_targets(mu, hint, given, weights, decided=0.9), hint_alpha_targets(mu, hint, given))
+    with pytest.raises(ValueError, match="hint_alpha_decided_w"):
+        MixtureMethod(depth_range=LIMITS, hint_alpha_decided_w=0.6)  # without hint_alpha
+
+
+def test_hint_alpha_decided_w_changes_alpha_only_where_w_is_decided_against_the_hint(monkeypatch):
+    import mixdepth.methods.mixture as mixture_module
+
+    options = {"depth_range": LIMITS, "automask": False, "hint_alpha": True}
+    plain, deferring = MixtureMethod(**options), MixtureMethod(**options, hint_alpha_decided_w=0.3)
+    raw, target, sources, transforms, K = _loss_inputs(5, 0.0)
+    with torch.no_grad():
+        raw[:, 1] = 1.5  # the two means apart, so that w is decided at textured pixels
+    captured = []
+    original = mixture_module.selection_weights
+
+    def capture(*args, **kwargs):
+        captured.append(original(*args, **kwargs))
+        return captured[-1]
+
+    monkeypatch.setattr(mixture_module, "selection_weights", capture)
+    grad = _hint_gradient(plain, deferring, raw, target, sources, transforms, K)[0, 4]  # the alpha channel
+    weights = captured[0][0]
+    mu = plain.decode(raw.detach()).mu[0]
+    hint = stereo_hint(sources["s"], target, K, transforms["s"], plain.hint_sweep.depths)
+    hint_second = (mu[1] / hint.disp[0, 0]).log().abs() < (mu[0] / hint.disp[0, 0]).log().abs()
+    matched = hint.error[0, 0] < INVALID_ERROR
+    sure = (weights[1] - weights[0]).abs() >= 0.3
+    overruled = sure & matched & ((weights[1] >= weights[0]) != hint_second)
+    changed = grad != 0
+    assert overruled.any() and changed.any()
+    assert not changed[~overruled].any()  # same target wherever w is undecided or agrees with the hint
+    # Descending the loss now moves alpha towards w's choice where it overrules the hint.
+    w_second = weights[1] >= weights[0]
+    assert (grad[changed & w_second] < 0).all() and (grad[changed & ~w_second] > 0).all()
 
 
 def test_nearest_to_hint_by_hand():

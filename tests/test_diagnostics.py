@@ -159,12 +159,50 @@ def test_weight_counts_by_hand(monkeypatch):
     w2 = torch.tensor([[0.9, 0.9, 0.5, 0.7]])
     counts = diagnosis.weight_counts(FOUR_COMPONENTS, w2, FOUR_GT, hint, FOUR_MATCHED, EVERYWHERE)
     assert counts == {"decisive": 3, "w_right": 2, "w_decided": 2, "w_decided_right": 1, "target_wrong": 1,
-                      "w_right_target_wrong": 1}  # fmt: skip
+                      "w_right_target_wrong": 1, "matched": 2, "deferred_right": 1}  # fmt: skip
     shares = diagnosis.weight_shares(counts)
     assert shares["w_right"] == pytest.approx(200 / 3) and shares["w_decided_right"] == pytest.approx(50.0)
-    assert shares["w_right_target_wrong"] == pytest.approx(100.0)
+    assert shares["w_right_target_wrong"] == pytest.approx(100.0) and shares["deferred_right"] == pytest.approx(50.0)
+    # w undecided at the first pixel: the deferred target keeps the hint's right choice there.
+    undecided = torch.tensor([[0.7, 0.9, 0.5, 0.7]])
+    counts = diagnosis.weight_counts(FOUR_COMPONENTS, undecided, FOUR_GT, hint, FOUR_MATCHED, EVERYWHERE)
+    assert counts["deferred_right"] == 2
     region = torch.tensor([[True, False, True, True]])
     assert diagnosis.weight_counts(FOUR_COMPONENTS, w2, FOUR_GT, hint, FOUR_MATCHED, region)["target_wrong"] == 0
+
+
+def test_rescue_counts_by_hand(monkeypatch):
+    """Where the first source set's w takes the component farther from the truth, how often the other set's takes
+    the nearer: four pixels, the first set wrong at the two decisive matched ones, the other right at one of them;
+    the third pixel is not decisive, the fourth decisive with both sets right."""
+    diagnosis = _selection_diagnosis(monkeypatch)
+    w2_first = torch.tensor([[0.9, 0.1, 0.9, 0.9]])  # truth: component 1, 2, (either), 2
+    w2_other = torch.tensor([[0.2, 0.4, 0.1, 0.6]])
+    counts = diagnosis.rescue_counts(FOUR_COMPONENTS, w2_first, w2_other, FOUR_GT, EVERYWHERE)
+    assert counts == {"decisive": 3, "first_wrong": 2, "right_first_wrong": 1}
+    assert diagnosis.rescue_counts(FOUR_COMPONENTS, w2_first, w2_first, FOUR_GT, EVERYWHERE)["right_first_wrong"] == 0
+
+
+def test_selection_diagnosis_reads_the_temporal_neighbours_at_their_true_poses(monkeypatch, single_thread):
+    """The loss's w with only the temporal neighbours as sources prefers the true disparity over one at twice the
+    depth on most pixels; with the two neighbours' poses swapped it does so far less often (the poses matter)."""
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+    from mixdepth.data.synthetic import SyntheticDataset
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    diagnosis, true_depth_weights = _selection_diagnosis(monkeypatch), _script("true_depth_weights")
+    overrides = ["experiment=synthetic_repro", "model=mixture", "mode=S"]
+    method = instantiate(compose_config("train", overrides).system).method
+    sample = SyntheticDataset("val", 1, 64, 320, frame_ids=("-1", "1", "s"))[0]
+    disparity = 1.0 / sample["depth_gt"][None]
+    outputs = [true_depth_weights.raw_for(method, torch.cat([disparity, 0.5 * disparity], dim=1))]
+    truth_preferred = float((diagnosis._loss_weights(method, outputs, sample, ("-1", "1")) < 0.5).float().mean())
+    poses = sample["poses_gt"]
+    sample["poses_gt"] = {"-1": poses["1"], "1": poses["-1"]}
+    swapped = float((diagnosis._loss_weights(method, outputs, sample, ("-1", "1")) < 0.5).float().mean())
+    assert truth_preferred > 0.6 and truth_preferred > swapped + 0.2, (truth_preferred, swapped)
 
 
 def test_alpha_truth_fit_teaches_the_component_nearer_the_ground_truth():

@@ -93,6 +93,9 @@ hint_component: gate
 # L_alpha's target where the hint sweep found a match: the component nearer the hint (true) or alpha_target's (false).
 # With true, alpha_target acts only where the sweep found no match in view (in mode S a bit-identical run, section 20).
 hint_alpha: false
+# With hint_alpha: where the selection weights are at least this decided (|w_2 - w_1|), L_alpha's target is w's own
+# choice instead of the hint's; null = the hint's wherever it matched (docs/results/synthetic.md section 31, mode MS).
+hint_alpha_decided_w: null
 # Neighbour-hypothesis propagation (PatchMatch-style; 0 = off, the paper): pulls the component that loses a pixel
 # towards the neighbouring winner most unlike the pixel's own, |log d_loser - log d_neighbour|, so that next to an
 # outline the loser holds the other side's surface (mixdepth.losses.hypotheses).

@@ -311,7 +311,27 @@ def mixture_hint_map(
     return (pulled * hint_loss_map(mu, hint, error)).sum(1, keepdim=True)
 
 
-def hint_alpha_targets(mu: torch.Tensor, hint: StereoHint, targets: torch.Tensor) -> torch.Tensor:
+def hint_alpha_targets(
+    mu: torch.Tensor,
+    hint: StereoHint,
+    targets: torch.Tensor,
+    weights: torch.Tensor | None = None,
+    decided: float | None = None,
+) -> torch.Tensor:
     """``L_alpha``'s ``(B, 2, H, W)`` targets with the component nearer the hint (one-hot) wherever the sweep found a
-    match in view (``hint.error`` below :data:`~mixdepth.losses.reprojection.INVALID_ERROR`), ``targets`` elsewhere."""
-    return torch.where(hint.error < INVALID_ERROR, nearest_to_hint(mu, hint), targets)
+    match in view (``hint.error`` below :data:`~mixdepth.losses.reprojection.INVALID_ERROR`), ``targets`` elsewhere.
+
+    With ``decided`` (in ``(0, 1]``) and the selection weights ``weights`` ``(B, 2, H, W)`` (eqs. 8-10), a pixel
+    where ``w`` is that decided (``|w_2 - w_1| >= decided``) takes ``w``'s own choice (one-hot) instead: the
+    photometric comparison overrules the stereo sweep where it is sure, e.g. with the temporal neighbours as
+    sources (mode MS), which see depth errors the stereo partner cannot.
+    """
+    hinted = torch.where(hint.error < INVALID_ERROR, nearest_to_hint(mu, hint), targets)
+    if decided is None:
+        return hinted
+    if weights is None:
+        raise ValueError("hint_alpha_targets: decided needs the selection weights")
+    weights = weights.detach()
+    second = (weights[:, 1:2] >= weights[:, 0:1]).to(weights.dtype)
+    sure = (weights[:, 1:2] - weights[:, 0:1]).abs() >= decided
+    return torch.where(sure, torch.cat([1.0 - second, second], dim=1), hinted)

@@ -147,6 +147,9 @@ class MixtureMethod(nn.Module):
             nearer the hint (one-hot) instead of ``alpha_target``'s: the selection learns from the sweep's sharp
             decision where the components' photometric errors barely differ. Computes the hint even with
             ``hint_weight=0``; needs the stereo source.
+        hint_alpha_decided_w: with ``hint_alpha``, where ``|w_2 - w_1|`` is at least this the target is ``w``'s
+            choice instead of the hint's (``None``: the hint's everywhere it matched; ``docs/results/synthetic.md``
+            section 31: with the temporal neighbours in mode MS a decided ``w`` is right more often than the hint).
         hint_window, hint_lr_check_px: how the hint is swept (see :class:`~mixdepth.methods.BaselineMethod`).
         propagation_weight: weight of a pull on the component the gate does *not* pick towards the neighbouring
             winner most unlike the pixel's own (0 = off, the paper; :mod:`mixdepth.losses.hypotheses`): next to an
@@ -208,6 +211,7 @@ class MixtureMethod(nn.Module):
         hint_lr_check_px: float = 0.0,
         hint_component: str = "gate",
         hint_alpha: bool = False,
+        hint_alpha_decided_w: float | None = None,
         selection_error: str = "loss",
         error_window: str = "centred",
         propagation_weight: float = 0.0,
@@ -222,6 +226,10 @@ class MixtureMethod(nn.Module):
         if not isinstance(hint_alpha, bool):
             raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
         self.hint_alpha = hint_alpha
+        if hint_alpha_decided_w is not None and not hint_alpha:
+            raise ValueError(f"hint_alpha_decided_w={hint_alpha_decided_w} has no effect without hint_alpha=true")
+        decided = hint_alpha_decided_w
+        self.hint_alpha_decided_w = None if decided is None else check_threshold("hint_alpha_decided_w", decided)
         self.loser_weight = check_fraction("loser_weight", loser_weight, " (paper: 0)")
         self.loser_pixels = check_choice("loser_pixels", loser_pixels, ("all", "occluding"))
         if loser_pixels != "all" and self.loser_weight == 0:

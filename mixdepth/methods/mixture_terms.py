@@ -26,6 +26,7 @@ class TermSettings(Protocol):
 
     alpha_target: str
     hint_alpha: bool
+    hint_alpha_decided_w: float | None
     loser_weight: float
     loser_pixels: str
     sigma_loss: str
@@ -80,7 +81,7 @@ def mixture_terms(
     # L_alpha's targets: the soft weights (paper) or the gate's decision (alpha_target="gate").
     alpha_targets = gate if settings.alpha_target == "gate" else weights
     if settings.hint_alpha:
-        alpha_targets = hint_alpha_targets(params.mu, hint, alpha_targets)
+        alpha_targets = hint_alpha_targets(params.mu, hint, alpha_targets, weights, settings.hint_alpha_decided_w)
     mu_gate = None
     if settings.loser_weight > 0:
         # The loser's error is only trusted where both components' warps are valid.
