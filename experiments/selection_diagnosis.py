@@ -10,16 +10,17 @@ how often alpha's choice is (the selection is right) and how often alpha agrees 
 plus how often component 1 is the nearer component and how often the truth and alpha take the nearer one. The
 photometric selection weights ``w`` (paper eqs. 8-10, the target of ``L_alpha`` without the hint) are read from the
 run's own loss on the same images: how often ``w``'s choice (component 2 where ``w_2 >= 0.5``) is right, how often it
-is decided (``|2 w_2 - 1| >= 0.6``) and right when decided, and how often it is right where the hint's target is
-wrong. ``--sources`` reads ``w`` once per set of sources the loss compares against, the temporal neighbours at their
-true poses (``-1,1`` alone, or ``-1,1,s`` as mode MS would with a perfect pose network): for each set after the
-first, also how often it is right where the first set's ``w`` is wrong (would evidence from other views rescue the
-stereo partner's choice?).
+is decided (``|2 w_2 - 1| >= 0.6``, ``--decided``) and right when decided, how often it is right where the hint's
+target is wrong, and how often ``model.hint_alpha_decided_w`` at that confidence would teach the right component
+(``deferred_right``). ``--sources`` reads ``w`` once per set of sources the loss compares against, the temporal
+neighbours at their true poses (``-1,1`` alone, or ``-1,1,s`` as mode MS would with a perfect pose network): for
+each set after the first, also how often it is right where the first set's ``w`` is wrong (would evidence from
+other views rescue the stereo partner's choice?).
 
-No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 20).
+No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (sections 20, 30, 31).
 
     python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX] [--split train]
-        [--sources=s --sources=-1,1 --sources=-1,1,s]
+        [--sources=s --sources=-1,1 --sources=-1,1,s] [--decided 0.6]
 
 ``--split train`` reads the run's first training scenes instead (un-augmented): whether alpha fits its target on
 images it was trained on, or fits them and does not carry the choice to unseen scenes.
