@@ -360,24 +360,14 @@ def test_hint_alpha_targets_defer_to_a_decided_w_by_hand():
         MixtureMethod(depth_range=LIMITS, hint_alpha_decided_w=0.6)  # without hint_alpha
 
 
-def test_hint_alpha_decided_w_changes_alpha_only_where_w_is_decided_against_the_hint(monkeypatch):
-    import mixdepth.methods.mixture as mixture_module
-
+def test_hint_alpha_decided_w_changes_alpha_only_where_w_is_decided_against_the_hint(captured_weights):
     options = {"depth_range": LIMITS, "automask": False, "hint_alpha": True}
     plain, deferring = MixtureMethod(**options), MixtureMethod(**options, hint_alpha_decided_w=0.3)
     raw, target, sources, transforms, K = _loss_inputs(5, 0.0)
     with torch.no_grad():
         raw[:, 1] = 1.5  # the two means apart, so that w is decided at textured pixels
-    captured = []
-    original = mixture_module.selection_weights
-
-    def capture(*args, **kwargs):
-        captured.append(original(*args, **kwargs))
-        return captured[-1]
-
-    monkeypatch.setattr(mixture_module, "selection_weights", capture)
     grad = _hint_gradient(plain, deferring, raw, target, sources, transforms, K)[0, 4]  # the alpha channel
-    weights = captured[0][0]
+    weights = captured_weights[0][0]
     mu = plain.decode(raw.detach()).mu[0]
     hint = stereo_hint(sources["s"], target, K, transforms["s"], plain.hint_sweep.depths)
     hint_second = (mu[1] / hint.disp[0, 0]).log().abs() < (mu[0] / hint.disp[0, 0]).log().abs()

@@ -397,34 +397,18 @@ def test_loss_resolution_full_is_the_default_and_scale_changes_only_coarse_scale
     assert not torch.isclose(two_full, two_scale)
 
 
-def captured_selection_weights(monkeypatch) -> list[torch.Tensor]:
-    """Every ``(B, 2, H, W)`` selection weight the mixture's loss computes from now on, appended in order."""
-    import mixdepth.methods.mixture as mixture_module
-
-    captured = []
-    original = mixture_module.selection_weights
-
-    def capture(*args, **kwargs):
-        captured.append(original(*args, **kwargs))
-        return captured[-1]
-
-    monkeypatch.setattr(mixture_module, "selection_weights", capture)
-    return captured
-
-
-def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_error(monkeypatch):
+def test_selection_error_pixel_compares_the_components_by_their_own_pixels_l1_error(captured_weights):
     from mixdepth.core.propagation import warp
 
     height, width = 12, 16
     target, source, K = _textured_pair(height, width, seed=10)
     raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
-    captured = captured_selection_weights(monkeypatch)
     transform = _stereo(0.02)
     method = MixtureMethod(automask=False, selection_error="pixel").double()
     out = method([raw], target, {"s": source}, {"s": transform}, K)
-    pixel_w2 = captured[-1][:, 1]
+    pixel_w2 = captured_weights[-1][:, 1]
     MixtureMethod(automask=False).double()([raw], target, {"s": source}, {"s": transform}, K)
-    loss_w2 = captured[-1][:, 1]
+    loss_w2 = captured_weights[-1][:, 1]
     # By hand: each component's warped colour against the target, channel-mean absolute difference.
     params = method.decode(raw)
     l1, valids = [], []
