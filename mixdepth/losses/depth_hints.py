@@ -321,7 +321,7 @@ def hint_alpha_targets(
     """``L_alpha``'s ``(B, 2, H, W)`` targets with the component nearer the hint (one-hot) wherever the sweep found a
     match in view (``hint.error`` below :data:`~mixdepth.losses.reprojection.INVALID_ERROR`), ``targets`` elsewhere.
 
-    With ``decided`` (in ``(0, 1]``) and the selection weights ``weights`` ``(B, 2, H, W)`` (eqs. 8-10), a pixel
+    With ``decided`` (above 0; above 1 never met) and the selection weights ``weights`` ``(B, 2, H, W)`` (eqs. 8-10), a pixel
     where ``w`` is that decided (``|w_2 - w_1| >= decided``) takes ``w``'s own choice (one-hot) instead: the
     photometric comparison overrules the stereo sweep where it is sure, e.g. with the temporal neighbours as
     sources (mode MS), which see depth errors the stereo partner cannot.
