@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from test_recipe_options import _component_errors, _stereo, _textured_pair, captured_selection_weights
+from test_recipe_options import _component_errors, _stereo, _textured_pair
 
 from mixdepth.core.photometric import photometric_error
 from mixdepth.core.propagation import warp
@@ -116,15 +116,14 @@ def _l_mu_by_hand(errors: torch.Tensor, second_wins: torch.Tensor, valid: torch.
     return trained[valid.any(dim=1, keepdim=True)].mean()
 
 
-def test_selection_error_shiftable_weights_compare_the_best_windows_and_l_mu_keeps_the_loss_error(monkeypatch):
+def test_selection_error_shiftable_weights_compare_the_best_windows_and_l_mu_keeps_the_loss_error(captured_weights):
     height, width = 12, 16
     target, source, K = _textured_pair(height, width, seed=10)
     raw = torch.randn(1, 5, height, width, dtype=torch.float64, generator=torch.Generator().manual_seed(11))
-    captured = captured_selection_weights(monkeypatch)
     transform = _stereo(0.02)
     method = MixtureMethod(automask=False, selection_error="shiftable").double()
     out = method([raw], target, {"s": source}, {"s": transform}, K)
-    shiftable_w = captured[-1]
+    shiftable_w = captured_weights[-1]
     params, mean, var, valid = _component_errors(method, raw, target, source, transform, K)
     # The loss's moments as its minimum over sources leaves them (an invalid warp's error set to INVALID_ERROR).
     loss_mean = torch.where(valid, mean, torch.full_like(mean, INVALID_ERROR))
