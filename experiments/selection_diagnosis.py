@@ -210,7 +210,8 @@ def diagnose(
     regions = ("away from objects", "near objects")
     totals = {name: dict.fromkeys(COUNTS, 0) for name in regions}
     weight_totals = {(name, sources): dict.fromkeys(WEIGHT_COUNTS, 0) for name in regions for sources in source_sets}
-    rescue_totals = {(name, sources): dict.fromkeys(RESCUE_COUNTS, 0) for name in regions for sources in source_sets}
+    others = source_sets[1:]
+    rescue_totals = {(name, sources): dict.fromkeys(RESCUE_COUNTS, 0) for name in regions for sources in others}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
@@ -234,7 +235,8 @@ def diagnose(
             for sources, w2 in weights.items():
                 counts = weight_counts(components, w2, gt, hint_depth, matched, region, decided_at)
                 _add(weight_totals[name, sources], counts)
-                _add(rescue_totals[name, sources], rescue_counts(components, w2_first, w2, gt, region))
+                if sources in others:  # the first set against itself is never rescued
+                    _add(rescue_totals[name, sources], rescue_counts(components, w2_first, w2, gt, region))
     first = _source_set_name(source_sets[0])
     results = {}
     for name in regions:

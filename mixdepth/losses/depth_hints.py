@@ -32,6 +32,7 @@ from mixdepth.core.geometry import invert_transform
 from mixdepth.core.photometric import SSIM_WEIGHT, TargetStats, photometric_error, target_window_stats
 from mixdepth.core.propagation import warp
 from mixdepth.losses.reprojection import INVALID_ERROR
+from mixdepth.losses.selection import component_gate
 
 __all__ = [
     "HINT_STEP_PX",
@@ -321,10 +322,11 @@ def hint_alpha_targets(
     """``L_alpha``'s ``(B, 2, H, W)`` targets with the component nearer the hint (one-hot) wherever the sweep found a
     match in view (``hint.error`` below :data:`~mixdepth.losses.reprojection.INVALID_ERROR`), ``targets`` elsewhere.
 
-    With ``decided`` (above 0; above 1 never met) and the selection weights ``weights`` ``(B, 2, H, W)`` (eqs. 8-10), a pixel
-    where ``w`` is that decided (``|w_2 - w_1| >= decided``) takes ``w``'s own choice (one-hot) instead: the
-    photometric comparison overrules the stereo sweep where it is sure, e.g. with the temporal neighbours as
-    sources (mode MS), which see depth errors the stereo partner cannot.
+    With ``decided`` (above 0; above 1 never met) and the selection weights ``weights`` ``(B, 2, H, W)``
+    (eqs. 8-10), a pixel where ``w`` is that decided (``|w_2 - w_1| >= decided``) takes ``w``'s own choice
+    (one-hot, :func:`~mixdepth.losses.selection.component_gate`) instead: the photometric comparison overrules the
+    stereo sweep where it is sure, e.g. with the temporal neighbours as sources (mode MS), which see depth errors
+    the stereo partner cannot.
     """
     hinted = torch.where(hint.error < INVALID_ERROR, nearest_to_hint(mu, hint), targets)
     if decided is None:
@@ -332,6 +334,5 @@ def hint_alpha_targets(
     if weights is None:
         raise ValueError("hint_alpha_targets: decided needs the selection weights")
     weights = weights.detach()
-    second = (weights[:, 1:2] >= weights[:, 0:1]).to(weights.dtype)
-    sure = (weights[:, 1:2] - weights[:, 0:1]).abs() >= decided
-    return torch.where(sure, torch.cat([1.0 - second, second], dim=1), hinted)
+    sure = (weights[:, 1:2] - weights[:, 0:1]).abs() >= decided  # never a tie, so the gate's tie rule never acts
+    return torch.where(sure, component_gate(weights), hinted)
