@@ -65,6 +65,10 @@ system:
   # Correct each temporal pose by the best yaw of a photometric grid search before the loss (mode M; off:
   # Monodepth2). mixdepth.losses.yaw_search, docs/results/synthetic.md section 3.
   yaw_search: false
+  # Then refine each temporal pose by N damped Gauss-Newton steps of direct image alignment at the current depth
+  # (all six degrees of freedom, a constant to the gradient; 0: off, Monodepth2). mixdepth.losses.pose_refinement,
+  # docs/results/synthetic.md section 32.
+  pose_refinement: 0
   # The pose network's learning rate relative to optimizer.lr.
   pose_lr_scale: 1.0
   # Train only the pose network for the first N steps (for a warm-started depth network in mode M).

@@ -25,13 +25,13 @@ from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.core.photometric import photometric_error
+from mixdepth.core.pose_comparison import pose_errors
 from mixdepth.core.propagation import warp
 from mixdepth.data.synthetic import SyntheticDataset
 from mixdepth.losses.reprojection import identity_errors, min_over_sources
 from mixdepth.networks.correlation import FEATURE_REDUCTION, CorrelationPoseEncoder, expected_displacement
 from mixdepth.networks.layers import imagenet_normalize
 from mixdepth.networks.pose import PoseNet
-from mixdepth.system import pose_errors
 
 SOURCES = ("-1", "1")
 

@@ -15,12 +15,16 @@ target is wrong, and how often ``model.hint_alpha_decided_w`` at that confidence
 (``deferred_right``). ``--sources`` reads ``w`` once per set of sources the loss compares against, the temporal
 neighbours at their true poses (``-1,1`` alone, or ``-1,1,s`` as mode MS would with a perfect pose network): for
 each set after the first, also how often it is right where the first set's ``w`` is wrong (would evidence from
-other views rescue the stereo partner's choice?).
+other views rescue the stereo partner's choice?). ``--poses learned`` puts the temporal neighbours at the run's own
+poses instead (its pose network and, where it trained with one, its yaw search): what the loss saw in training;
+``--poses rotation`` (``translation``, ``speed``) the learned poses with that part true, as ``system.oracle_pose``
+mixes them (no yaw search on a true rotation): which part of the learned pose costs the evidence.
+``--pose-refinement N`` refines the learned poses by N steps of ``system.pose_refinement`` first.
 
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (sections 20, 30, 31).
 
     python experiments/selection_diagnosis.py logs/research/RUN [...] [--samples 32] [--lr-px PX] [--split train]
-        [--sources=s --sources=-1,1 --sources=-1,1,s] [--decided 0.6]
+        [--sources=s --sources=-1,1 --sources=-1,1,s] [--decided 0.6] [--poses learned|rotation|...]
 
 ``--split train`` reads the run's first training scenes instead (un-augmented): whether alpha fits its target on
 images it was trained on, or fits them and does not carry the choice to unseen scenes.
@@ -48,6 +52,8 @@ DECIDED = 0.6  # |2 w_2 - 1| at least this: w gives one component at least 80 %
 # Each share's base among WEIGHT_COUNTS (the rest are shares of the decisive pixels).
 WEIGHT_BASES = {"w_decided_right": "w_decided", "w_right_target_wrong": "target_wrong", "deferred_right": "matched"}
 RESCUE_COUNTS = ("decisive", "first_wrong", "right_first_wrong")
+# --poses: the true poses, the run's own, or its own with one part true (DepthSystem(oracle_pose=...)'s parts).
+POSES = ("true", "learned", "rotation", "translation", "speed")
 
 
 def _truth_masks(components: torch.Tensor, gt: torch.Tensor, region: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -169,11 +175,23 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
     return out
 
 
-def _loss_weights(method, outputs: list[torch.Tensor], sample: dict, sources: tuple[str, ...]) -> torch.Tensor:
+def _batch_of_one(sample: dict) -> dict:
+    keys = ("inputs", "frames", "K", "T_stereo", "poses_gt")
+    return {key: {k: v[None] for k, v in sample[key].items()} if isinstance(sample[key], dict) else sample[key][None]
+            for key in keys if key in sample}  # fmt: skip
+
+
+def _loss_weights(
+    system, outputs: list[torch.Tensor], sample: dict, sources: tuple[str, ...], poses: str = "true"
+) -> torch.Tensor:
     """``(H, W)``: component 2's selection weight at the finest scale from the run's loss comparing the target with
-    ``sources`` (the stereo partner at its extrinsics, temporal neighbours at their true poses)."""
-    frames = sample["frames"]
+    ``sources``: the stereo partner at its extrinsics, temporal neighbours at their true poses, or with ``poses =
+    "learned"`` at the run's own (its pose network, corrected by its yaw search where the run used one)."""
+    method, frames = system.method, sample["frames"]
     transforms = {fid: sample["T_stereo"] if fid == "s" else sample["poses_gt"][fid] for fid in sources}
+    if poses == "learned" and any(fid != "s" for fid in sources):
+        learned, _ = system.loss_transforms(_batch_of_one(sample), outputs)
+        transforms = {fid: transforms[fid] if fid == "s" else learned[fid][0] for fid in sources}
     if "s" not in sources:  # the hint sweeps the stereo partner; w does not depend on it (eqs. 8-10)
         method = copy.copy(method)
         method.hint_weight, method.hint_alpha = 0.0, False
@@ -195,14 +213,33 @@ def _source_set_name(sources: tuple[str, ...]) -> str:
 @torch.no_grad()
 def diagnose(
     run: Path, samples: int, lr_px: float | None = None, split: str = "val",
-    source_sets: tuple[tuple[str, ...], ...] = (("s",),), decided_at: float = DECIDED,
+    source_sets: tuple[tuple[str, ...], ...] = (("s",),), decided_at: float = DECIDED, poses: str = "true",
+    pose_refinement: int | None = None,
 ) -> dict[str, dict[str, float]]:  # fmt: skip
     """Shares by region (:func:`shares`, :func:`weight_shares` of the first source set; for each other set the same
     weight shares and ``right where <first> wrong`` under the key prefix ``"<set>: "``)."""
     if not source_sets or "s" not in source_sets[0]:
         raise ValueError(f"the first source set must hold the stereo partner 's' (the hint's), got {source_sets}")
+    if poses not in POSES:
+        raise ValueError(f"poses must be one of {POSES}, got {poses!r}")
     scored = ScoredRun(run)
     method = scored.system.method
+    temporal = sorted({fid for sources in source_sets for fid in sources if fid != "s"})
+    if poses != "true" and temporal:
+        missing = [fid for fid in temporal if fid not in scored.system.source_ids]
+        if scored.system.pose_net is None or missing:
+            raise ValueError(
+                f"{run}: --poses {poses} needs a run trained with the temporal sources {temporal} (a pose network); "
+                f"its sources are {list(scored.system.source_ids)}"
+            )
+    if pose_refinement is not None:
+        if poses == "true":
+            raise ValueError("pose_refinement refines the learned poses: give poses='learned' (or a part) with it")
+        scored.system.pose_refinement = pose_refinement
+    if poses in ("rotation", "translation", "speed"):
+        scored.system.oracle_pose = poses
+        scored.system.yaw_search = scored.system.yaw_search and poses != "rotation"
+        poses = "learned"
     sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
     lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
     frame_ids = tuple(sorted({fid for sources in source_sets for fid in sources}))
@@ -219,7 +256,7 @@ def diagnose(
         frames = sample["frames"]
         outputs = scored.system.depth_net(image)  # once: for the prediction and for the loss's weights
         prediction = method.predict(outputs[0], tuple(gt.shape), image)  # as system.predict_depth
-        weights = {sources: _loss_weights(method, outputs, sample, sources) for sources in source_sets}
+        weights = {sources: _loss_weights(scored.system, outputs, sample, sources, poses) for sources in source_sets}
         w2_first = weights[source_sets[0]]
         if tuple(w2_first.shape) != tuple(gt.shape):
             raise ValueError(f"{run}: selection weights {tuple(w2_first.shape)} are not at the GT's {tuple(gt.shape)}")
@@ -273,12 +310,25 @@ def main() -> None:
         "poses; write --sources=-1,1 (with '=') for a set that starts with -1",
     )  # fmt: skip
     parser.add_argument(
+        "--poses", default="true", choices=POSES,
+        help="the temporal neighbours at their true poses, at the run's learned ones (its pose network and yaw "
+        "search; a run trained in mode M or MS), or at the learned ones with the rotation, translation or speed true",
+    )  # fmt: skip
+    parser.add_argument(
+        "--pose-refinement",
+        type=int,
+        default=None,
+        help="with learned poses: this many Gauss-Newton steps of system.pose_refinement (default: the run's own)",
+    )
+    parser.add_argument(
         "--decided", type=float, default=DECIDED, help="|2 w_2 - 1| from which w counts as decided (default 0.6)"
     )
     args = parser.parse_args()
     source_sets = tuple(args.sources or [("s",)])
     for run in args.runs:
-        for name, values in diagnose(run, args.samples, args.lr_px, args.split, source_sets, args.decided).items():
+        for name, values in diagnose(
+            run, args.samples, args.lr_px, args.split, source_sets, args.decided, args.poses, args.pose_refinement
+        ).items():
             print(run.name, args.split, name, {key: round(value, 1) for key, value in values.items()}, flush=True)
 
 

@@ -11,9 +11,11 @@ from lightning.pytorch.loggers import TensorBoardLogger
 from torch import nn
 
 from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.core.pose_comparison import pose_errors, with_true_part
 from mixdepth.evaluation import protocol_depth
 from mixdepth.evaluation.metrics import edge_entropy, image_metrics_batch
 from mixdepth.evaluation.metrics.mixture_edges import component_edge_counts
+from mixdepth.losses.pose_refinement import refine_pose, with_pose_correction
 from mixdepth.losses.yaw_search import search_yaw, with_yaw_offset
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
 from mixdepth.networks.pose import relative_translation_scale
@@ -49,6 +51,9 @@ class DepthSystem(L.LightningModule):
         pose_lr_scale: the pose network's learning rate relative to the optimiser's.
         yaw_search: correct each temporal pose by the best yaw offset of a photometric grid search
             (:func:`~mixdepth.losses.yaw_search.search_yaw`, with the current depth, detached) before the loss.
+        pose_refinement: then refine each temporal pose by this many damped Gauss-Newton steps of direct image
+            alignment at the current depth (:func:`~mixdepth.losses.pose_refinement.refine_pose`, a constant to
+            the gradient); 0: off (Monodepth2).
         depth_frozen_steps: train only the pose network for this many first steps (with a warm-started depth
             network, so that a pose network still at its initialisation cannot drag the depth away).
     """
@@ -72,6 +77,7 @@ class DepthSystem(L.LightningModule):
         depth_frozen_steps: int = 0,
         yaw_search: bool = False,
         released_rule_steps: int = 0,
+        pose_refinement: int = 0,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -116,6 +122,9 @@ class DepthSystem(L.LightningModule):
             raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
         self.depth_frozen_steps = depth_frozen_steps
         self.yaw_search = bool(yaw_search)
+        if not isinstance(pose_refinement, int) or isinstance(pose_refinement, bool) or pose_refinement < 0:
+            raise ValueError(f"pose_refinement must be a non-negative integer (steps), got {pose_refinement!r}")
+        self.pose_refinement = pose_refinement
         if not isinstance(released_rule_steps, int) or released_rule_steps < 0:
             raise ValueError(f"released_rule_steps must be a non-negative integer, got {released_rule_steps!r}")
         if released_rule_steps and not (hasattr(method, "selection") and hasattr(method, "gate")):
@@ -162,6 +171,48 @@ class DepthSystem(L.LightningModule):
                 )
         return transforms
 
+    def loss_transforms(
+        self, batch: dict[str, Any], outputs: list[torch.Tensor]
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """The transforms the loss warps with: :meth:`source_transforms`, each temporal one corrected by the yaw
+        search where ``yaw_search`` is on and then by ``pose_refinement`` Gauss-Newton steps where that is above 0
+        (both fit to ``outputs``' finest-scale depth, detached, and act as constants on the gradient).
+
+        Returns:
+            ``({source: (B, 4, 4)}, stats)``: ``stats/yaw_search_offset_deg`` (mean |offset|) and
+            ``stats/pose_refinement_deg`` / ``stats/pose_refinement_translation`` (mean size of the refinement's
+            rotation and translation) for the corrections applied.
+        """
+        transforms = self.source_transforms(batch)
+        temporal_sources = [s for s in transforms if s != "s"]
+        stats: dict[str, torch.Tensor] = {}
+        if not temporal_sources or not (self.yaw_search or self.pose_refinement):
+            return transforms, stats
+        target = batch["frames"]["0"]
+        with torch.no_grad():
+            size = tuple(target.shape[-2:])
+            depth = self.method.predict(outputs[0].detach(), size, batch["inputs"]["0"])["depth"]
+        offsets, corrections = [], []
+        for source in temporal_sources:
+            image = batch["frames"][source]
+            if self.yaw_search:
+                offset = search_yaw(image, target, depth, batch["K"], transforms[source].detach())
+                transforms[source] = with_yaw_offset(transforms[source], offset)
+                offsets.append(offset.abs())
+            if self.pose_refinement:
+                correction = refine_pose(
+                    image, target, depth, batch["K"], transforms[source].detach(), iterations=self.pose_refinement
+                )
+                transforms[source] = with_pose_correction(transforms[source], correction)
+                corrections.append(correction)
+        if offsets:
+            stats["stats/yaw_search_offset_deg"] = torch.rad2deg(torch.cat(offsets)).mean()
+        if corrections:
+            applied = torch.cat(corrections)
+            stats["stats/pose_refinement_deg"] = torch.rad2deg(applied[:, :3].norm(dim=1)).mean()
+            stats["stats/pose_refinement_translation"] = applied[:, 3:].norm(dim=1).mean()
+        return transforms, stats
+
     def _true_pose(self, batch: dict[str, Any], source: str) -> torch.Tensor:
         if "poses_gt" not in batch:
             raise KeyError(
@@ -178,21 +229,10 @@ class DepthSystem(L.LightningModule):
             )
         outputs = self.depth_net(batch["inputs"]["0"])
         sources = {s: batch["frames"][s] for s in self.source_ids}
-        transforms = self.source_transforms(batch)
+        transforms, pose_stats = self.loss_transforms(batch, outputs)
         temporal_sources = [s for s in transforms if s != "s"]
-        offsets = []
-        if self.yaw_search and temporal_sources:
-            target = batch["frames"]["0"]
-            with torch.no_grad():
-                size = tuple(target.shape[-2:])
-                depth = self.method.predict(outputs[0].detach(), size, batch["inputs"]["0"])["depth"]
-            for source in temporal_sources:
-                offset = search_yaw(sources[source], target, depth, batch["K"], transforms[source].detach())
-                transforms[source] = with_yaw_offset(transforms[source], offset)
-                offsets.append(offset.abs())
         losses = self.method(outputs, batch["frames"]["0"], sources, transforms, batch["K"])
-        if offsets:
-            losses["stats/yaw_search_offset_deg"] = torch.rad2deg(torch.cat(offsets)).mean()
+        losses.update(pose_stats)
         temporal = [transforms[s] for s in temporal_sources]
         if temporal and "poses_gt" in batch and self.oracle_pose is not True:
             losses.update(pose_errors(transforms, batch["poses_gt"]))
@@ -347,55 +387,3 @@ class DepthSystem(L.LightningModule):
 
 
 ORACLE_POSE_CHOICES = (False, True, "rotation", "translation", "speed")
-
-
-def with_true_part(predicted: torch.Tensor, truth: torch.Tensor, part: str) -> torch.Tensor:
-    """``predicted`` ``(B, 4, 4)`` with one part taken from ``truth``: see ``DepthSystem(oracle_pose=...)``.
-
-    ``"rotation"``: the true rotation block, the predicted translation; ``"translation"``: the reverse; ``"speed"``:
-    the predicted transform with its translation scaled to the true translation's length (gradient still flows
-    into the predicted direction and rotation).
-    """
-    truth = truth.to(predicted.dtype)
-    out = predicted.clone()
-    if part == "rotation":
-        out[:, :3, :3] = truth[:, :3, :3]
-    elif part == "translation":
-        out[:, :3, 3] = truth[:, :3, 3]
-    elif part == "speed":
-        t = predicted[:, :3, 3]
-        length = t.norm(dim=-1, keepdim=True).clamp(min=1e-9)
-        out[:, :3, 3] = t / length * truth[:, :3, 3].norm(dim=-1, keepdim=True)
-    else:
-        raise ValueError(f"part must be 'rotation', 'translation' or 'speed', got {part!r}")
-    return out
-
-
-@torch.no_grad()
-def pose_errors(predicted: dict[str, torch.Tensor], truth: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """How far the pose network is from the ground truth, over the temporal sources both name.
-
-    Returns:
-        ``stats/pose_rotation_error_deg`` (angle of ``R_pred^T R_gt``), ``stats/pose_translation_angle_deg`` (angle
-        between the translation directions: scale-free, what monocular training can learn) and
-        ``stats/pose_translation_ratio`` (predicted / true translation length: the monocular depth scale).
-    """
-    rotation, direction, ratio = [], [], []
-    for source, T in predicted.items():
-        if source == "s" or source not in truth:
-            continue
-        gt = truth[source].to(T.dtype)
-        relative = T[:, :3, :3].transpose(1, 2) @ gt[:, :3, :3]
-        cos = ((relative.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
-        rotation.append(torch.rad2deg(torch.acos(cos)))
-        t_pred, t_gt = T[:, :3, 3], gt[:, :3, 3]
-        cos_t = torch.nn.functional.cosine_similarity(t_pred, t_gt, dim=-1).clamp(-1, 1)
-        direction.append(torch.rad2deg(torch.acos(cos_t)))
-        ratio.append(t_pred.norm(dim=-1) / t_gt.norm(dim=-1).clamp(min=1e-9))
-    if not rotation:
-        return {}
-    return {
-        "stats/pose_rotation_error_deg": torch.cat(rotation).mean(),
-        "stats/pose_translation_angle_deg": torch.cat(direction).mean(),
-        "stats/pose_translation_ratio": torch.cat(ratio).mean(),
-    }

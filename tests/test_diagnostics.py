@@ -194,15 +194,57 @@ def test_selection_diagnosis_reads_the_temporal_neighbours_at_their_true_poses(m
     monkeypatch.syspath_prepend(str(EXPERIMENTS))
     diagnosis, true_depth_weights = _selection_diagnosis(monkeypatch), _script("true_depth_weights")
     overrides = ["experiment=synthetic_repro", "model=mixture", "mode=S"]
-    method = instantiate(compose_config("train", overrides).system).method
+    system = instantiate(compose_config("train", overrides).system)
     sample = SyntheticDataset("val", 1, 64, 320, frame_ids=("-1", "1", "s"))[0]
     disparity = 1.0 / sample["depth_gt"][None]
-    outputs = [true_depth_weights.raw_for(method, torch.cat([disparity, 0.5 * disparity], dim=1))]
-    truth_preferred = float((diagnosis._loss_weights(method, outputs, sample, ("-1", "1")) < 0.5).float().mean())
+    outputs = [true_depth_weights.raw_for(system.method, torch.cat([disparity, 0.5 * disparity], dim=1))]
+    truth_preferred = float((diagnosis._loss_weights(system, outputs, sample, ("-1", "1")) < 0.5).float().mean())
     poses = sample["poses_gt"]
     sample["poses_gt"] = {"-1": poses["1"], "1": poses["-1"]}
-    swapped = float((diagnosis._loss_weights(method, outputs, sample, ("-1", "1")) < 0.5).float().mean())
+    swapped = float((diagnosis._loss_weights(system, outputs, sample, ("-1", "1")) < 0.5).float().mean())
     assert truth_preferred > 0.6 and truth_preferred > swapped + 0.2, (truth_preferred, swapped)
+
+
+def test_selection_diagnosis_reads_the_neighbours_at_the_runs_own_poses(monkeypatch, single_thread):
+    """``poses="learned"`` warps with the system's own transforms: with the oracle pose those are the true ones (the
+    same w to the bit), with an untrained pose network (near-zero motion) w prefers the true disparity far less."""
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+    from mixdepth.data.synthetic import SyntheticDataset
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    diagnosis, true_depth_weights = _selection_diagnosis(monkeypatch), _script("true_depth_weights")
+    torch.manual_seed(0)
+    system = instantiate(compose_config("train", ["experiment=synthetic_repro", "model=mixture", "mode=MS"]).system)
+    system.eval()
+    sample = SyntheticDataset("val", 1, 64, 320, frame_ids=("-1", "1", "s"))[0]
+    disparity = 1.0 / sample["depth_gt"][None]
+    outputs = [true_depth_weights.raw_for(system.method, torch.cat([disparity, 0.5 * disparity], dim=1))]
+
+    def weights(poses: str) -> torch.Tensor:
+        torch.manual_seed(1)  # the automask's tie-breaking noise (IDENTITY_NOISE) the same in every reading
+        with torch.no_grad():
+            return diagnosis._loss_weights(system, outputs, sample, ("-1", "1"), poses)
+
+    at_true, untrained = weights("true"), weights("learned")
+    system.oracle_pose = True
+    at_oracle = weights("learned")
+    torch.testing.assert_close(at_oracle, at_true, rtol=0, atol=0)
+    truth_preferred, untrained_preferred = (float((w < 0.5).float().mean()) for w in (at_true, untrained))
+    assert truth_preferred > untrained_preferred + 0.2, (truth_preferred, untrained_preferred)
+
+
+def test_selection_diagnosis_refuses_learned_poses_without_a_pose_network(tmp_path, monkeypatch):
+    diagnosis = _selection_diagnosis(monkeypatch)
+
+    class Scored:
+        def __init__(self, run):
+            self.system = type("System", (), {"pose_net": None, "source_ids": ("s",), "method": None})()
+
+    monkeypatch.setattr(diagnosis, "ScoredRun", Scored)
+    with pytest.raises(ValueError, match=r"--poses learned needs .* temporal sources \['-1', '1'\]"):
+        diagnosis.diagnose(tmp_path, 1, source_sets=(("s",), ("-1", "1")), poses="learned")
 
 
 def test_alpha_truth_fit_teaches_the_component_nearer_the_ground_truth():

@@ -11,8 +11,9 @@ from hydra.utils import instantiate
 
 from mixdepth.config import compose_config
 from mixdepth.core.geometry import pose_vec_to_matrix
+from mixdepth.core.pose_comparison import pose_errors, with_true_part
 from mixdepth.networks.pose import PoseNet, relative_translation_scale
-from mixdepth.system import DepthSystem, pose_errors, with_true_part
+from mixdepth.system import DepthSystem
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
