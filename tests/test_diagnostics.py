@@ -723,3 +723,24 @@ def test_guided_selection_reads_back_the_labels_it_writes(monkeypatch):
         assert script.parse_label(script.label(setting)) == setting
     # The knob's grid runs from the filter everywhere (None) towards eq. 14, each point a valid option value.
     assert script.KNOWN[0] is None and all(0 < k <= 1 for k in script.KNOWN[1:])
+
+
+def test_pose_axis_errors_by_hand(monkeypatch):
+    """A true pose turned by 0.2 deg of pitch and 0.1 deg of roll, its translation 10 % longer: the errors name each
+    part; a translation turned sideways by 0.01 rad changes the direction's x component by about 0.01."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    accuracy = _script("pose_accuracy")
+    from mixdepth.core.geometry import pose_vec_to_matrix
+
+    truth = pose_vec_to_matrix(torch.tensor([[0.001, 0.02, -0.002]]), torch.tensor([[0.0, 0.0, -0.8]]))[0].double()
+    turn = pose_vec_to_matrix(torch.deg2rad(torch.tensor([[0.2, 0.0, 0.1]])).double(), torch.zeros(1, 3).double())[0]
+    predicted = turn @ truth
+    predicted[:3, 3] = 1.1 * truth[:3, 3]
+    errors = accuracy.pose_axis_errors(predicted, truth)
+    assert errors["pitch"] == pytest.approx(0.2, abs=1e-6) and errors["roll"] == pytest.approx(0.1, abs=1e-6)
+    assert errors["yaw"] == pytest.approx(0.0, abs=1e-6) and errors["length"] == pytest.approx(1.1)
+    assert max(errors[f"dir_{axis}"] for axis in "xyz") == pytest.approx(0.0, abs=1e-9)
+    sideways = truth.clone()
+    sideways[:3, 3] = torch.tensor([0.8 * 0.01, 0.0, -0.8 * (1 - 0.01**2) ** 0.5]).double()
+    errors = accuracy.pose_axis_errors(sideways, truth)
+    assert errors["dir_x"] == pytest.approx(0.01, rel=1e-6) and errors["pitch"] == pytest.approx(0.0, abs=1e-9)
