@@ -95,11 +95,8 @@ def test_a_correction_past_the_bound_is_refused(monkeypatch):
 
 
 def test_refinement_names_bad_inputs():
+    """(The image and depth checks it shares with the yaw search are tested in ``test_yaw_search.py``.)"""
     image, K, T = torch.rand(1, 3, 32, 64), torch.eye(3)[None], torch.eye(4)[None]
-    with pytest.raises(ValueError, match="one shape"):
-        refine_pose(image, torch.rand(1, 3, 32, 32), torch.ones(1, 1, 32, 64), K, T)
-    with pytest.raises(ValueError, match="positive"):
-        refine_pose(image, image, torch.zeros(1, 1, 32, 64), K, T)
     with pytest.raises(ValueError, match="iterations"):
         refine_pose(image, image, torch.ones(1, 1, 32, 64), K, T, iterations=0)
     with pytest.raises(ValueError, match=r"correction must be \(B, 6\)"):

@@ -10,6 +10,7 @@ import torch
 
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.data.synthetic import SyntheticDataset
+from mixdepth.losses.pose_refinement import refine_pose
 from mixdepth.losses.yaw_search import search_yaw, with_yaw_offset
 
 pytestmark = pytest.mark.usefixtures("single_thread")
@@ -42,9 +43,10 @@ def test_search_recovers_the_removed_yaw_of_synthetic_frames(flat):
         assert abs(math.degrees(float(offset)) - math.degrees(yaw)) <= 0.5, (index, yaw, float(offset))
 
 
-def test_search_names_bad_inputs():
+@pytest.mark.parametrize("fit", [search_yaw, refine_pose])
+def test_photometric_pose_fits_name_bad_inputs(fit):
     image, K, T = torch.rand(1, 3, 32, 64), torch.eye(3)[None], torch.eye(4)[None]
     with pytest.raises(ValueError, match="one shape"):
-        search_yaw(image, torch.rand(1, 3, 32, 32), torch.ones(1, 1, 32, 64), K, T)
+        fit(image, torch.rand(1, 3, 32, 32), torch.ones(1, 1, 32, 64), K, T)
     with pytest.raises(ValueError, match="positive"):
-        search_yaw(image, image, torch.zeros(1, 1, 32, 64), K, T)
+        fit(image, image, torch.zeros(1, 1, 32, 64), K, T)

@@ -12,10 +12,10 @@ N)`` applies the correction as a constant, like the yaw search: the networks tra
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
-from mixdepth.core.geometry import pose_vec_to_matrix, scale_intrinsics
+from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.core.propagation import warp
+from mixdepth.losses.yaw_search import alignment_inputs
 
 # Forward-difference steps of the Jacobian: radians (rotation vector) and translation units (metres). At the
 # synthetic focal length a 1e-4 rad turn moves the image by a hundredth of a pixel: within one bilinear cell.
@@ -76,22 +76,12 @@ def refine_pose(
     Returns:
         ``(B, 6)`` the correction (apply with :func:`with_pose_correction`).
     """
-    if source.shape != target.shape or depth.shape[-2:] != target.shape[-2:] or depth.shape[1] != 1:
-        raise ValueError(
-            f"source and target must be (B, 3, H, W) of one shape and depth (B, 1, H, W), got "
-            f"{tuple(source.shape)}, {tuple(target.shape)}, {tuple(depth.shape)}"
-        )
-    if not (depth > 0).all():
-        raise ValueError("depth must be positive everywhere")
     if not isinstance(iterations, int) or iterations < 1:
         raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-    size = target.shape[-2:]
-    small = (max(1, size[0] // reduction), max(1, size[1] // reduction))
     dtype = torch.float64  # the normal equations of six unknowns over thousands of residuals
-    source_small = F.adaptive_avg_pool2d(source, small).to(dtype)
-    target_small = F.adaptive_avg_pool2d(target, small).to(dtype)
-    disp_small = F.adaptive_avg_pool2d(1.0 / depth, small).to(dtype)
-    K_small = scale_intrinsics(K, tuple(size), small).to(dtype)
+    source_small, target_small, disp_small, K_small = (
+        x.to(dtype) for x in alignment_inputs(source, target, depth, K, reduction)
+    )
     T0 = T_src_from_tgt.to(dtype)
     batch = T0.shape[0]
     steps = torch.tensor([ROTATION_STEP] * 3 + [TRANSLATION_STEP] * 3, dtype=dtype, device=T0.device)

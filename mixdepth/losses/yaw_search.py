@@ -31,6 +31,34 @@ def with_yaw_offset(T: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def alignment_inputs(
+    source: torch.Tensor, target: torch.Tensor, depth: torch.Tensor, K: torch.Tensor, reduction: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The images and the disparity of a photometric pose fit, checked and area-downsampled by ``reduction``.
+
+    Args:
+        source, target: ``(B, 3, H, W)`` images.
+        depth: ``(B, 1, H, W)`` positive target depth.
+        K: ``(B, 3, 3)`` intrinsics at ``(H, W)``.
+
+    Returns:
+        ``source``, ``target`` ``(B, 3, h, w)``, the disparity ``(B, 1, h, w)`` and the intrinsics ``(B, 3, 3)``
+        at ``(h, w) = (H // reduction, W // reduction)``.
+    """
+    if source.shape != target.shape or depth.shape[-2:] != target.shape[-2:] or depth.shape[1] != 1:
+        raise ValueError(
+            f"source and target must be (B, 3, H, W) of one shape and depth (B, 1, H, W), got "
+            f"{tuple(source.shape)}, {tuple(target.shape)}, {tuple(depth.shape)}"
+        )
+    if not (depth > 0).all():
+        raise ValueError("depth must be positive everywhere")
+    size = target.shape[-2:]
+    small = (max(1, size[0] // reduction), max(1, size[1] // reduction))
+    source_small, target_small = F.adaptive_avg_pool2d(source, small), F.adaptive_avg_pool2d(target, small)
+    disp_small = F.adaptive_avg_pool2d(1.0 / depth, small)
+    return source_small, target_small, disp_small, scale_intrinsics(K, tuple(size), small)
+
+
 @torch.no_grad()
 def search_yaw(
     source: torch.Tensor,
@@ -55,18 +83,7 @@ def search_yaw(
     Returns:
         ``(B,)`` the best offset in radians (apply with :func:`with_yaw_offset`).
     """
-    if source.shape != target.shape or depth.shape[-2:] != target.shape[-2:] or depth.shape[1] != 1:
-        raise ValueError(
-            f"source and target must be (B, 3, H, W) of one shape and depth (B, 1, H, W), got "
-            f"{tuple(source.shape)}, {tuple(target.shape)}, {tuple(depth.shape)}"
-        )
-    if not (depth > 0).all():
-        raise ValueError("depth must be positive everywhere")
-    size = target.shape[-2:]
-    small = (max(1, size[0] // reduction), max(1, size[1] // reduction))
-    source_small, target_small = F.adaptive_avg_pool2d(source, small), F.adaptive_avg_pool2d(target, small)
-    disp_small = F.adaptive_avg_pool2d(1.0 / depth, small)
-    K_small = scale_intrinsics(K, tuple(size), small)
+    source_small, target_small, disp_small, K_small = alignment_inputs(source, target, depth, K, reduction)
     offsets = torch.deg2rad(torch.tensor(offsets_deg, dtype=T_src_from_tgt.dtype, device=T_src_from_tgt.device))
     costs = []
     for offset in offsets:
