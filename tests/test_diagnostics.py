@@ -744,3 +744,31 @@ def test_pose_axis_errors_by_hand(monkeypatch):
     sideways[:3, 3] = torch.tensor([0.8 * 0.01, 0.0, -0.8 * (1 - 0.01**2) ** 0.5]).double()
     errors = accuracy.pose_axis_errors(sideways, truth)
     assert errors["dir_x"] == pytest.approx(0.01, rel=1e-6) and errors["pitch"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_target_consistency_counts_by_hand(monkeypatch):
+    """Three epochs, four pixels: one keeps its target (alpha agrees, the truth too), one flips twice (alpha agrees
+    at the last epoch), one flips once (alpha does not agree), one is not usable at the last epoch (left out)."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    consistency = _script("target_consistency")
+    usable = [torch.tensor([True, True, True, True]), torch.tensor([True, True, True, True]),
+              torch.tensor([True, True, True, False])]  # fmt: skip
+    targets = [torch.tensor([True, False, False, True]), torch.tensor([True, True, False, False]),
+               torch.tensor([True, False, True, True])]  # fmt: skip
+    alpha_last = torch.tensor([True, False, False, True])
+    truth = torch.tensor([True, True, True, True])
+    counts = consistency.consistency_counts(usable, targets, alpha_last, truth)
+    assert counts == {"pixels": 3, "pairs": 6, "flips": 3, "stable": 1, "stable_learnt": 1, "unstable_learnt": 1,
+                      "stable_right": 1}  # fmt: skip
+    assert consistency.shares(counts)["target flips per epoch"] == pytest.approx(50.0)
+
+
+def test_target_consistency_reads_the_epoch_checkpoints_in_epoch_order(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    consistency = _script("target_consistency")
+    (tmp_path / "checkpoints").mkdir()
+    with pytest.raises(ValueError, match="holds 0 per-epoch checkpoint"):
+        consistency.epoch_checkpoints(tmp_path)
+    for name in ("epoch10", "epoch2", "best", "last", "epoch0"):
+        (tmp_path / "checkpoints" / f"{name}.ckpt").touch()
+    assert consistency.epoch_checkpoints(tmp_path) == ["epoch0", "epoch2", "epoch10"]
