@@ -20,7 +20,7 @@ import torch
 from boundary_breakdown import ScoredRun
 from boundary_sides import run_split
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
-from selection_diagnosis import _batch_of_one
+from torch.utils.data import default_collate
 
 AXES = ("pitch", "yaw", "roll")
 
@@ -58,7 +58,7 @@ def pose_accuracy(run: Path, samples: int, pose_refinement: int) -> dict[str, di
     dataset = run_split(scored, samples, "val", tuple(system.source_ids))
     totals: dict[str, list[dict[str, float]]] = {stage: [] for stage in stages}
     for index in range(len(dataset)):
-        batch = _batch_of_one(dataset[index])
+        batch = default_collate([dataset[index]])
         outputs = system.depth_net(batch["inputs"]["0"])
         for stage, (search, steps) in stages.items():
             system.yaw_search, system.pose_refinement = search, steps

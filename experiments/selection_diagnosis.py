@@ -39,6 +39,7 @@ from pathlib import Path
 import torch
 from boundary_breakdown import ScoredRun, _window_any, captured_selection_weights, object_mask
 from boundary_sides import run_split
+from torch.utils.data import default_collate
 
 from mixdepth.losses.depth_hints import stereo_hint
 from mixdepth.losses.reprojection import INVALID_ERROR
@@ -175,10 +176,24 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
     return out
 
 
-def _batch_of_one(sample: dict) -> dict:
-    keys = ("inputs", "frames", "K", "T_stereo", "poses_gt")
-    return {key: {k: v[None] for k, v in sample[key].items()} if isinstance(sample[key], dict) else sample[key][None]
-            for key in keys if key in sample}  # fmt: skip
+REGIONS = ("away from objects", "near objects")
+
+
+def region_masks(dataset, index: int, gt: torch.Tensor) -> dict[str, torch.Tensor]:
+    """``{region: (H, W) bool}``: the valid GT pixels away from the objects and near them (the object mask's 3x3
+    window) of sample ``index``."""
+    near_object, valid = _window_any(object_mask(dataset, index)), gt > 0
+    return {REGIONS[0]: ~near_object & valid, REGIONS[1]: near_object & valid}
+
+
+def run_hint(method, sample: dict, lr_check_px: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The stereo hint swept as the run's training sweeps it (its depth range, SSIM weight, window and, unless
+    ``lr_check_px`` overrides it, its left-right check): ``(H, W)`` hint depth and ``(H, W)`` bool where it matched."""
+    sweep, frames = method.hint_sweep, sample["frames"]
+    lr_check_px = sweep.lr_check_px if lr_check_px is None else lr_check_px
+    hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
+                       sweep.depths, method.ssim_weight, window=sweep.window, lr_check_px=lr_check_px)  # fmt: skip
+    return 1.0 / hint.disp[0, 0], hint.error[0, 0] < INVALID_ERROR
 
 
 def _loss_weights(
@@ -190,7 +205,7 @@ def _loss_weights(
     method, frames = system.method, sample["frames"]
     transforms = {fid: sample["T_stereo"] if fid == "s" else sample["poses_gt"][fid] for fid in sources}
     if poses == "learned" and any(fid != "s" for fid in sources):
-        learned, _ = system.loss_transforms(_batch_of_one(sample), outputs)
+        learned, _ = system.loss_transforms(default_collate([sample]), outputs)
         transforms = {fid: transforms[fid] if fid == "s" else learned[fid][0] for fid in sources}
     if "s" not in sources:  # the hint sweeps the stereo partner; w does not depend on it (eqs. 8-10)
         method = copy.copy(method)
@@ -240,34 +255,25 @@ def diagnose(
         scored.system.oracle_pose = poses
         scored.system.yaw_search = scored.system.yaw_search and poses != "rotation"
         poses = "learned"
-    sweep = method.hint_sweep  # the run's own: its model.depth_range (or output range) and window
-    lr_check_px = sweep.lr_check_px if lr_px is None else lr_px
     frame_ids = tuple(sorted({fid for sources in source_sets for fid in sources}))
     dataset = run_split(scored, samples, split, frame_ids)
-    regions = ("away from objects", "near objects")
-    totals = {name: dict.fromkeys(COUNTS, 0) for name in regions}
-    weight_totals = {(name, sources): dict.fromkeys(WEIGHT_COUNTS, 0) for name in regions for sources in source_sets}
+    totals = {name: dict.fromkeys(COUNTS, 0) for name in REGIONS}
+    weight_totals = {(name, sources): dict.fromkeys(WEIGHT_COUNTS, 0) for name in REGIONS for sources in source_sets}
     others = source_sets[1:]
-    rescue_totals = {(name, sources): dict.fromkeys(RESCUE_COUNTS, 0) for name in regions for sources in others}
+    rescue_totals = {(name, sources): dict.fromkeys(RESCUE_COUNTS, 0) for name in REGIONS for sources in others}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
         image = sample["inputs"]["0"][None]
-        frames = sample["frames"]
         outputs = scored.system.depth_net(image)  # once: for the prediction and for the loss's weights
         prediction = method.predict(outputs[0], tuple(gt.shape), image)  # as system.predict_depth
         weights = {sources: _loss_weights(scored.system, outputs, sample, sources, poses) for sources in source_sets}
         w2_first = weights[source_sets[0]]
         if tuple(w2_first.shape) != tuple(gt.shape):
             raise ValueError(f"{run}: selection weights {tuple(w2_first.shape)} are not at the GT's {tuple(gt.shape)}")
-        hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
-                           sweep.depths, method.ssim_weight, window=sweep.window,
-                           lr_check_px=lr_check_px)  # fmt: skip
-        near_object = _window_any(object_mask(dataset, index))
-        valid = gt > 0
-        components, hint_depth = 1.0 / prediction["mu"][0], 1.0 / hint.disp[0, 0]
-        matched = hint.error[0, 0] < INVALID_ERROR
-        for name, region in (("away from objects", ~near_object & valid), ("near objects", near_object & valid)):
+        hint_depth, matched = run_hint(method, sample, lr_px)
+        components = 1.0 / prediction["mu"][0]
+        for name, region in region_masks(dataset, index, gt).items():
             _add(totals[name], choice_counts(components, prediction["alpha"][0, 0], gt, hint_depth, matched, region))
             for sources, w2 in weights.items():
                 counts = weight_counts(components, w2, gt, hint_depth, matched, region, decided_at)
@@ -276,7 +282,7 @@ def diagnose(
                     _add(rescue_totals[name, sources], rescue_counts(components, w2_first, w2, gt, region))
     first = _source_set_name(source_sets[0])
     results = {}
-    for name in regions:
+    for name in REGIONS:
         results[name] = shares(totals[name]) | weight_shares(weight_totals[name, source_sets[0]])
         for sources in source_sets[1:]:
             prefix = f"{_source_set_name(sources)}: "

@@ -25,12 +25,9 @@ import re
 from pathlib import Path
 
 import torch
-from boundary_breakdown import ScoredRun, _window_any, object_mask
+from boundary_breakdown import ScoredRun
 from boundary_sides import run_split
-from selection_diagnosis import _choice_masks
-
-from mixdepth.losses.depth_hints import stereo_hint
-from mixdepth.losses.reprojection import INVALID_ERROR
+from selection_diagnosis import REGIONS, _choice_masks, region_masks, run_hint
 
 COUNTS = ("pixels", "pairs", "flips", "stable", "stable_learnt", "unstable_learnt", "stable_right")
 
@@ -98,44 +95,42 @@ def shares(counts: dict[str, int]) -> dict[str, float]:
 def consistency(run: Path, samples: int) -> dict[str, dict[str, float]]:
     """:func:`shares` by region over the run's first ``samples`` training scenes."""
     names = epoch_checkpoints(run)
-    regions = ("away from objects", "near objects")
-    per_epoch = []  # per epoch: per sample: per region (usable, target, alpha second, truth second)
-    dataset = None
+    scored = ScoredRun(run, checkpoint=names[0])
+    if not getattr(scored.system.method, "hint_alpha", False):
+        raise ValueError(f"{run}: not trained with model.hint_alpha=true, so L_alpha has no hint target")
+    dataset = run_split(scored, samples, "train")
+    # What does not change between epochs: the scenes, the hint (a sweep of the images) and the regions.
+    scenes = []
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        gt = sample["depth_gt"][0]
+        scenes.append((sample, gt, *run_hint(scored.system.method, sample), region_masks(dataset, index, gt)))
+    per_epoch = []  # per epoch: per scene: per region (usable, target, alpha second, truth second)
     for name in names:
-        scored = ScoredRun(run, checkpoint=name)
+        if name != names[0]:
+            scored = ScoredRun(run, checkpoint=name)
         method = scored.system.method
-        if not getattr(method, "hint_alpha", False):
-            raise ValueError(f"{run}: not trained with model.hint_alpha=true, so L_alpha has no hint target")
-        sweep = method.hint_sweep
-        dataset = run_split(scored, samples, "train")
         rows = []
-        for index in range(len(dataset)):
-            sample = dataset[index]
-            gt, image, frames = sample["depth_gt"][0], sample["inputs"]["0"][None], sample["frames"]
+        for sample, gt, hint_depth, matched, regions in scenes:
+            image = sample["inputs"]["0"][None]
             prediction = method.predict(scored.system.depth_net(image)[0], tuple(gt.shape), image)
-            hint = stereo_hint(frames["s"][None], frames["0"][None], sample["K"][None], sample["T_stereo"][None],
-                               sweep.depths, method.ssim_weight, window=sweep.window,
-                               lr_check_px=sweep.lr_check_px)  # fmt: skip
-            components, hint_depth = 1.0 / prediction["mu"][0], 1.0 / hint.disp[0, 0]
-            matched = hint.error[0, 0] < INVALID_ERROR
-            near_object = _window_any(object_mask(dataset, index))
-            valid = gt > 0
-            by_region = []
-            for region in (~near_object & valid, near_object & valid):
+            components, alpha_second = 1.0 / prediction["mu"][0], prediction["alpha"][0, 0] >= 0.5
+            by_region = {}
+            for region_name, region in regions.items():
                 decisive, truth_second, hint_second = _choice_masks(components, gt, hint_depth, region)
-                by_region.append((decisive & matched, hint_second, prediction["alpha"][0, 0] >= 0.5, truth_second))
+                by_region[region_name] = (decisive & matched, hint_second, alpha_second, truth_second)
             rows.append(by_region)
         per_epoch.append(rows)
     results = {}
-    for r, name in enumerate(regions):
+    for region_name in REGIONS:
         total = dict.fromkeys(COUNTS, 0)
-        for index in range(len(dataset)):
-            epochs = [rows[index][r] for rows in per_epoch]
+        for index in range(len(scenes)):
+            epochs = [rows[index][region_name] for rows in per_epoch]
             _, _, alpha_last, truth_last = epochs[-1]
             counts = consistency_counts([e[0] for e in epochs], [e[1] for e in epochs], alpha_last, truth_last)
             for key, value in counts.items():
                 total[key] += value
-        results[name] = shares(total)
+        results[region_name] = shares(total)
     return results
 
 

@@ -108,6 +108,7 @@ def test_the_system_refines_the_temporal_transforms_the_loss_warps_with(monkeypa
     ``loss_transforms`` brings them closer to the truth, leaves the stereo extrinsics alone and logs what it did."""
     from hydra.errors import InstantiationException
     from hydra.utils import instantiate
+    from torch.utils.data import default_collate
 
     from mixdepth.config import compose_config
 
@@ -116,14 +117,12 @@ def test_the_system_refines_the_temporal_transforms_the_loss_warps_with(monkeypa
     with pytest.raises(InstantiationException, match="pose_refinement must be a non-negative integer"):
         instantiate(compose_config("train", [*overrides[:-1], "system.pose_refinement=-1"]).system)
     sample = SyntheticDataset("val", 1, 64, 320, frame_ids=["-1", "1", "s"], seed=42)[0]
-    batch = {key: {k: v[None] for k, v in value.items()} if isinstance(value, dict) else value[None]
-             for key, value in sample.items() if key in ("inputs", "frames", "K", "T_stereo", "poses_gt")}  # fmt: skip
+    batch = default_collate([sample])
     generator = torch.Generator().manual_seed(2)
     truth = {fid: batch["poses_gt"][fid].float() for fid in ("-1", "1")}
     perturbed = {fid: with_pose_correction(T, _perturbation(T, generator)) for fid, T in truth.items()}
     monkeypatch.setattr(system, "source_transforms", lambda _: {**perturbed, "s": batch["T_stereo"]})
     monkeypatch.setattr(system.method, "predict", lambda *args, **kwargs: {"depth": batch["depth_gt"]})
-    batch["depth_gt"] = sample["depth_gt"][None]
     outputs = system.depth_net(batch["inputs"]["0"])
     transforms, stats = system.loss_transforms(batch, outputs)
     assert transforms["s"] is batch["T_stereo"]
