@@ -76,3 +76,6 @@ system:
   # Mixture only: the released code's selection rule (posterior, gate=alpha) for the first N steps, then the
   # configured one (DepthSystem.apply_rule_schedule). 0: the configured rule throughout.
   released_rule_steps: 0
+  # Mixture only: L_alpha weighs 0 before step N, model.alpha_weight from N on (alpha learns once the components
+  # have moved; docs/results/synthetic.md section 33). 0: from the start (the paper).
+  alpha_start_step: 0

@@ -56,6 +56,8 @@ class DepthSystem(L.LightningModule):
             the gradient); 0: off (Monodepth2).
         depth_frozen_steps: train only the pose network for this many first steps (with a warm-started depth
             network, so that a pose network still at its initialisation cannot drag the depth away).
+        alpha_start_step: a mixture's ``L_alpha`` weighs 0 before this step, ``model.alpha_weight`` from it on (so
+            alpha learns only once the components have moved; 0: from the start, the paper).
     """
 
     def __init__(
@@ -78,6 +80,7 @@ class DepthSystem(L.LightningModule):
         yaw_search: bool = False,
         released_rule_steps: int = 0,
         pose_refinement: int = 0,
+        alpha_start_step: int = 0,
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -131,6 +134,14 @@ class DepthSystem(L.LightningModule):
             raise ValueError("system.released_rule_steps schedules the mixture's selection rule; use model=mixture")
         self.released_rule_steps = released_rule_steps
         self._configured_rule = (getattr(method, "selection", None), getattr(method, "gate", None))
+        if not isinstance(alpha_start_step, int) or isinstance(alpha_start_step, bool) or alpha_start_step < 0:
+            raise ValueError(f"alpha_start_step must be a non-negative integer (steps), got {alpha_start_step!r}")
+        if alpha_start_step and (getattr(method, "gate", None) != "w" or released_rule_steps):
+            raise ValueError(  # alpha is untrained before the start, so nothing may gate by it then
+                "system.alpha_start_step needs a mixture gated by w (model=mixture, model.gate=w) and no "
+                "system.released_rule_steps"
+            )
+        self.alpha_start_step, self._configured_alpha_weight = alpha_start_step, getattr(method, "alpha_weight", None)
         # Set by the training task so the checkpoint can rebuild this exact model (see mixdepth.checkpoint).
         self.run_config: dict | None = None
         self.run_provenance: dict | None = None  # what trained it (mixdepth.cli.provenance), if known
@@ -252,6 +263,8 @@ class DepthSystem(L.LightningModule):
         if self.released_rule_steps:
             early = step < self.released_rule_steps
             self.method.selection, self.method.gate = ("posterior", "alpha") if early else self._configured_rule
+        if self.alpha_start_step:  # and L_alpha from alpha_start_step on
+            self.method.alpha_weight = 0.0 if step < self.alpha_start_step else self._configured_alpha_weight
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         self.apply_rule_schedule(self.global_step)

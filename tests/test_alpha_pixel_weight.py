@@ -103,3 +103,41 @@ def test_choice_cost_weighting_is_the_gap_weighted_mean_of_the_cross_entropy_map
     weights = choice_cost(params.mu) * both_in_view
     expected = (captured["maps"]["alpha"] * weights).sum() / weights.sum()
     torch.testing.assert_close(out["loss/alpha"], expected.detach())
+
+
+def _alpha_head_gradient(system, batch) -> float:
+    """The largest gradient of the loss on the decoder heads' alpha channel (channel 4 of each output conv)."""
+    system.zero_grad()
+    torch.manual_seed(0)
+    system.compute_losses(batch)["loss"].backward()
+    heads = system.depth_net.decoder.output_convs
+    return max(float(p.grad[4].abs().max()) for head in heads for p in head.parameters() if p.grad is not None)
+
+
+def test_alpha_start_step_trains_alpha_only_from_the_step(tmp_path):
+    """system.alpha_start_step: before it no gradient reaches alpha's head (L_alpha is alpha's only teacher under
+    gate=w), from it on L_alpha weighs model.alpha_weight again; bad values and a gate by alpha are refused."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    tiny = ["encoder=convnext_atto", "data.height=64", "data.width=96", "data.batch_size=2", "data.train_samples=2"]
+    cfg = compose_config("train", [*tiny, "mode=S", "model=mixture", "system.alpha_start_step=3"], tmp_path)
+    system = instantiate(cfg.system)
+    datamodule = instantiate(cfg.data.datamodule)
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.train_dataloader()))
+    for step, weight in ((0, 0.0), (2, 0.0), (3, 0.1), (7, 0.1), (1, 0.0)):  # the last: a run resumed before it
+        system.apply_rule_schedule(step)
+        assert system.method.alpha_weight == pytest.approx(weight), step
+        gradient = _alpha_head_gradient(system, batch)
+        assert (gradient == 0.0) if weight == 0 else (gradient > 1e-8), (step, gradient)
+    for bad in ("-1", "2.5"):
+        cfg = compose_config("train", [*tiny, "mode=S", "model=mixture", f"system.alpha_start_step={bad}"], tmp_path)
+        with pytest.raises(InstantiationException, match="alpha_start_step must be a non-negative integer"):
+            instantiate(cfg.system)
+    for overrides in (["model=mixture", "model.gate=alpha"], ["model=baseline"]):
+        cfg = compose_config("train", [*tiny, "mode=S", *overrides, "system.alpha_start_step=3"], tmp_path)
+        with pytest.raises(InstantiationException, match="gated by w"):
+            instantiate(cfg.system)

@@ -759,8 +759,9 @@ def test_target_consistency_counts_by_hand(monkeypatch):
     truth = torch.tensor([True, True, True, True])
     counts = consistency.consistency_counts(usable, targets, alpha_last, truth)
     assert counts == {"pixels": 3, "pairs": 6, "flips": 3, "stable": 1, "stable_learnt": 1, "unstable_learnt": 1,
-                      "stable_right": 1}  # fmt: skip
+                      "stable_right": 1, "flips 1": 1, "flips 2": 2}  # fmt: skip
     assert consistency.shares(counts)["target flips per epoch"] == pytest.approx(50.0)
+    assert consistency.shares(counts)["target flips into epoch 2"] == pytest.approx(200 / 3)
 
 
 def test_target_consistency_reads_the_epoch_checkpoints_in_epoch_order(tmp_path, monkeypatch):
@@ -772,3 +773,30 @@ def test_target_consistency_reads_the_epoch_checkpoints_in_epoch_order(tmp_path,
     for name in ("epoch10", "epoch2", "best", "last", "epoch0"):
         (tmp_path / "checkpoints" / f"{name}.ckpt").touch()
     assert consistency.epoch_checkpoints(tmp_path) == ["epoch0", "epoch2", "epoch10"]
+
+
+def test_target_consistency_features_by_hand(monkeypatch):
+    """The misfit features on hand-worked maps: a single bright pixel's texture, a lone target among its opposites,
+    and terciles with a NaN left out."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    consistency = _script("target_consistency")
+    image = torch.zeros(3, 3, 3)
+    image[:, 1, 1] = 0.8
+    grain = consistency.texture(image)
+    assert grain[1, 1] == pytest.approx(0.8) and grain[0, 1] == pytest.approx(0.2) and grain[0, 0] == 0
+    target = torch.zeros(3, 3, dtype=torch.bool)
+    target[1, 1] = True
+    matched = torch.ones(3, 3, dtype=torch.bool)
+    matched[2, 2] = False
+    agreement = consistency.target_agreement(target, matched, radius=1)
+    assert agreement[1, 1] == 0  # its seven matched neighbours all name the other component
+    assert agreement[0, 0] == pytest.approx(2 / 3)  # (0, 1) and (1, 0) agree, (1, 1) does not
+    assert agreement[2, 1] == pytest.approx(3 / 4)  # (1, 0), (1, 2), (2, 0) agree; (1, 1) not; (2, 2) unmatched
+    lone = consistency.target_agreement(target, target, radius=1)
+    assert lone[1, 1].isnan()
+    values = torch.tensor([5.0, 1.0, 2.0, float("nan"), 3.0, 4.0, 6.0])
+    learnt = torch.tensor([True, False, False, True, True, True, True])
+    rows = consistency.tercile_shares(values, learnt)
+    assert [count for _, count, _ in rows] == [2, 2, 2]
+    assert [share for _, _, share in rows] == [0.0, 100.0, 100.0]
+    assert rows[-1][0] == 6.0
