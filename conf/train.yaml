@@ -79,3 +79,6 @@ system:
   # Mixture only: L_alpha weighs 0 before step N, model.alpha_weight from N on (alpha learns once the components
   # have moved; docs/results/synthetic.md section 33). 0: from the start (the paper).
   alpha_start_step: 0
+  # Mixture only: shared (the paper: alpha is a channel of the one decoder) or separate (alpha from a second
+  # decoder of the same kind, sharing only the encoder; docs/results/synthetic.md section 33).
+  alpha_decoder: shared

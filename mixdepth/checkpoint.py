@@ -121,9 +121,15 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
         counts of ``copied`` tensors, ``widened`` heads and ``kept`` (left at initialisation).
 
     Raises:
-        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, or a mixture, here
-            or in the checkpoint, whose components start apart (``model.init_spread`` above 1).
+        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, a mixture, here or
+            in the checkpoint, whose components start apart (``model.init_spread`` above 1), or a separate alpha
+            decoder here.
     """
+    if system.depth_net.last_channel_decoder is not None:
+        raise CheckpointError(
+            f"system.alpha_decoder=separate builds a second decoder for alpha, which init_from={path} cannot fill "
+            "from a one-decoder checkpoint: warm-start with system.alpha_decoder=shared"
+        )
     spread = getattr(system.method, "init_spread", 1.0)
     if spread != 1.0:
         raise CheckpointError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any
 
 import lightning as L
@@ -12,9 +13,8 @@ from torch import nn
 
 from mixdepth.core.geometry import pose_vec_to_matrix
 from mixdepth.core.pose_comparison import pose_errors, with_true_part
-from mixdepth.evaluation import protocol_depth
+from mixdepth.evaluation import mixture_stability, protocol_depth
 from mixdepth.evaluation.metrics import edge_entropy, image_metrics_batch
-from mixdepth.evaluation.metrics.mixture_edges import component_edge_counts
 from mixdepth.losses.pose_refinement import refine_pose, with_pose_correction
 from mixdepth.losses.yaw_search import search_yaw, with_yaw_offset
 from mixdepth.networks import DepthNet, PoseNet, TimmEncoder
@@ -58,6 +58,8 @@ class DepthSystem(L.LightningModule):
             network, so that a pose network still at its initialisation cannot drag the depth away).
         alpha_start_step: a mixture's ``L_alpha`` weighs 0 before this step, ``model.alpha_weight`` from it on (so
             alpha learns only once the components have moved; 0: from the start, the paper).
+        alpha_decoder: ``"shared"`` (the paper: alpha is a channel of the one decoder) or ``"separate"`` (a mixture's
+            alpha from a second decoder of the same kind, sharing only the encoder; ``decoder`` must be a factory).
     """
 
     def __init__(
@@ -81,6 +83,7 @@ class DepthSystem(L.LightningModule):
         released_rule_steps: int = 0,
         pose_refinement: int = 0,
         alpha_start_step: int = 0,
+        alpha_decoder: str = "shared",
     ) -> None:
         super().__init__()
         source_ids = [str(s) for s in source_ids]
@@ -89,13 +92,17 @@ class DepthSystem(L.LightningModule):
             raise ValueError(f"source_ids must be a non-empty subset of {VALID_SOURCE_IDS}, got {source_ids}")
         if any(s != "s" for s in source_ids) and pose_net is None:
             raise ValueError(f"source_ids {source_ids} include temporal frames, which need a pose_net")
+        if alpha_decoder not in ("shared", "separate"):
+            raise ValueError(f"alpha_decoder must be 'shared' or 'separate', got {alpha_decoder!r}")
+        separate = alpha_decoder == "separate"
+        if separate and (method.out_channels != 5 or isinstance(decoder, nn.Module)):
+            raise ValueError("system.alpha_decoder=separate needs model=mixture and a decoder factory (_partial_)")
+        alpha_net = None
         if not isinstance(decoder, nn.Module):
-            decoder = decoder(
-                encoder_channels=encoder.channels,
-                encoder_reductions=encoder.reductions,
-                out_channels=method.out_channels,
-            )
-        self.depth_net = DepthNet(encoder, decoder)
+            build = partial(decoder, encoder_channels=encoder.channels, encoder_reductions=encoder.reductions)
+            decoder = build(out_channels=method.out_channels - int(separate))
+            alpha_net = build(out_channels=1) if separate else None
+        self.depth_net = DepthNet(encoder, decoder, alpha_net)
         self.pose_net = pose_net if any(s != "s" for s in source_ids) else None
         if self.pose_net is not None and self.pose_net.translation_scale is None:
             start = getattr(method, "output_range", None)
@@ -302,39 +309,9 @@ class DepthSystem(L.LightningModule):
         metrics = {key: metrics[key] for key in ("AbsRel", "RMSE", "Delta1")}
         metrics["EdgeEntropy"] = torch.tensor(edge_entropy(depth))
         if "mu" in pred:
-            metrics.update(self.component_diagnostics(pred, gt))
+            scaling = (self.eval_min_depth, self.eval_max_depth, self.median_scaling)
+            metrics.update(mixture_stability(pred, gt, *scaling, dense_gt=self.dense_gt))
         return metrics, pred
-
-    def component_diagnostics(self, pred: dict[str, torch.Tensor], gt: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Stability diagnostics of a mixture, per image ``(B,)``: AbsRel of each component alone and of the
-        per-pixel oracle (the component nearer the ground truth), the share of pixels where alpha selects the
-        oracle's component, and (dense ground truth) ComponentSplit.
-
-        A diverging mixture shows here first: one component drifting (its AbsRel alone grows), or alpha falling
-        behind the components (agreement drops while the oracle stays good).
-        """
-        rows: dict[str, list[torch.Tensor]] = {}
-        for i in range(gt.shape[0]):
-            _, valid, components = protocol_depth(
-                pred["depth"][i, 0], gt[i, 0], self.eval_min_depth, self.eval_max_depth, self.median_scaling,
-                components=1.0 / pred["mu"][i],
-            )  # fmt: skip
-            truth = gt[i, 0][valid]
-            errors = (components[:, valid] - truth).abs() / truth
-            first_nearer = errors[0] <= errors[1]
-            chosen_first = ~pred["second"][i, 0][valid]
-            values = {
-                "AbsRel_component1": errors[0].mean(),
-                "AbsRel_component2": errors[1].mean(),
-                "AbsRel_oracle": torch.minimum(errors[0], errors[1]).mean(),
-                "OracleAgreement": (first_nearer == chosen_first).float().mean(),
-            }
-            if self.dense_gt:
-                counts = component_edge_counts(components, gt[i, 0], valid)
-                values["ComponentSplit"] = torch.tensor(counts["split"] / max(counts["discontinuities"], 1))
-            for key, value in values.items():
-                rows.setdefault(key, []).append(value.float())
-        return {key: torch.stack(values) for key, values in rows.items()}
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         if "depth_gt" not in batch:

@@ -365,3 +365,39 @@ def test_pose_output_scales_multiply_rotation_and_translation_separately():
     torch.testing.assert_close(t1, 75.0 * t0)
     with pytest.raises(ValueError, match="translation_scale"):
         PoseNet(translation_scale=0.0)
+
+
+def test_separate_alpha_decoder_shares_only_the_encoder(tmp_path):
+    """system.alpha_decoder=separate: the mixture's five channels, alpha (channel 4) from a decoder of its own, so
+    alpha's gradient reaches the encoder and its own decoder but not the depth decoder, and the other channels'
+    not alpha's decoder; the state round-trips; a baseline is refused."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    from mixdepth.config import compose_config
+
+    tiny = ["encoder=convnext_atto", "data.height=64", "data.width=96"]
+    cfg = compose_config("train", [*tiny, "model=mixture", "system.alpha_decoder=separate"], tmp_path)
+    torch.manual_seed(0)
+    system = instantiate(cfg.system)
+    net = system.depth_net
+    assert [conv.out_channels for conv in net.decoder.output_convs] == [4] * 4
+    assert [conv.out_channels for conv in net.last_channel_decoder.output_convs] == [1] * 4
+    outputs = net(torch.rand(1, 3, 64, 96))
+    assert [tuple(o.shape[:2]) for o in outputs] == [(1, 5)] * 4
+    outputs[0][:, 4].sum().backward()
+    assert all(p.grad is None or p.grad.abs().max() == 0 for p in net.decoder.parameters())
+    assert any(p.grad is not None and p.grad.abs().max() > 0 for p in net.last_channel_decoder.parameters())
+    assert any(p.grad is not None and p.grad.abs().max() > 0 for p in net.encoder.parameters())
+    net.zero_grad(set_to_none=True)
+    outputs = net(torch.rand(1, 3, 64, 96))
+    outputs[0][:, :4].sum().backward()
+    assert all(p.grad is None or p.grad.abs().max() == 0 for p in net.last_channel_decoder.parameters())
+    rebuilt = instantiate(cfg.system)
+    rebuilt.load_state_dict(system.state_dict())  # strict: the same modules by name
+    shared = instantiate(compose_config("train", [*tiny, "model=mixture"], tmp_path).system)
+    assert shared.depth_net.last_channel_decoder is None
+    assert [conv.out_channels for conv in shared.depth_net.decoder.output_convs] == [5] * 4
+    for overrides in (["model=baseline", "system.alpha_decoder=separate"], ["system.alpha_decoder=own"]):
+        with pytest.raises(InstantiationException, match="alpha_decoder"):
+            instantiate(compose_config("train", [*tiny, *overrides], tmp_path).system)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import pytest
 import torch
 from hydra.utils import instantiate
@@ -11,7 +9,7 @@ from omegaconf import OmegaConf
 
 from mixdepth.checkpoint import CheckpointError, warm_start
 from mixdepth.config import compose_config
-from mixdepth.system import DepthSystem
+from mixdepth.evaluation import mixture_stability
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -85,17 +83,16 @@ def test_init_from_and_ckpt_path_together_are_refused(tmp_path):
         train(cfg)
 
 
-def test_component_diagnostics_by_hand():
+def test_mixture_stability_by_hand():
     gt = torch.full((1, 1, 4, 5), 10.0)
     gt[..., 3:] = 40.0  # a depth edge between columns 2 and 3
     mu = torch.empty(1, 2, 4, 5)
     mu[:, 0], mu[:, 1] = 1 / 10.0, 1 / 40.0  # component 1 on the foreground, component 2 on the background
     alpha = torch.zeros(1, 1, 4, 5)
     alpha[..., 2:] = 1.0  # alpha picks component 2 from column 2 on: one column too early
-    owner = SimpleNamespace(eval_min_depth=1e-3, eval_max_depth=80.0, median_scaling=False, dense_gt=True)
     second = alpha >= 0.5  # as predict_mixture returns it, at the paper's threshold
     pred = {"depth": torch.where(second, 1 / mu[:, 1:], 1 / mu[:, :1]), "mu": mu, "alpha": alpha, "second": second}
-    values = DepthSystem.component_diagnostics(owner, pred, gt)
+    values = mixture_stability(pred, gt, 1e-3, 80.0, median_scaling=False, dense_gt=True)
     # component 1: 0 on the 12 foreground pixels, |10 - 40| / 40 on the 8 background ones
     assert values["AbsRel_component1"].item() == pytest.approx(8 * 0.75 / 20)
     assert values["AbsRel_component2"].item() == pytest.approx(12 * 3.0 / 20)
@@ -103,3 +100,11 @@ def test_component_diagnostics_by_hand():
     assert values["OracleAgreement"].item() == pytest.approx(16 / 20)
     # the two components straddle every discontinuity pixel
     assert values["ComponentSplit"].item() == pytest.approx(1.0)
+
+
+def test_warm_start_refuses_a_separate_alpha_decoder(tmp_path):
+    baseline, config = _system("baseline")
+    path = _save(tmp_path, baseline, config)
+    mixture, _ = _system("mixture", "system.alpha_decoder=separate")
+    with pytest.raises(CheckpointError, match="alpha_decoder=separate"):
+        warm_start(mixture, path)

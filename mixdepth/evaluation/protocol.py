@@ -35,6 +35,7 @@ __all__ = [
     "MIXTURE_DIAGNOSTIC_KEYS",
     "scale_intrinsics",
     "protocol_depth",
+    "mixture_stability",
     "evaluate",
     "evaluate_with_data_config",
     "constant_prediction_summary",
@@ -100,6 +101,52 @@ def protocol_depth(
 
 
 @torch.no_grad()
+@torch.no_grad()
+def mixture_stability(
+    pred: Mapping[str, torch.Tensor],
+    gt: torch.Tensor,
+    min_depth: float,
+    max_depth: float,
+    median_scaling: bool,
+    dense_gt: bool,
+) -> dict[str, torch.Tensor]:
+    """Stability diagnostics of a mixture, per image ``(B,)``: AbsRel of each component alone and of the per-pixel
+    oracle (the component nearer the ground truth), the share of pixels where alpha selects the oracle's component
+    (``OracleAgreement``), and with ``dense_gt`` ComponentSplit; the validation curves of ``DepthSystem``.
+
+    A diverging mixture shows here first: one component drifting (its AbsRel alone grows), or alpha falling behind
+    the components (agreement drops while the oracle stays good).
+
+    Args:
+        pred: ``depth`` ``(B, 1, H, W)``, ``mu`` ``(B, 2, H, W)`` disparities and ``second`` ``(B, 1, H, W)`` bool
+            (component 2 selected), at the ground truth's resolution.
+        gt: ``(B, 1, H, W)`` ground-truth depth.
+        min_depth, max_depth, median_scaling: as in :func:`protocol_depth`.
+        dense_gt: also ComponentSplit (needs dense ground truth).
+    """
+    rows: dict[str, list[torch.Tensor]] = {}
+    for i in range(gt.shape[0]):
+        _, valid, components = protocol_depth(
+            pred["depth"][i, 0], gt[i, 0], min_depth, max_depth, median_scaling, components=1.0 / pred["mu"][i]
+        )
+        truth = gt[i, 0][valid]
+        errors = (components[:, valid] - truth).abs() / truth
+        first_nearer = errors[0] <= errors[1]
+        chosen_first = ~pred["second"][i, 0][valid]
+        values = {
+            "AbsRel_component1": errors[0].mean(),
+            "AbsRel_component2": errors[1].mean(),
+            "AbsRel_oracle": torch.minimum(errors[0], errors[1]).mean(),
+            "OracleAgreement": (first_nearer == chosen_first).float().mean(),
+        }
+        if dense_gt:
+            counts = component_edge_counts(components, gt[i, 0], valid)
+            values["ComponentSplit"] = torch.tensor(counts["split"] / max(counts["discontinuities"], 1))
+        for key, value in values.items():
+            rows.setdefault(key, []).append(value.float())
+    return {key: torch.stack(values) for key, values in rows.items()}
+
+
 def evaluate(
     system: Any,
     batches: Iterable[dict[str, Any]],

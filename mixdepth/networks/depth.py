@@ -32,21 +32,30 @@ def build_decoder(kind: str, encoder: TimmEncoder, out_channels: int, num_scales
 
 
 class DepthNet(nn.Module):
-    """Encoder followed by a multi-scale decoder.
+    """Encoder followed by a multi-scale decoder, and optionally a second decoder for the last output channel.
 
     Args:
         encoder: a :class:`TimmEncoder`.
         decoder: a decoder built for that encoder (see :func:`build_decoder`).
+        last_channel_decoder: ``None``, or a decoder with one output channel whose outputs are appended to
+            ``decoder``'s at every scale (a mixture's alpha with a decoder of its own, sharing only the encoder).
 
     Shape:
         - Input: (B, 3, H, W) image in [0, 1], H and W multiples of 32.
-        - Output: list of raw outputs, item ``s`` of shape (B, out_channels, H / 2^s, W / 2^s).
+        - Output: list of raw outputs, item ``s`` of shape (B, out_channels, H / 2^s, W / 2^s); with
+          ``last_channel_decoder``, ``out_channels`` is ``decoder``'s plus one.
     """
 
-    def __init__(self, encoder: TimmEncoder, decoder: nn.Module) -> None:
+    def __init__(self, encoder: TimmEncoder, decoder: nn.Module, last_channel_decoder: nn.Module | None = None) -> None:
         super().__init__()
         self.encoder = encoder
         self.decoder = decoder
+        self.last_channel_decoder = last_channel_decoder
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
-        return self.decoder(self.encoder(image))
+        features = self.encoder(image)
+        outputs = self.decoder(features)
+        if self.last_channel_decoder is None:
+            return outputs
+        last = self.last_channel_decoder(features)
+        return [torch.cat([output, extra], dim=1) for output, extra in zip(outputs, last, strict=True)]
