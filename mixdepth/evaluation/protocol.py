@@ -101,7 +101,6 @@ def protocol_depth(
 
 
 @torch.no_grad()
-@torch.no_grad()
 def mixture_stability(
     pred: Mapping[str, torch.Tensor],
     gt: torch.Tensor,
@@ -147,6 +146,7 @@ def mixture_stability(
     return {key: torch.stack(values) for key, values in rows.items()}
 
 
+@torch.no_grad()
 def evaluate(
     system: Any,
     batches: Iterable[dict[str, Any]],
