@@ -62,13 +62,20 @@ def test_warm_start_refuses_another_range_or_encoder(tmp_path):
         warm_start(mixture, _save(tmp_path, other, other_config, "resnet.ckpt"))
 
 
-def test_warm_start_refuses_components_that_start_apart(tmp_path):
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [("model.init_spread=2.0", "init_spread=2.0"), ("system.alpha_decoder=separate", "alpha_decoder=separate")],
+)
+def test_warm_start_refuses_what_a_baseline_cannot_fill(tmp_path, override, message):
+    """Components that start apart, or a second decoder for alpha, cannot start from a baseline's one head."""
     baseline, config = _system("baseline")
-    path = _save(tmp_path, baseline, config)
-    mixture, _ = _system("mixture", "model.init_spread=2.0")
-    with pytest.raises(CheckpointError, match="init_spread=2.0"):
-        warm_start(mixture, path)
-    # Nor from a mixture whose heads were trained with their own offsets.
+    mixture, _ = _system("mixture", override)
+    with pytest.raises(CheckpointError, match=message):
+        warm_start(mixture, _save(tmp_path, baseline, config))
+
+
+def test_warm_start_refuses_a_mixture_trained_apart(tmp_path):
+    """Nor from a mixture whose heads were trained with their own offsets."""
     spread, spread_config = _system("mixture", "model.init_spread=2.0")
     plain, _ = _system("mixture")
     with pytest.raises(CheckpointError, match="trained with model.init_spread=2.0"):
@@ -100,11 +107,3 @@ def test_mixture_stability_by_hand():
     assert values["OracleAgreement"].item() == pytest.approx(16 / 20)
     # the two components straddle every discontinuity pixel
     assert values["ComponentSplit"].item() == pytest.approx(1.0)
-
-
-def test_warm_start_refuses_a_separate_alpha_decoder(tmp_path):
-    baseline, config = _system("baseline")
-    path = _save(tmp_path, baseline, config)
-    mixture, _ = _system("mixture", "system.alpha_decoder=separate")
-    with pytest.raises(CheckpointError, match="alpha_decoder=separate"):
-        warm_start(mixture, path)
