@@ -266,7 +266,7 @@ class DepthSystem(L.LightningModule):
         weights, ``gate=alpha``: one component trains everywhere, the other must earn pixels); from then on by the
         configured rule (the paper's by default). A from-scratch mixture in mode M learns under the first and not
         under the second (``docs/results/synthetic.md``, section 3's reproduction); the schedule lets the depth learn
-        before the components compete."""
+        before the components compete. Before ``alpha_start_step``, ``L_alpha`` weighs 0 (section 33)."""
         if self.released_rule_steps:
             early = step < self.released_rule_steps
             self.method.selection, self.method.gate = ("posterior", "alpha") if early else self._configured_rule
