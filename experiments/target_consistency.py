@@ -58,6 +58,14 @@ def epoch_checkpoints(run: Path) -> list[str]:
     return [name for _, name in found]
 
 
+def stable_pixels(usable: list[torch.Tensor], targets: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(H, W)`` bool: the pixels usable at every epoch, and those of them whose target never changes (the arguments
+    as in :func:`consistency_counts`)."""
+    everywhere = torch.stack(usable).all(0)
+    stacked = torch.stack(targets)
+    return everywhere, everywhere & (stacked == stacked[0]).all(0)
+
+
 def consistency_counts(
     usable: list[torch.Tensor], targets: list[torch.Tensor], alpha_last: torch.Tensor, truth: torch.Tensor
 ) -> dict[str, int]:
@@ -72,10 +80,9 @@ def consistency_counts(
     ``pairs`` counts pixel-epoch pairs (pixels times consecutive epoch pairs); ``flips`` those whose target changed,
     and ``flips k`` those between epochs ``k - 1`` and ``k`` (``k`` from 1).
     """
-    everywhere = torch.stack(usable).all(0)
+    everywhere, stable = stable_pixels(usable, targets)
     stacked = torch.stack(targets)
     flips = (stacked[1:] != stacked[:-1]) & everywhere
-    stable = everywhere & (stacked == stacked[0]).all(0)
     last = stacked[-1]
     learnt = alpha_last == last
     return {
@@ -191,9 +198,8 @@ def consistency(run: Path, samples: int, features: bool = False) -> dict[str, di
             for region_name, region in regions.items():
                 decisive, truth_second, hint_second = _choice_masks(components, gt, hint_depth, region)
                 by_region[region_name] = (decisive & matched, hint_second, alpha_second, truth_second)
-            if features and name == names[-1]:
-                target = _choice_masks(components, gt, hint_depth, gt > 0)[2]
-                by_region["features"] = _features(image[0], components.log(), target, matched)
+            if features and name == names[-1]:  # the target (hint_second) does not depend on the region
+                by_region["features"] = _features(image[0], components.log(), hint_second, matched)
             rows.append(by_region)
         per_epoch.append(rows)
     results = {}
@@ -208,12 +214,11 @@ def consistency(run: Path, samples: int, features: bool = False) -> dict[str, di
             for key, value in counts.items():
                 total[key] = total.get(key, 0) + value
             if features:
-                targets = torch.stack([e[1] for e in epochs])
-                stable = torch.stack([e[0] for e in epochs]).all(0) & (targets == targets[0]).all(0)
+                _, stable = stable_pixels([e[0] for e in epochs], [e[1] for e in epochs])
                 maps = per_epoch[-1][index]["features"]
                 for feature in FEATURES:
                     values[feature].append(maps[feature][stable])
-                learnt.append((alpha_last == targets[-1])[stable])
+                learnt.append((alpha_last == epochs[-1][1])[stable])
         results[region_name] = shares(total)
         if features:
             learnt_all = torch.cat(learnt)

@@ -132,17 +132,14 @@ class DepthSystem(L.LightningModule):
             raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
         self.depth_frozen_steps = depth_frozen_steps
         self.yaw_search = bool(yaw_search)
-        if not isinstance(pose_refinement, int) or isinstance(pose_refinement, bool) or pose_refinement < 0:
-            raise ValueError(f"pose_refinement must be a non-negative integer (steps), got {pose_refinement!r}")
-        self.pose_refinement = pose_refinement
+        self.pose_refinement = _check_steps("pose_refinement", pose_refinement)
         if not isinstance(released_rule_steps, int) or released_rule_steps < 0:
             raise ValueError(f"released_rule_steps must be a non-negative integer, got {released_rule_steps!r}")
         if released_rule_steps and not (hasattr(method, "selection") and hasattr(method, "gate")):
             raise ValueError("system.released_rule_steps schedules the mixture's selection rule; use model=mixture")
         self.released_rule_steps = released_rule_steps
         self._configured_rule = (getattr(method, "selection", None), getattr(method, "gate", None))
-        if not isinstance(alpha_start_step, int) or isinstance(alpha_start_step, bool) or alpha_start_step < 0:
-            raise ValueError(f"alpha_start_step must be a non-negative integer (steps), got {alpha_start_step!r}")
+        _check_steps("alpha_start_step", alpha_start_step)
         if alpha_start_step and (getattr(method, "gate", None) != "w" or released_rule_steps):
             raise ValueError(  # alpha is untrained before the start, so nothing may gate by it then
                 "system.alpha_start_step needs a mixture gated by w (model=mixture, model.gate=w) and no "
@@ -377,3 +374,10 @@ class DepthSystem(L.LightningModule):
 
 
 ORACLE_POSE_CHOICES = (False, True, "rotation", "translation", "speed")
+
+
+def _check_steps(name: str, value: Any) -> int:
+    """``value`` if it is a non-negative integer (a count of steps; not a bool), else a ValueError naming ``name``."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer (steps), got {value!r}")
+    return value
