@@ -372,7 +372,7 @@ def main() -> None:
             print(f"| {step} | {float(loss.detach()):.4f} | {flying:.1f} | {abs_rel:.1f} | {seconds:.0f} |")
         if step == args.steps:
             break
-        system.apply_rule_schedule(step)
+        system.apply_schedules(step)
         loss = training_loss(system, batch, args.loss)
         optimiser.zero_grad()
         loss.backward()

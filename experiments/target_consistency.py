@@ -3,8 +3,8 @@
 With ``model.hint_alpha=true`` training teaches alpha, at each pixel the stereo sweep matched, the component nearer
 the hint. The hint is a sweep of the images and stays put, but the components move during training, so the
 component it names can change from epoch to epoch. For a run saved once per epoch (``checkpoints/epoch{k}.ckpt``,
-the ``+callbacks.epoch_checkpoint`` overrides of docs/results/synthetic.md section 32) this reads the run's first
-training scenes (un-augmented, never the test split) at every epoch. Over the pixels that are decisive (the
+trained with ``callbacks=per_epoch``) this reads the run's first training scenes (un-augmented, never the test
+split) at every epoch. Over the pixels that are decisive (the
 components more than 10 % of the GT depth apart) and matched at every epoch, away from the objects and near them,
 it prints:
 
@@ -53,7 +53,7 @@ def epoch_checkpoints(run: Path) -> list[str]:
     if len(found) < 2:
         raise ValueError(
             f"{run / 'checkpoints'} holds {len(found)} per-epoch checkpoint(s) (epoch<k>.ckpt); train with the "
-            "+callbacks.epoch_checkpoint overrides of docs/results/synthetic.md section 32"
+            "callbacks=per_epoch override (conf/callbacks/per_epoch.yaml)"
         )
     return [name for _, name in found]
 

@@ -258,12 +258,13 @@ class DepthSystem(L.LightningModule):
                 losses["stats/pose_translation"] = torch.stack([T[:, :3, 3].norm(dim=-1) for T in temporal]).mean()
         return losses
 
-    def apply_rule_schedule(self, step: int) -> None:
-        """Before ``released_rule_steps``, the mixture selects and gates by the released code's rule (posterior
-        weights, ``gate=alpha``: one component trains everywhere, the other must earn pixels); from then on by the
-        configured rule (the paper's by default). A from-scratch mixture in mode M learns under the first and not
-        under the second (``docs/results/synthetic.md``, section 3's reproduction); the schedule lets the depth learn
-        before the components compete. Before ``alpha_start_step``, ``L_alpha`` weighs 0 (section 33)."""
+    def apply_schedules(self, step: int) -> None:
+        """The two step schedules of training, both off at 0. Before ``released_rule_steps``, the mixture selects
+        and gates by the released code's rule (posterior weights, ``gate=alpha``: one component trains everywhere, the
+        other must earn pixels); from then on by the configured rule (the paper's by default). A from-scratch mixture
+        in mode M learns under the first and not under the second (``docs/results/synthetic.md``, section 3's
+        reproduction); the schedule lets the depth learn before the components compete. Before
+        ``alpha_start_step``, ``L_alpha`` weighs 0 (section 33)."""
         if self.released_rule_steps:
             early = step < self.released_rule_steps
             self.method.selection, self.method.gate = ("posterior", "alpha") if early else self._configured_rule
@@ -271,7 +272,7 @@ class DepthSystem(L.LightningModule):
             self.method.alpha_weight = 0.0 if step < self.alpha_start_step else self._configured_alpha_weight
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
-        self.apply_rule_schedule(self.global_step)
+        self.apply_schedules(self.global_step)
         trainable = self.global_step >= self.depth_frozen_steps
         if next(self.depth_net.parameters()).requires_grad == trainable:
             return  # nothing changes at this step: skip the loop over every depth parameter

@@ -129,7 +129,7 @@ def test_alpha_start_step_trains_alpha_only_from_the_step(tmp_path):
     datamodule.setup("fit")
     batch = next(iter(datamodule.train_dataloader()))
     for step, weight in ((0, 0.0), (2, 0.0), (3, 0.1), (7, 0.1), (1, 0.0)):  # the last: a run resumed before it
-        system.apply_rule_schedule(step)
+        system.apply_schedules(step)
         assert system.method.alpha_weight == pytest.approx(weight), step
         gradient = _alpha_head_gradient(system, batch)
         assert (gradient == 0.0) if weight == 0 else (gradient > 1e-8), (step, gradient)

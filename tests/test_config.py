@@ -227,3 +227,16 @@ def test_last_checkpoint_is_the_last_epoch_and_best_the_best(tmp_path):
     epoch = {name: torch.load(tmp_path / "checkpoints" / name, weights_only=False)["epoch"] for name in files}
     assert epoch == {"best.ckpt": 0, "last.ckpt": 2}
     assert trainer.checkpoint_callback.best_model_path.endswith("best.ckpt")
+
+
+def test_per_epoch_callbacks_keep_every_epoch_beside_best_and_last(tmp_path):
+    cfg = compose_config("train", ["callbacks=per_epoch"], output_dir=tmp_path)
+    assert set(compose_config("train", [], output_dir=tmp_path).callbacks) < set(cfg.callbacks)
+    callbacks = [instantiate(node) for node in cfg.callbacks.values() if "ModelCheckpoint" in node._target_]
+    data = torch.utils.data.DataLoader(torch.utils.data.TensorDataset(torch.ones(4, 1)), batch_size=2)
+    trainer = L.Trainer(max_epochs=3, callbacks=callbacks, logger=False, enable_progress_bar=False, accelerator="cpu")
+    trainer.fit(_WorseEveryEpoch(), data, data)
+    files = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert files == ["best.ckpt", "epoch0.ckpt", "epoch1.ckpt", "epoch2.ckpt", "last.ckpt"]
+    epoch = {name: torch.load(tmp_path / "checkpoints" / name, weights_only=False)["epoch"] for name in files}
+    assert epoch == {"best.ckpt": 0, "epoch0.ckpt": 0, "epoch1.ckpt": 1, "epoch2.ckpt": 2, "last.ckpt": 2}

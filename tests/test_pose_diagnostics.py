@@ -159,9 +159,9 @@ def test_released_rule_schedule_switches_the_mixture_rule_at_the_step(tmp_path):
     configured = (system.method.selection, system.method.gate)
     assert configured == ("cdf", "w")  # the paper's rule is the configured one
     for step, expected in ((0, ("posterior", "alpha")), (2, ("posterior", "alpha")), (3, configured), (9, configured)):
-        system.apply_rule_schedule(step)
+        system.apply_schedules(step)
         assert (system.method.selection, system.method.gate) == expected, step
-    system.apply_rule_schedule(1)  # a resumed run before the switch goes back to the released rule
+    system.apply_schedules(1)  # a resumed run before the switch goes back to the released rule
     assert (system.method.selection, system.method.gate) == ("posterior", "alpha")
     # the loss follows the rule: at a released-rule step it equals a method configured that way
     batch = _batch(cfg)
