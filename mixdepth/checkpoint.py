@@ -107,6 +107,15 @@ def with_inference_options(config: dict[str, Any], options: dict[str, Any], path
 
 # Parameters of the decoders' per-scale output heads (MD2 and HR-Depth both name them so).
 _HEAD_MARKER = ".output_convs."
+_ALPHA_DECODER = "depth_net.last_channel_decoder."
+
+
+def _alpha_decoder_source(key: str, state: dict[str, Any]) -> Any:
+    """For a parameter of a separate alpha decoder that ``state`` lacks, the same parameter of ``state``'s one
+    decoder (below the output heads, whose channels mean something else there), else ``None``."""
+    if not key.startswith(_ALPHA_DECODER) or _HEAD_MARKER in key:
+        return None
+    return state.get("depth_net.decoder." + key.removeprefix(_ALPHA_DECODER))
 
 
 def warm_start(system: Any, path: str | Path) -> dict[str, int]:
@@ -114,22 +123,18 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
 
     Every parameter whose name and shape match is copied: encoder, decoder, pose network. A mixture started from a
     baseline gets the baseline's one-channel disparity head copied into *both* mean channels, so the two
-    components start as the trained baseline; its variance and alpha channels keep their initialisation. Both
-    checkpoints must use the same output parametrisation (depth range), or the copied head would mean other depths.
+    components start as the trained baseline; its variance and alpha channels keep their initialisation. With a
+    separate alpha decoder (``system.alpha_decoder=separate``) from a checkpoint without one, that decoder starts as
+    a copy of the checkpoint's decoder up to its output heads, which keep their initialisation. Both checkpoints
+    must use the same output parametrisation (depth range), or the copied head would mean other depths.
 
     Returns:
         counts of ``copied`` tensors, ``widened`` heads and ``kept`` (left at initialisation).
 
     Raises:
-        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, a mixture, here or
-            in the checkpoint, whose components start apart (``model.init_spread`` above 1), or a separate alpha
-            decoder here.
+        CheckpointError: unreadable checkpoint, another encoder/decoder, another output range, or a mixture, here
+            or in the checkpoint, whose components start apart (``model.init_spread`` above 1).
     """
-    if system.depth_net.last_channel_decoder is not None:
-        raise CheckpointError(
-            f"system.alpha_decoder=separate builds a second decoder for alpha, which init_from={path} cannot fill "
-            "from a one-decoder checkpoint: warm-start with system.alpha_decoder=shared"
-        )
     spread = getattr(system.method, "init_spread", 1.0)
     if spread != 1.0:
         raise CheckpointError(
@@ -170,7 +175,7 @@ def warm_start(system: Any, path: str | Path) -> dict[str, int]:
     conflicts = []
     new_state = {}
     for key, value in own.items():
-        theirs = state.get(key)
+        theirs = state.get(key, _alpha_decoder_source(key, state))
         if theirs is None:
             counts["kept"] += 1
             continue

@@ -62,16 +62,36 @@ def test_warm_start_refuses_another_range_or_encoder(tmp_path):
         warm_start(mixture, _save(tmp_path, other, other_config, "resnet.ckpt"))
 
 
-@pytest.mark.parametrize(
-    ("override", "message"),
-    [("model.init_spread=2.0", "init_spread=2.0"), ("system.alpha_decoder=separate", "alpha_decoder=separate")],
-)
-def test_warm_start_refuses_what_a_baseline_cannot_fill(tmp_path, override, message):
-    """Components that start apart, or a second decoder for alpha, cannot start from a baseline's one head."""
+def test_warm_start_refuses_components_started_apart(tmp_path):
+    """Components that start apart cannot start from a baseline's one head."""
     baseline, config = _system("baseline")
-    mixture, _ = _system("mixture", override)
-    with pytest.raises(CheckpointError, match=message):
+    mixture, _ = _system("mixture", "model.init_spread=2.0")
+    with pytest.raises(CheckpointError, match="init_spread=2.0"):
         warm_start(mixture, _save(tmp_path, baseline, config))
+
+
+def test_separate_alpha_decoder_starts_as_the_baseline_decoder_below_its_heads(tmp_path):
+    baseline, config = _system("baseline")
+    with torch.no_grad():
+        for p in baseline.parameters():
+            p.add_(0.01 * torch.randn_like(p))
+    mixture, _ = _system("mixture", "system.alpha_decoder=separate")
+    alpha_decoder = mixture.depth_net.last_channel_decoder
+    heads_before = {name: p.clone() for name, p in alpha_decoder.named_parameters() if name.startswith("output_convs.")}
+    warm_start(mixture, _save(tmp_path, baseline, config))
+    source = dict(baseline.depth_net.decoder.named_parameters())
+    body = [name for name, _ in alpha_decoder.named_parameters() if name not in heads_before]
+    assert body and heads_before
+    for name in body:
+        torch.testing.assert_close(dict(alpha_decoder.named_parameters())[name], source[name], rtol=0, atol=0)
+    for name, before in heads_before.items():
+        torch.testing.assert_close(dict(alpha_decoder.named_parameters())[name], before, rtol=0, atol=0)
+    image = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():  # the components start as the baseline, as with the shared decoder
+        expected = baseline.predict_depth(image)["disp"]
+        pred = mixture.predict_depth(image)
+    torch.testing.assert_close(pred["mu"][:, 0:1], expected, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(pred["mu"][:, 1:2], expected, rtol=1e-5, atol=1e-7)
 
 
 def test_warm_start_refuses_a_mixture_trained_apart(tmp_path):
