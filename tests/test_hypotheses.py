@@ -8,7 +8,7 @@ import pytest
 import torch
 from test_recipe_options import losses_with_one_component_partly_out_of_view
 
-from mixdepth.losses import loser_propagation_map, neighbour_hypothesis
+from mixdepth.losses import farther_hypothesis, loser_propagation_map, neighbour_hypothesis
 from mixdepth.methods import MixtureMethod
 
 pytestmark = pytest.mark.usefixtures("single_thread")
@@ -197,3 +197,67 @@ def test_propagation_weight_adds_the_loser_pull_where_both_warps_are_valid_and_n
     assert "loss/propagation" not in out[0.0]
     for key in ("loss/mu", "loss/sigma", "loss/alpha"):
         torch.testing.assert_close(out[0.0][key], out[0.3][key])
+
+
+def _farther_pull_by_loops(disparity: torch.Tensor, gate: torch.Tensor, radius: int, tolerance=0.1) -> torch.Tensor:
+    """``(B, 1, H, W)``: each pixel's farther component (smaller disparity, the first at a tie) against the farthest
+    in-image neighbouring winner more than ``tolerance`` beyond it in log disparity, ``|log d_far - log d_n|``;
+    0 where no winner lies that far."""
+    winner = (gate * disparity).sum(1)
+    has_winner = gate.sum(1) > 0
+    batch, _, height, width = disparity.shape
+    pull = torch.zeros(batch, 1, height, width, dtype=disparity.dtype)
+    for b in range(batch):
+        for y in range(height):
+            for x in range(width):
+                far = min(disparity[b, 0, y, x].item(), disparity[b, 1, y, x].item())
+                beyond = [
+                    winner[b, y + dy, x + dx].item()
+                    for dy in range(-radius, radius + 1)
+                    for dx in range(-radius, radius + 1)
+                    if 0 <= y + dy < height
+                    and 0 <= x + dx < width
+                    and has_winner[b, y + dy, x + dx]
+                    and math.log(winner[b, y + dy, x + dx].item()) < math.log(far) - tolerance
+                ]
+                if beyond:
+                    pull[b, 0, y, x] = math.log(far) - math.log(min(beyond))
+    return pull
+
+
+def test_at_the_far_side_of_an_outline_the_farther_component_is_pulled_to_the_background_even_where_it_wins():
+    # One row: component 1 holds the foreground (4) everywhere; component 2 the background (1) at columns 0-1 and
+    # an in-between depth (2) from column 2 on. Component 2 wins columns 0-2 (column 2: the in-between depth, a
+    # flying point), component 1 columns 3-5. With radius 1 only column 2 has a winner more than 10 % beyond its
+    # farther component (column 1's background): it alone is pulled, although it is that pixel's winner, which the
+    # loser rule never moves. With radius 2 column 3's farther component (its loser, 2) is pulled too.
+    first = torch.full((1, 1, 1, 6), 4.0, dtype=torch.float64)
+    second = torch.tensor([1.0, 1.0, 2.0, 2.0, 2.0, 2.0], dtype=torch.float64).view(1, 1, 1, 6)
+    disparity = torch.cat([first, second], dim=1)
+    gate = _one_hot(torch.tensor([False, False, False, True, True, True]).view(1, 1, 1, 6))
+    target, pulled = farther_hypothesis(disparity, gate)
+    assert target.flatten().tolist() == [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+    assert pulled[:, 1].flatten().tolist() == [0.0, 0.0, 1.0, 0.0, 0.0, 0.0] and not pulled[:, 0].any()
+    target, pulled = farther_hypothesis(disparity, gate, radius=2)
+    assert target.flatten().tolist() == [1.0, 1.0, 1.0, 1.0, 2.0, 2.0]
+    assert pulled[:, 1].flatten().tolist() == [0.0, 0.0, 1.0, 1.0, 0.0, 0.0] and not pulled[:, 0].any()
+    # The pull's gradient moves only the pulled component, by the derivative of its log distance.
+    disparity.requires_grad_(True)
+    loss = loser_propagation_map(disparity, 1 - pulled, target).sum()
+    (grad,) = torch.autograd.grad(loss, disparity)
+    assert grad[:, 0].abs().sum() == 0
+    torch.testing.assert_close(grad[0, 1, 0], torch.tensor([0.0, 0.0, 0.5, 0.5, 0.0, 0.0], dtype=torch.float64))
+
+
+def test_the_method_pulls_the_farther_component_with_propagation_target_farther():
+    out, params, _, _, gate, both = losses_with_one_component_partly_out_of_view(
+        "propagation_target", ("loser", "farther"), propagation_weight=0.3
+    )
+    expected = _farther_pull_by_loops(params.mu, gate, 1)[both].mean()
+    assert expected > 0
+    torch.testing.assert_close(out["farther"]["loss/propagation"], expected)
+    assert not torch.equal(out["farther"]["loss/propagation"], out["loser"]["loss/propagation"])
+    for key in ("loss/mu", "loss/sigma", "loss/alpha"):
+        torch.testing.assert_close(out["loser"][key], out["farther"][key])
+    with pytest.raises(ValueError, match="propagation_target"):
+        MixtureMethod(propagation_weight=0.1, propagation_target="nearer")

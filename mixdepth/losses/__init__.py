@@ -2,7 +2,7 @@
 neighbour-hypothesis propagation."""
 
 from mixdepth.losses.depth_hints import StereoHint, hint_loss_map, nearest_to_hint, stereo_hint
-from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
+from mixdepth.losses.hypotheses import farther_hypothesis, loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.reprojection import best_ssim_window_errors, best_window_errors, identity_errors, min_over_sources
 from mixdepth.losses.selection import (
     choice_cost,
@@ -15,6 +15,7 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
+    "farther_hypothesis",
     "StereoHint",
     "best_ssim_window_errors",
     "best_window_errors",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SUPPORT_TOLERANCE", "check_count", "neighbour_hypothesis", "loser_propagation_map"]
+__all__ = ["SUPPORT_TOLERANCE", "check_count", "farther_hypothesis", "loser_propagation_map", "neighbour_hypothesis"]
 
 # Two winners "agree" (support each other) within 10 % in disparity: a surface's neighbouring pixels at the
 # comparison resolution differ by far less, the two sides of an outline worth a second hypothesis by far more.
@@ -67,6 +67,25 @@ def neighbour_hypothesis(
     Returns:
         ``(B, 1, H, W)`` target disparity for the loser.
     """
+    with torch.no_grad():
+        own, neighbours = _neighbour_winners(
+            disparity, gate, radius, weights, min_weight, min_support, support_tolerance
+        )
+        chosen = (neighbours - own).abs().argmax(1, keepdim=True)
+        return neighbours.gather(1, chosen).exp()
+
+
+def _neighbour_winners(
+    disparity: torch.Tensor,
+    gate: torch.Tensor,
+    radius: int,
+    weights: torch.Tensor | None,
+    min_weight: float,
+    min_support: int,
+    support_tolerance: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(B, 1, H, W)`` log winner of each pixel and ``(B, (2 radius + 1)^2, H, W)`` log winners of its
+    neighbourhood, those that are no candidate (see :func:`neighbour_hypothesis`) replaced by the pixel's own."""
     _check_pair(disparity, gate)
     check_count("radius", radius)
     check_count("min_support", min_support)
@@ -77,26 +96,61 @@ def neighbour_hypothesis(
     if min_weight > 0 and (weights is None or weights.shape != gate.shape):
         shape = None if weights is None else tuple(weights.shape)
         raise ValueError(f"min_weight > 0 needs the selection weights {tuple(gate.shape)}, got {shape}")
-    with torch.no_grad():
-        has_winner = gate.sum(1, keepdim=True) > 0
-        # Where neither component is usable the pixel is not trained: any positive placeholder serves.
-        own = torch.where(has_winner, (gate * disparity).sum(1, keepdim=True), 1.0).clamp(min=1e-12).log()
-        if min_weight > 0:
-            has_winner = has_winner & ((gate * weights).sum(1, keepdim=True) >= min_weight)
-        height, width = own.shape[-2:]
-        side = 2 * radius + 1
-        neighbours = F.unfold(F.pad(own, (radius,) * 4), side).view(own.shape[0], side * side, height, width)
-        candidates = F.pad(has_winner.to(own.dtype), (radius,) * 4)
-        inside = F.unfold(candidates, side).view_as(neighbours) > 0
+    has_winner = gate.sum(1, keepdim=True) > 0
+    # Where neither component is usable the pixel is not trained: any positive placeholder serves.
+    own = torch.where(has_winner, (gate * disparity).sum(1, keepdim=True), 1.0).clamp(min=1e-12).log()
+    if min_weight > 0:
+        has_winner = has_winner & ((gate * weights).sum(1, keepdim=True) >= min_weight)
+    height, width = own.shape[-2:]
+    side = 2 * radius + 1
+    neighbours = F.unfold(F.pad(own, (radius,) * 4), side).view(own.shape[0], side * side, height, width)
+    candidates = F.pad(has_winner.to(own.dtype), (radius,) * 4)
+    inside = F.unfold(candidates, side).view_as(neighbours) > 0
+    neighbours = torch.where(inside, neighbours, own)
+    if min_support > 1:
+        # agree[:, i, j]: candidate j agrees with neighbour i; support counts the candidates among them.
+        agree = (neighbours.unsqueeze(2) - neighbours.unsqueeze(1)).abs() <= support_tolerance
+        support = (agree & inside.unsqueeze(1)).sum(2)
+        inside = inside & (support >= min_support)
         neighbours = torch.where(inside, neighbours, own)
-        if min_support > 1:
-            # agree[:, i, j]: candidate j agrees with neighbour i; support counts the candidates among them.
-            agree = (neighbours.unsqueeze(2) - neighbours.unsqueeze(1)).abs() <= support_tolerance
-            support = (agree & inside.unsqueeze(1)).sum(2)
-            inside = inside & (support >= min_support)
-            neighbours = torch.where(inside, neighbours, own)
-        chosen = (neighbours - own).abs().argmax(1, keepdim=True)
-        return neighbours.gather(1, chosen).exp()
+    return own, neighbours
+
+
+def farther_hypothesis(
+    disparity: torch.Tensor,
+    gate: torch.Tensor,
+    radius: int = 1,
+    weights: torch.Tensor | None = None,
+    min_weight: float = 0.0,
+    min_support: int = 1,
+    support_tolerance: float = SUPPORT_TOLERANCE,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The farthest winning disparity within ``radius`` pixels, where it lies more than ``support_tolerance`` (in
+    log disparity) beyond the pixel's *farther* component; and which component that is.
+
+    At the far side of an outline the farther component often holds an in-between depth, not the background
+    (``docs/results/synthetic.md``, section 34), and wins the pixel there, so :func:`neighbour_hypothesis`, which
+    pulls the loser, never moves it. This target pulls the farther component instead, towards the background its
+    neighbours won; inside a surface no winner lies that far beyond it, and the target is its own value (no pull).
+    Candidates as in :func:`neighbour_hypothesis`. No gradient.
+
+    Args:
+        disparity, gate, radius, weights, min_weight, min_support, support_tolerance: as in
+            :func:`neighbour_hypothesis`.
+
+    Returns:
+        ``(B, 1, H, W)`` target disparity, and ``(B, 2, H, W)``: the one-hot of the farther component (the smaller
+        disparity; component 1 at a tie) where a winner lies beyond it, zero where none does (nothing to pull).
+    """
+    with torch.no_grad():
+        _, neighbours = _neighbour_winners(disparity, gate, radius, weights, min_weight, min_support, support_tolerance)
+        second = (disparity[:, 1:2] < disparity[:, 0:1]).to(disparity.dtype)
+        farther = torch.cat([1 - second, second], dim=1)
+        own_far = (farther * disparity).sum(1, keepdim=True).clamp(min=1e-12).log()
+        # A non-candidate holds the pixel's winner, never beyond its farther component: it never counts.
+        is_beyond = neighbours < own_far - support_tolerance
+        beyond = torch.where(is_beyond, neighbours, own_far)
+        return beyond.min(1, keepdim=True).values.exp(), farther * is_beyond.any(1, keepdim=True)
 
 
 def loser_propagation_map(disparity: torch.Tensor, gate: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

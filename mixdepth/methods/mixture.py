@@ -159,6 +159,8 @@ class MixtureMethod(nn.Module):
             (0: every winner; an undecided one is often a stereo ambiguity).
         propagation_min_support: only a neighbour's winner that at least this many winners of the neighbourhood
             agree with (within 10 %, itself included) is a candidate (1: any; an isolated one is often an ambiguity).
+        propagation_target: ``"loser"`` (above) or ``"farther"``: pull the farther component towards the farthest
+            neighbouring winner beyond it (:func:`~mixdepth.losses.hypotheses.farther_hypothesis`; section 34).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -218,6 +220,7 @@ class MixtureMethod(nn.Module):
         propagation_radius: int = 1,
         propagation_min_weight: float = 0.0,
         propagation_min_support: int = 1,
+        propagation_target: str = "loser",
     ) -> None:
         super().__init__()
         self.loss_resolution = check_loss_resolution(loss_resolution)
@@ -238,6 +241,7 @@ class MixtureMethod(nn.Module):
         self.propagation_radius = check_count("propagation_radius", propagation_radius)
         self.propagation_min_weight = check_fraction("propagation_min_weight", propagation_min_weight)
         self.propagation_min_support = check_count("propagation_min_support", propagation_min_support)
+        self.propagation_target = check_choice("propagation_target", propagation_target, ("loser", "farther"))
         check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
         check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
         self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))

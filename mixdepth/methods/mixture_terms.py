@@ -13,7 +13,7 @@ import torch
 
 from mixdepth.core.distribution import MixtureParams
 from mixdepth.losses.depth_hints import StereoHint, hint_alpha_targets, mixture_hint_map
-from mixdepth.losses.hypotheses import loser_propagation_map, neighbour_hypothesis
+from mixdepth.losses.hypotheses import farther_hypothesis, loser_propagation_map, neighbour_hypothesis
 from mixdepth.losses.selection import choice_cost, mixture_loss_maps, occluding_loser, weighted_mean
 from mixdepth.losses.smoothness import edge_aware_smoothness
 from mixdepth.methods.common import masked_mean, out_of_view_fraction
@@ -39,6 +39,7 @@ class TermSettings(Protocol):
     propagation_radius: int
     propagation_min_weight: float
     propagation_min_support: int
+    propagation_target: str
 
 
 class LossWeights(Protocol):
@@ -107,15 +108,16 @@ def mixture_terms(
         hint_map = mixture_hint_map(params.mu, hint, mean, gate, settings.hint_component)
         terms["hint"] = masked_mean(hint_map, pixels)
     if settings.propagation_weight > 0:
-        target_hypothesis = neighbour_hypothesis(
-            params.mu,
-            gate,
-            settings.propagation_radius,
-            weights,
-            settings.propagation_min_weight,
-            settings.propagation_min_support,
-        )
-        terms["propagation"] = masked_mean(loser_propagation_map(params.mu, gate, target_hypothesis), both_usable)
+        candidates = (settings.propagation_radius, weights, settings.propagation_min_weight)
+        if settings.propagation_target == "farther":
+            target_hypothesis, pulled = farther_hypothesis(
+                params.mu, gate, *candidates, settings.propagation_min_support
+            )
+            kept = 1 - pulled  # loser_propagation_map pulls the components a gate does not pick
+        else:
+            target_hypothesis = neighbour_hypothesis(params.mu, gate, *candidates, settings.propagation_min_support)
+            kept = gate
+        terms["propagation"] = masked_mean(loser_propagation_map(params.mu, kept, target_hypothesis), both_usable)
     return terms
 
 
