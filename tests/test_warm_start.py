@@ -82,10 +82,11 @@ def test_separate_alpha_decoder_starts_as_the_baseline_decoder_below_its_heads(t
     source = dict(baseline.depth_net.decoder.named_parameters())
     body = [name for name, _ in alpha_decoder.named_parameters() if name not in heads_before]
     assert body and heads_before
+    started = dict(alpha_decoder.named_parameters())
     for name in body:
-        torch.testing.assert_close(dict(alpha_decoder.named_parameters())[name], source[name], rtol=0, atol=0)
+        torch.testing.assert_close(started[name], source[name], rtol=0, atol=0)
     for name, before in heads_before.items():
-        torch.testing.assert_close(dict(alpha_decoder.named_parameters())[name], before, rtol=0, atol=0)
+        torch.testing.assert_close(started[name], before, rtol=0, atol=0)
     image = torch.rand(1, 3, 64, 96)
     with torch.no_grad():  # the components start as the baseline, as with the shared decoder
         expected = baseline.predict_depth(image)["disp"]

@@ -15,13 +15,13 @@ from mixdepth.losses.selection import (
 from mixdepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
-    "farther_hypothesis",
     "StereoHint",
     "best_ssim_window_errors",
     "best_window_errors",
     "choice_cost",
     "component_gate",
     "edge_aware_smoothness",
+    "farther_hypothesis",
     "hint_loss_map",
     "identity_errors",
     "loser_propagation_map",

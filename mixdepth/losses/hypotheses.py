@@ -146,7 +146,7 @@ def farther_hypothesis(
         _, neighbours = _neighbour_winners(disparity, gate, radius, weights, min_weight, min_support, support_tolerance)
         second = (disparity[:, 1:2] < disparity[:, 0:1]).to(disparity.dtype)
         farther = torch.cat([1 - second, second], dim=1)
-        own_far = (farther * disparity).sum(1, keepdim=True).clamp(min=1e-12).log()
+        own_far = disparity.amin(1, keepdim=True).clamp(min=1e-12).log()
         # A non-candidate holds the pixel's winner, never beyond its farther component: it never counts.
         is_beyond = neighbours < own_far - support_tolerance
         beyond = torch.where(is_beyond, neighbours, own_far)

@@ -108,14 +108,17 @@ def mixture_terms(
         hint_map = mixture_hint_map(params.mu, hint, mean, gate, settings.hint_component)
         terms["hint"] = masked_mean(hint_map, pixels)
     if settings.propagation_weight > 0:
-        candidates = (settings.propagation_radius, weights, settings.propagation_min_weight)
+        candidates = (
+            settings.propagation_radius,
+            weights,
+            settings.propagation_min_weight,
+            settings.propagation_min_support,
+        )
         if settings.propagation_target == "farther":
-            target_hypothesis, pulled = farther_hypothesis(
-                params.mu, gate, *candidates, settings.propagation_min_support
-            )
+            target_hypothesis, pulled = farther_hypothesis(params.mu, gate, *candidates)
             kept = 1 - pulled  # loser_propagation_map pulls the components a gate does not pick
         else:
-            target_hypothesis = neighbour_hypothesis(params.mu, gate, *candidates, settings.propagation_min_support)
+            target_hypothesis = neighbour_hypothesis(params.mu, gate, *candidates)
             kept = gate
         terms["propagation"] = masked_mean(loser_propagation_map(params.mu, kept, target_hypothesis), both_usable)
     return terms
