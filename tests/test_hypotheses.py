@@ -261,3 +261,16 @@ def test_the_method_pulls_the_farther_component_with_propagation_target_farther(
         torch.testing.assert_close(out["loser"][key], out["farther"][key])
     with pytest.raises(ValueError, match="propagation_target"):
         MixtureMethod(propagation_weight=0.1, propagation_target="nearer")
+
+
+def test_propagation_target_both_adds_the_loser_pull_and_the_farther_pull():
+    out, params, _, _, gate, both = losses_with_one_component_partly_out_of_view(
+        "propagation_target", ("loser", "both"), propagation_weight=0.3
+    )
+    loser = loser_propagation_map(params.mu, gate, _target_by_loops(params.mu, gate, 1))
+    farther = _farther_pull_by_loops(params.mu, gate, 1)
+    assert loser[both].mean() > 0 and farther[both].mean() > 0
+    torch.testing.assert_close(out["both"]["loss/propagation"], (loser + farther)[both].mean())
+    torch.testing.assert_close(out["both"]["loss"], out["loser"]["loss"] + 0.3 * farther[both].mean())
+    for key in ("loss/mu", "loss/sigma", "loss/alpha"):
+        torch.testing.assert_close(out["loser"][key], out["both"][key])

@@ -109,5 +109,6 @@ propagation_min_weight: 0.0
 # disparity, itself included) is propagated (1: any; an isolated winner is often a stereo ambiguity).
 propagation_min_support: 1
 # Which component is pulled: loser (above), or farther: the farther component towards the farthest neighbouring
-# winner more than 10 % beyond it, where it holds an in-between depth at an outline (docs/results/synthetic.md s. 34).
+# winner more than 10 % beyond it, where it holds an in-between depth at an outline (docs/results/synthetic.md s. 34),
+# or both: the two pulls added (section 36).
 propagation_target: loser

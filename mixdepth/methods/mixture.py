@@ -15,10 +15,9 @@ from mixdepth.core.distribution import (
 from mixdepth.core.guided_filter import keep_known
 from mixdepth.core.output_range import component_logit_offsets, output_range
 from mixdepth.core.photometric import SSIM_WEIGHT, ErrorVarianceMethod
-from mixdepth.losses.reprojection import ERROR_WINDOWS, best_window_errors, min_over_sources
+from mixdepth.losses.reprojection import best_window_errors, min_over_sources
 from mixdepth.losses.selection import GateRule, SelectionRule, component_gate, selection_weights
 from mixdepth.methods.common import (
-    SELECTION_ERRORS,
     ComparisonImages,
     check_loss_inputs,
     comparisons_by_size,
@@ -30,9 +29,14 @@ from mixdepth.methods.common import (
     selection_moments,
 )
 from mixdepth.methods.mixture_errors import component_errors
+from mixdepth.methods.mixture_options import (
+    check_error_windows,
+    check_hint_alpha,
+    check_loser_pixels,
+    check_mixture_choices,
+)
 from mixdepth.methods.mixture_terms import mixture_smoothness, mixture_terms, scale_loss, training_stats
 from mixdepth.methods.options import (
-    check_choice,
     check_count,
     check_fraction,
     check_guide,
@@ -159,8 +163,9 @@ class MixtureMethod(nn.Module):
             (0: every winner; an undecided one is often a stereo ambiguity).
         propagation_min_support: only a neighbour's winner that at least this many winners of the neighbourhood
             agree with (within 10 %, itself included) is a candidate (1: any; an isolated one is often an ambiguity).
-        propagation_target: ``"loser"`` (above) or ``"farther"``: pull the farther component towards the farthest
-            neighbouring winner beyond it (:func:`~mixdepth.losses.hypotheses.farther_hypothesis`; section 34).
+        propagation_target: ``"loser"`` (above), ``"farther"``: pull the farther component towards the farthest
+            neighbouring winner beyond it instead (:func:`~mixdepth.losses.hypotheses.farther_hypothesis`; section
+            34), or ``"both"``: the two pulls added (section 36: under ``"farther"`` alone the loser drifts).
     """
 
     out_channels = MIXTURE_CHANNELS
@@ -223,28 +228,32 @@ class MixtureMethod(nn.Module):
         propagation_target: str = "loser",
     ) -> None:
         super().__init__()
+        check_mixture_choices(
+            hint_component=hint_component,
+            loser_pixels=loser_pixels,
+            propagation_target=propagation_target,
+            sigma_loss=sigma_loss,
+            alpha_automasked=alpha_automasked,
+            alpha_out_of_view=alpha_out_of_view,
+            alpha_target=alpha_target,
+            alpha_pixel_weight=alpha_pixel_weight,
+            ssim_context=ssim_context,
+            selection_error=selection_error,
+            error_window=error_window,
+            error_variance=error_variance,
+            selection=selection,
+            gate=gate,
+        )
         self.loss_resolution = check_loss_resolution(loss_resolution)
-        self.hint_weight = check_weight("hint_weight", hint_weight)
-        self.hint_component = check_choice("hint_component", hint_component, ("gate", "nearest"))
-        if not isinstance(hint_alpha, bool):
-            raise ValueError(f"hint_alpha must be true or false, got {hint_alpha!r}")
-        self.hint_alpha = hint_alpha
-        if hint_alpha_decided_w is not None and not hint_alpha:
-            raise ValueError(f"hint_alpha_decided_w={hint_alpha_decided_w} has no effect without hint_alpha=true")
-        decided = hint_alpha_decided_w
-        self.hint_alpha_decided_w = None if decided is None else check_threshold("hint_alpha_decided_w", decided)
+        self.hint_weight, self.hint_component = check_weight("hint_weight", hint_weight), hint_component
+        self.hint_alpha, self.hint_alpha_decided_w = check_hint_alpha(hint_alpha, hint_alpha_decided_w)
         self.loser_weight = check_fraction("loser_weight", loser_weight, " (paper: 0)")
-        self.loser_pixels = check_choice("loser_pixels", loser_pixels, ("all", "occluding"))
-        if loser_pixels != "all" and self.loser_weight == 0:
-            raise ValueError(f"loser_pixels={loser_pixels!r} has no effect without loser_weight > 0 (paper: 0)")
+        self.loser_pixels = check_loser_pixels(loser_pixels, self.loser_weight)
         self.propagation_weight = check_weight("propagation_weight", propagation_weight)
         self.propagation_radius = check_count("propagation_radius", propagation_radius)
         self.propagation_min_weight = check_fraction("propagation_min_weight", propagation_min_weight)
         self.propagation_min_support = check_count("propagation_min_support", propagation_min_support)
-        self.propagation_target = check_choice("propagation_target", propagation_target, ("loser", "farther"))
-        check_choice("sigma_loss", sigma_loss, ("paper", "variance_only"))
-        check_choice("alpha_automasked", alpha_automasked, ("include", "exclude"))
-        self.alpha_out_of_view = check_choice("alpha_out_of_view", alpha_out_of_view, ("include", "exclude"))
+        self.propagation_target, self.alpha_out_of_view = propagation_target, alpha_out_of_view
         self.alpha_threshold = check_threshold("alpha_threshold", alpha_threshold, " (0.5: paper eq. 14)")
         self.nearer_threshold = (
             None if nearer_threshold is None else check_threshold("nearer_threshold", nearer_threshold, " or null")
@@ -253,21 +262,8 @@ class MixtureMethod(nn.Module):
             "alpha_guide", alpha_guide_radius, alpha_guide_eps, alpha_guide_training
         )
         self.alpha_guide_known = check_guide_known("alpha_guide", alpha_guide_known, self.alpha_guide_radius)
-        self.alpha_target = check_choice("alpha_target", alpha_target, ("w", "gate"))
-        self.alpha_pixel_weight = check_choice("alpha_pixel_weight", alpha_pixel_weight, ("uniform", "choice_cost"))
-        check_choice("ssim_context", ssim_context, ("component", "selected"))
-        self.selection_error = check_choice("selection_error", selection_error, SELECTION_ERRORS)
-        self.error_window = check_choice("error_window", error_window, ERROR_WINDOWS)
-        if self.selection_error == "shiftable" and self.error_window != "centred":
-            # The selection would shift errors that are already the best window's: a 5x5 reach, not 3x3.
-            raise ValueError(
-                f"selection_error='shiftable' shifts the loss's error_window={error_window!r} a second time; "
-                "use error_window='centred' with it, or selection_error='loss' (the selection then compares the "
-                "shifted loss)"
-            )
-        check_choice("error_variance", error_variance, ("window", "center"))
-        check_choice("selection", selection, ("cdf", "posterior"))
-        check_choice("gate", gate, ("w", "alpha"))
+        self.alpha_target, self.alpha_pixel_weight = alpha_target, alpha_pixel_weight
+        self.selection_error, self.error_window = check_error_windows(selection_error, error_window)
         self.variance = variance if variance is not None else VarianceModel()
         self.output_range = output_range(depth_range, range_margin, min_depth, max_depth, init_depth)
         self.min_depth, self.max_depth = self.output_range.min_depth, self.output_range.max_depth
@@ -276,8 +272,7 @@ class MixtureMethod(nn.Module):
         self.logit_offset = self.output_range.logit_offset
         self.component_offsets = component_logit_offsets(self.output_range, init_spread)
         self.init_spread = float(init_spread)
-        self.error_variance = error_variance
-        self.selection, self.gate = selection, gate
+        self.error_variance, self.selection, self.gate = error_variance, selection, gate
         self.alpha_weight, self.smoothness_weight = alpha_weight, smoothness_weight
         self.log_var_smoothness_weight = log_var_smoothness_weight
         self.automask, self.ssim_weight = automask, ssim_weight

@@ -114,13 +114,14 @@ def mixture_terms(
             settings.propagation_min_weight,
             settings.propagation_min_support,
         )
-        if settings.propagation_target == "farther":
+        pulls = []
+        if settings.propagation_target in ("loser", "both"):
+            pulls.append(loser_propagation_map(params.mu, gate, neighbour_hypothesis(params.mu, gate, *candidates)))
+        if settings.propagation_target in ("farther", "both"):
             target_hypothesis, pulled = farther_hypothesis(params.mu, gate, *candidates)
-            kept = 1 - pulled  # loser_propagation_map pulls the components a gate does not pick
-        else:
-            target_hypothesis = neighbour_hypothesis(params.mu, gate, *candidates)
-            kept = gate
-        terms["propagation"] = masked_mean(loser_propagation_map(params.mu, kept, target_hypothesis), both_usable)
+            # loser_propagation_map pulls the components a gate does not pick: here the pulled farther one.
+            pulls.append(loser_propagation_map(params.mu, 1 - pulled, target_hypothesis))
+        terms["propagation"] = masked_mean(sum(pulls[1:], pulls[0]), both_usable)
     return terms
 
 
