@@ -75,12 +75,16 @@ def object_mask(dataset, index: int) -> torch.Tensor:
     return torch.from_numpy(np.isin(view.material, scene.box_material))
 
 
+# The flying test's margin, a fraction of the depth gap (the default rel_margin of the FlyingPoints metric).
+FLYING_MARGIN = 0.1
+
+
 def _window_any(mask: torch.Tensor) -> torch.Tensor:
     return F.max_pool2d(mask[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
 
 
 def _flying(depth: torch.Tensor, mask: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor) -> torch.Tensor:
-    margin = 0.1 * (bg - fg)
+    margin = FLYING_MARGIN * (bg - fg)
     return mask & (depth.double() > fg + margin) & (depth.double() < bg - margin)
 
 
@@ -111,7 +115,7 @@ def _other_side(
     Returns:
         ``(H, W)`` bool.
     """
-    margin = 0.1 * (bg - fg)
+    margin = FLYING_MARGIN * (bg - fg)
     depth = depth.double()
     return mask & torch.where(torch.as_tensor(near), depth >= bg - margin, depth <= fg + margin)
 

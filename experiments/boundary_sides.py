@@ -13,7 +13,8 @@ horizontal stereo baseline shifts a pixel along the edge, or across them):
   background depth, which erases the object there, or a far-side pixel given the foreground. Such a pixel is not
   flying, so FlyingPoints can fall by losing the object; this count, and that of pixels on their own side (within
   the margin of their own side's depth, or beyond it away from the other side), tell that apart from a sharper
-  boundary;
+  boundary; and, of the side's pixels, those flying with a pixel within 1, 2 or 4 pixels whose selected depth is at
+  their own side's depth (``own_side_within``): the hypothesis that a propagation of that radius could carry there;
 * on the validation split: the selection weight ``w_2`` of the training loss at the finest scale (the stereo
   source), its mean and how often it is decisive (``w_2 > 0.8`` or ``< 0.2``), and alpha's mean. If alpha follows
   ``w`` but ``w`` does not change from one side to the other, the selection cannot hold a boundary whatever alpha
@@ -50,6 +51,33 @@ SIDES = ("object near", "object far", "structure near", "structure far")
 # than this unresolved by every model and farther ones largely resolved.
 NEAR_OBJECT_DEPTH = 10.0
 BY_OBJECT_DEPTH = (f"object, foreground < {NEAR_OBJECT_DEPTH:g} m", f"object, foreground >= {NEAR_OBJECT_DEPTH:g} m")
+# How far a flying pixel may look for its own side's depth (model.propagation_radius is 1 at the loss resolution).
+REACH_RADII = (1, 2, 4)
+
+
+def own_side_within(
+    depth: torch.Tensor, near: torch.Tensor, fg: torch.Tensor, bg: torch.Tensor, radius: int
+) -> torch.Tensor:
+    """``(H, W)`` bool: some pixel within ``radius`` (a ``(2 radius + 1)^2`` window) has a depth at this pixel's own
+    side's GT depth or beyond it, away from the other side (the flying test's margin): the foreground's depth or
+    nearer for a near-side pixel, the background's or farther for a far-side one.
+
+    Args:
+        depth: ``(H, W)`` predicted depth.
+        near: ``(H, W)`` bool, the near-side pixels (the others are far-side).
+        fg, bg: ``(H, W)`` the 3x3 window's GT foreground and background depths.
+        radius: ``>= 1`` pixels.
+    """
+    if radius < 1:
+        raise ValueError(f"radius must be >= 1, got {radius!r}")
+    side = 2 * radius + 1
+    padded = depth.double()[None, None]
+    # max_pool2d pads with -inf, so the window's border never wins either extreme.
+    farthest = F.max_pool2d(padded, side, stride=1, padding=radius)[0, 0]
+    nearest = -F.max_pool2d(-padded, side, stride=1, padding=radius)[0, 0]
+    # A pixel's own side is the other side of a pixel on the opposite side: the same test, the side flipped.
+    extreme = torch.where(near, nearest, farthest)
+    return _other_side(extreme, torch.ones_like(near), fg, bg, ~near)
 
 
 def _orientation_key(kind: str, along: bool) -> str:
@@ -111,6 +139,7 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
         if components is not None:
             depths += [("component 1", components[0]), ("component 2", components[1])]
         masks, near, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
+        reachable = {radius: own_side_within(pred, near, fg, bg, radius) for radius in REACH_RADII}
         for side, where in masks.items():
             row = totals[side]
             row["pixels"] = row.get("pixels", 0) + int(where.sum())
@@ -125,6 +154,9 @@ def test_split_sides(scored: ScoredRun) -> dict[str, dict[str, float]]:
             own = where & ~other & ~flying["selected"]
             row["selected on the other side"] = row.get("selected on the other side", 0) + int(other.sum())
             row["selected on its own side"] = row.get("selected on its own side", 0) + int(own.sum())
+            for radius, reach in reachable.items():
+                key = f"flying, own side within {radius} px"
+                row[key] = row.get(key, 0) + int((reach & flying["selected"]).sum())
     # Every key is a count or a sum over pixels, so the four sides pool by adding them.
     pooled: dict[str, float] = {}
     for side in SIDES:

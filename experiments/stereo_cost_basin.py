@@ -38,12 +38,14 @@ from mixdepth.data.synthetic_scene import STEREO_BASELINE
 REGIONS = ("object 0-10 m", "object 10-20 m", "object >= 20 m", "rest")
 
 
-def shift_right_image(right: torch.Tensor, disparity: float) -> torch.Tensor:
-    """``(B, 3, H, W)`` right image sampled at ``x - disparity`` (a left target's view of it at that disparity)."""
+def shift_right_image(right: torch.Tensor, disparity: float | torch.Tensor) -> torch.Tensor:
+    """``(B, 3, H, W)`` right image sampled at ``x - disparity`` (a left target's view of it at that disparity):
+    ``disparity`` is one number for every pixel or an ``(H, W)`` map, in pixels; the border repeats outside."""
     batch, _, height, width = right.shape
-    xs = torch.arange(width, dtype=right.dtype) - disparity
-    ys = torch.arange(height, dtype=right.dtype)
-    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    grid_y, xs = torch.meshgrid(
+        torch.arange(height, dtype=right.dtype), torch.arange(width, dtype=right.dtype), indexing="ij"
+    )
+    grid_x = xs - torch.as_tensor(disparity).to(right.dtype)
     grid = torch.stack([2 * grid_x / (width - 1) - 1, 2 * grid_y / (height - 1) - 1], dim=-1)
     return F.grid_sample(right, grid.expand(batch, -1, -1, -1), align_corners=True, padding_mode="border")
 

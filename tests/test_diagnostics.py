@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -299,6 +300,40 @@ def test_sides_pool_the_four_sides_once_and_match_flying_points(monkeypatch):
     near_objects, far_objects = (rows[name] for name in sides.BY_OBJECT_DEPTH)
     assert near_objects["pixels"] == rows["object near"]["pixels"] + rows["object far"]["pixels"]
     assert far_objects["pixels"] == 0
+
+
+def test_sides_count_the_flying_pixels_whose_own_side_lies_within_each_radius(monkeypatch):
+    """A 12x12 structure step, 25 m (columns 0-5) -> 50 m (columns 6-11), whose far side is given an in-between
+    37 m two columns wide (6-7; column 7 is no discontinuity pixel): the flying far side (column 6) first finds the
+    background at column 8, two pixels away; the near side (column 5) is not flying and counts for no radius."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    sides = _script("boundary_sides")
+    gt = torch.full((12, 12), 25.0)
+    gt[:, 6:] = 50.0
+    pred = gt.clone()
+    pred[:, 6:8] = 37.0
+
+    class Scored:
+        dataset = [None]
+
+        def scored_components(self, index):
+            return {"gt": gt, "pred": pred, "valid": torch.ones_like(gt, dtype=torch.bool), "components": None}
+
+    monkeypatch.setattr(sides, "object_mask", lambda dataset, index: torch.zeros(12, 12, dtype=torch.bool))
+    rows = sides.test_split_sides(Scored())
+    far, near = rows["structure far"], rows["structure near"]
+    assert far["selected flying %"] == 100.0 and near["selected flying %"] == 0.0
+    assert [far[f"flying, own side within {r} px %"] for r in sides.REACH_RADII] == [0.0, 100.0, 100.0]
+    assert all(near[f"flying, own side within {r} px %"] == 0.0 for r in sides.REACH_RADII)
+    # Near-side pixels look for the foreground's depth or nearer: a 20 m pixel two columns left of column 5.
+    near_map = torch.ones(12, 12, dtype=torch.bool)
+    fg, bg = torch.full((12, 12), 25.0, dtype=torch.float64), torch.full((12, 12), 50.0, dtype=torch.float64)
+    depth = torch.full((12, 12), 37.0)
+    depth[:, 3] = 20.0
+    within = sides.own_side_within(depth, near_map, fg, bg, 2)
+    assert within[:, 1:6].all() and not within[:, 6:].any() and not within[:, 0].any()
+    with pytest.raises(ValueError, match="radius"):
+        sides.own_side_within(depth, near_map, fg, bg, 0)
 
 
 def test_sides_split_each_kind_by_the_edges_direction(monkeypatch):
@@ -800,3 +835,46 @@ def test_target_consistency_features_by_hand(monkeypatch):
     assert [count for _, count, _ in rows] == [2, 2, 2]
     assert [share for _, _, share in rows] == [0.0, 100.0, 100.0]
     assert rows[-1][0] == 6.0
+
+
+def test_boundary_steps_give_the_disparity_step_and_the_flying_margin_in_pixels(monkeypatch):
+    """A 12x12 structure step, 25 m (columns 0-5) -> 50 m, seen by a stereo pair 0.5 m apart with a 100 px focal
+    length: the step is 100 * 0.5 * (1/25 - 1/50) = 1 px on both sides, and the flying margin at the background's
+    end, 10 % of the 25 m gap, is 100 * 0.5 * (1/47.5 - 1/50) = 0.0526 px."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    steps = _script("boundary_steps")
+    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
+    gt = torch.full((1, 12, 12), 25.0)
+    gt[..., 6:] = 50.0
+    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    rows = steps.side_steps([{"depth_gt": gt, "K": K}], (1e-3, 80.0), 0.5)
+    for side in ("structure near", "structure far"):
+        assert rows[side]["pixels"] == [10.0]  # one column of rows 1-10: the metric drops the image border
+        assert rows[side]["disparity step px"] == pytest.approx([1.0] * 3)
+        assert rows[side]["flying margin px"] == pytest.approx([50 * (1 / 47.5 - 1 / 50)] * 3, abs=1e-3)
+        assert rows[side]["fg m"] == [25.0] * 3 and rows[side]["bg m"] == [50.0] * 3
+    assert rows["object near"]["pixels"] == [0.0] and "fg m" not in rows["object near"]
+    with pytest.raises(ValueError, match="fg <= bg"):
+        steps.disparity_step_px(torch.tensor([2.0]), torch.tensor([1.0]), 100.0, 0.5)
+
+
+def test_side_costs_find_the_photometric_error_preferring_the_side_the_images_show(monkeypatch):
+    """A 12x12 pair that shows one plane at 2 px of disparity (25 m for a 100 px focal length and a 0.5 m baseline)
+    while the GT puts columns 6-11 at 50 m (1 px): at the near side (column 5) the truth is what the images show and
+    beats the other side's disparity; at the far side (column 6) the other side's disparity is what they show."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    steps = _script("boundary_steps")
+    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
+    texture = torch.rand(3, 12, 14, generator=torch.Generator().manual_seed(0))
+    left, right = texture[..., :12], texture[..., 2:]  # right(x - 2) = left(x) everywhere
+    shifted = steps.shift_right_image(right[None], torch.full((12, 12), 2.0))
+    torch.testing.assert_close(shifted[0, :, :, 2:], left[:, :, 2:])
+    gt = torch.full((1, 12, 12), 25.0)
+    gt[..., 6:] = 50.0
+    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    rows = steps.side_costs([{"depth_gt": gt, "K": K, "frames": {"0": left, "s": right}}], 0.5)
+    assert rows["structure near"]["pixels"] == rows["structure far"]["pixels"] == 10
+    assert rows["structure near"]["truth below other side"] == 100.0
+    assert rows["structure near"]["truth below midway"] == 100.0
+    assert rows["structure far"]["truth below other side"] == 0.0
+    assert rows["structure far"]["truth below midway"] == 0.0

@@ -1,0 +1,134 @@
+"""How large is the depth step at each kind of boundary, in metres and in stereo disparity pixels?
+
+For a run's test split (its own data settings; the model is not used), every GT discontinuity pixel is sorted as
+``boundary_sides.py`` sorts it (object or structure boundary, near or far side). Per side this prints the 10th,
+50th and 90th percentiles of:
+
+* the 3x3 window's GT foreground and background depths (metres) and the image row;
+* the disparity step across the boundary, ``f b (1 / fg - 1 / bg)`` in pixels (``f`` the focal length of the
+  target view in pixels, ``b`` the stereo baseline): how far apart the two hypotheses lie for a stereo match;
+* the flying test's margin in disparity pixels at the background's end (``FLYING_MARGIN (bg - fg)`` of depth): how
+  close to the background's disparity a far-side depth must come to stop counting as a flying point.
+
+A boundary whose step is under a pixel is one the stereo photometric error barely tells apart from a smooth ramp.
+With ``--costs N`` it also reads, on the first ``N`` scenes of the run's *validation* split (never the test split),
+whether the photometric error itself prefers each side pixel's true depth: its error (SSIM + L1, the training
+loss's) at the GT disparity against that at the other side's, and at the midway disparity, the rest of the image at
+its GT disparity (``side_costs``).
+No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 36).
+
+    python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from boundary_breakdown import FLYING_MARGIN, ScoredRun
+from boundary_sides import SIDES, _sides, run_split
+from stereo_cost_basin import shift_right_image
+
+from mixdepth.core.photometric import photometric_error
+from mixdepth.data.synthetic_scene import STEREO_BASELINE
+
+QUANTILES = (0.1, 0.5, 0.9)
+
+
+def disparity_step_px(fg: torch.Tensor, bg: torch.Tensor, focal_px: float, baseline_m: float) -> torch.Tensor:
+    """``f b (1 / fg - 1 / bg)``: the disparity, in pixels, between a foreground at ``fg`` and a background at
+    ``bg`` metres (any matching shapes) for a stereo pair ``baseline_m`` apart with focal length ``focal_px``."""
+    if not (focal_px > 0 and baseline_m > 0):
+        raise ValueError(f"focal_px and baseline_m must be positive, got {focal_px!r} and {baseline_m!r}")
+    if bool((fg <= 0).any()) or bool((bg < fg).any()):
+        raise ValueError("depths must satisfy 0 < fg <= bg")
+    return focal_px * baseline_m * (1.0 / fg.double() - 1.0 / bg.double())
+
+
+def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> dict[str, dict[str, list[float]]]:
+    """Per side of :data:`boundary_sides.SIDES`, the pixel count and the percentiles (:data:`QUANTILES`) of the
+    foreground and background depths, the image row, the disparity step and the flying margin in pixels, over every
+    image of ``dataset`` (samples with ``depth_gt (1, H, W)`` and ``K (3, 3)``), for a stereo pair ``baseline_m``
+    apart (the test split carries no stereo frame)."""
+    gathered: dict[str, list[torch.Tensor]] = {side: [] for side in SIDES}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        gt = sample["depth_gt"][0]
+        valid = (gt > valid_range[0]) & (gt < valid_range[1])
+        focal = float(sample["K"][0, 0])
+        masks, _, fg, bg = _sides(dataset, index, gt, valid)
+        rows = torch.arange(gt.shape[0], dtype=torch.float64)[:, None].expand(gt.shape)
+        for side in SIDES:
+            where = masks[side]
+            near_fg, far_bg = fg[where], bg[where]
+            step = disparity_step_px(near_fg, far_bg, focal, baseline_m)
+            margin = disparity_step_px(far_bg - FLYING_MARGIN * (far_bg - near_fg), far_bg, focal, baseline_m)
+            gathered[side].append(torch.stack([near_fg, far_bg, rows[where], step, margin], dim=1))
+    names = ("fg m", "bg m", "row", "disparity step px", "flying margin px")
+    out = {}
+    for side, parts in gathered.items():
+        values = torch.cat(parts) if parts else torch.empty(0, len(names), dtype=torch.float64)
+        out[side] = {"pixels": [float(len(values))]}
+        if len(values):
+            q = torch.tensor(QUANTILES, dtype=torch.float64)
+            for column, name in enumerate(names):
+                out[side][name] = [round(float(v), 3) for v in values[:, column].quantile(q)]
+    return out
+
+
+def side_costs(dataset, baseline_m: float) -> dict[str, dict[str, float]]:
+    """Per side, the share (%) of its pixels where the photometric error at the GT disparity is below that at the
+    other side's disparity, and below that at the midway disparity. The near-side pixels of an image take the
+    other hypothesis together (the far-side ones, together, in a second pass) while every other pixel stays at its
+    GT disparity. Samples need ``depth_gt (1, H, W)``, ``K (3, 3)`` and ``frames`` ``"0"`` and ``"s"`` (the right
+    view ``baseline_m`` away)."""
+    keys = ("truth below other side", "truth below midway")
+    counts = {side: dict.fromkeys(("pixels", *keys), 0) for side in SIDES}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        gt = sample["depth_gt"][0]
+        focal = float(sample["K"][0, 0])
+        left, right = sample["frames"]["0"][None], sample["frames"]["s"][None]
+        masks, _, fg, bg = _sides(dataset, index, gt, gt > 0)
+        truth = focal * baseline_m / gt.double()
+        at_truth = photometric_error(shift_right_image(right, truth), left)[0, 0]
+        for sides_of_kind, on_near in (
+            (("object near", "structure near"), True),
+            (("object far", "structure far"), False),
+        ):
+            moved = masks[sides_of_kind[0]] | masks[sides_of_kind[1]]
+            # fg and bg are finite at every discontinuity pixel; every other pixel keeps its GT depth.
+            other = focal * baseline_m / torch.where(moved, bg if on_near else fg, gt.double())
+            midway = (truth + other) / 2
+            at_other = photometric_error(shift_right_image(right, other), left)[0, 0]
+            at_midway = photometric_error(shift_right_image(right, midway), left)[0, 0]
+            for side in sides_of_kind:
+                where = masks[side]
+                row = counts[side]
+                row["pixels"] += int(where.sum())
+                row[keys[0]] += int((at_truth < at_other)[where].sum())
+                row[keys[1]] += int((at_truth < at_midway)[where].sum())
+    return {
+        side: {"pixels": row["pixels"], **{k: round(100.0 * row[k] / max(row["pixels"], 1), 2) for k in keys}}
+        for side, row in counts.items()
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--costs", type=int, default=0, help="validation scenes for side_costs (0: not read)")
+    args = parser.parse_args()
+    for run in args.runs:
+        scored = ScoredRun(run)
+        baseline = scored.dataset.stereo_baseline or STEREO_BASELINE  # None: the renderer's default
+        report = {"test": side_steps(scored.dataset, scored.range, baseline)}
+        if args.costs > 0:
+            report["val_costs"] = side_costs(run_split(scored, args.costs), baseline)
+        print(run.name, json.dumps(report), flush=True)
+
+
+if __name__ == "__main__":
+    main()
