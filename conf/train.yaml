@@ -14,6 +14,8 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  # A named set of method options found in docs/results/synthetic.md (null: the paper's; conf/recipe/).
+  - recipe: null
   # After the experiment, so that a debug preset (fewer epochs, batches) wins over it.
   - debug: null
 

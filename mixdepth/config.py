@@ -118,6 +118,13 @@ def check_config(cfg: DictConfig) -> None:
         resolve_depth_range(cfg)
     if "mode" in cfg and not cfg.mode.source_ids:
         raise ValueError("mode.source_ids must name at least one source frame")
+    method = cfg.get("recipe_method")
+    if method is not None and "model" in cfg and cfg.model.get("_target_") != method:
+        # A recipe sets options that only its own method takes; another model would fail on an unknown argument.
+        raise ConfigValueError(
+            f"the recipe (conf/recipe/) is for {method}, but model is {cfg.model.get('_target_')}: drop the "
+            "model= override (the recipe chooses the model) or the recipe"
+        )
 
 
 # Keys whose presets show only one kind of the values they take (system.oracle_pose: false, true or a part name).

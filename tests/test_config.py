@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import lightning as L
 import pytest
 import torch
 from hydra.errors import ConfigCompositionException, InstantiationException, MissingConfigException
 from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from mixdepth.config import CONFIG_DIR, check_config, compose_config
 from mixdepth.core.distribution import VarianceModel
@@ -30,6 +34,7 @@ def test_groups_have_the_documented_options():
     assert {"convnext_base", "convnext_tiny", "convnext_atto", "resnet18", "resnet50"} <= set(options("encoder"))
     assert {"cpu", "gpu", "ddp"} <= set(options("trainer"))
     assert {"fdr", "limit", "overfit", "profiler"} <= set(options("debug"))
+    assert set(options("recipe")) == {"sharp", "sharp_baseline"}
 
 
 def test_paper_defaults(tmp_path):
@@ -240,3 +245,41 @@ def test_per_epoch_callbacks_keep_every_epoch_beside_best_and_last(tmp_path):
     assert files == ["best.ckpt", "epoch0.ckpt", "epoch1.ckpt", "epoch2.ckpt", "last.ckpt"]
     epoch = {name: torch.load(tmp_path / "checkpoints" / name, weights_only=False)["epoch"] for name in files}
     assert epoch == {"best.ckpt": 0, "epoch0.ckpt": 0, "epoch1.ckpt": 1, "epoch2.ckpt": 2, "last.ckpt": 2}
+
+
+RUNS = Path(__file__).resolve().parents[1] / "docs" / "results" / "synthetic" / "runs"
+METHOD_KEYS = ("model", "system.")
+
+
+@pytest.mark.parametrize(
+    "recipe, model, run",
+    [
+        ("sharp", "mixture", "sec36_long3_farther_alphadecoder_hprop_cost_mixture_S_seed43"),
+        ("sharp_baseline", "baseline", "sec29_long3_h_baseline_S_seed43"),
+    ],
+)
+def test_recipe_composes_the_method_of_its_archived_run(recipe, model, run, tmp_path):
+    """A recipe stands for the method overrides of the run the results page reports: that run's archived command,
+    with those overrides replaced by ``recipe=...``, composes the same model and system; the paper's don't."""
+    overrides = json.loads((RUNS / f"{run}.json").read_text())["overrides"].split()
+    rest = [o for o in overrides if not o.startswith(METHOD_KEYS)]
+    assert f"model={model}" in overrides and len(rest) < len(overrides) - 1
+    archived = compose_config("train", overrides, output_dir=tmp_path)
+    with_recipe = compose_config("train", [*rest, f"recipe={recipe}"], output_dir=tmp_path)
+    paper = compose_config("train", [*rest, f"model={model}"], output_dir=tmp_path)
+    for key in ("model", "system"):
+        assert OmegaConf.to_container(with_recipe[key]) == OmegaConf.to_container(archived[key]), key
+    assert OmegaConf.to_container(paper.model) != OmegaConf.to_container(archived.model)
+
+
+def test_recipe_needs_a_stereo_partner(tmp_path):
+    cfg = compose_config("train", [*SMALL, "mode=M", "recipe=sharp"], output_dir=tmp_path)
+    with pytest.raises(InstantiationException, match="sweep the stereo partner"):
+        instantiate(cfg.system)
+
+
+def test_recipe_refuses_another_model(tmp_path):
+    check_config(compose_config("train", ["mode=S", "recipe=sharp"], output_dir=tmp_path))
+    cfg = compose_config("train", ["mode=S", "model=baseline", "recipe=sharp"], output_dir=tmp_path)
+    with pytest.raises(ValueError, match="recipe .* is for mixdepth.methods.MixtureMethod, but model is .*Baseline"):
+        check_config(cfg)
