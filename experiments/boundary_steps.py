@@ -17,7 +17,7 @@ loss's) at the GT disparity against that at the other side's, and at the midway 
 its GT disparity (``side_costs``).
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 36).
 
-    python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16]
+    python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16 [--window shiftable]]
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from stereo_cost_basin import shift_right_image
 
 from mixdepth.core.photometric import photometric_error
 from mixdepth.data.synthetic_scene import STEREO_BASELINE
+from mixdepth.losses.reprojection import best_window_errors
 
 QUANTILES = (0.1, 0.5, 0.9)
 
@@ -78,12 +79,23 @@ def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> 
     return out
 
 
-def side_costs(dataset, baseline_m: float) -> dict[str, dict[str, float]]:
+def _error_at(left: torch.Tensor, right: torch.Tensor, disparity: torch.Tensor, window: str) -> torch.Tensor:
+    """``(H, W)`` photometric error (SSIM + L1) of ``left`` against ``right`` shifted by ``disparity`` (px)."""
+    errors = photometric_error(shift_right_image(right, disparity), left)
+    return (errors if window == "centred" else best_window_errors(errors)[0])[0, 0]
+
+
+def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str, dict[str, float]]:
     """Per side, the share (%) of its pixels where the photometric error at the GT disparity is below that at the
     other side's disparity, and below that at the midway disparity. The near-side pixels of an image take the
     other hypothesis together (the far-side ones, together, in a second pass) while every other pixel stays at its
-    GT disparity. Samples need ``depth_gt (1, H, W)``, ``K (3, 3)`` and ``frames`` ``"0"`` and ``"s"`` (the right
-    view ``baseline_m`` away)."""
+    GT disparity. ``window`` is the loss's ``error_window``: ``"centred"`` (paper eq. 7) or ``"shiftable"`` (each
+    pixel's error from the best of the nine 3x3 windows containing it, as ``model.error_window=shiftable`` trains).
+    Samples need ``depth_gt (1, H, W)``, ``K (3, 3)`` and ``frames`` ``"0"`` and ``"s"`` (the right view
+    ``baseline_m`` away)."""
+    if window not in ("centred", "shiftable"):
+        raise ValueError(f"window must be 'centred' or 'shiftable', got {window!r}")
+
     keys = ("truth below other side", "truth below midway")
     counts = {side: dict.fromkeys(("pixels", *keys), 0) for side in SIDES}
     for index in range(len(dataset)):
@@ -93,7 +105,7 @@ def side_costs(dataset, baseline_m: float) -> dict[str, dict[str, float]]:
         left, right = sample["frames"]["0"][None], sample["frames"]["s"][None]
         masks, _, fg, bg = _sides(dataset, index, gt, gt > 0)
         truth = focal * baseline_m / gt.double()
-        at_truth = photometric_error(shift_right_image(right, truth), left)[0, 0]
+        at_truth = _error_at(left, right, truth, window)
         for sides_of_kind, on_near in (
             (("object near", "structure near"), True),
             (("object far", "structure far"), False),
@@ -102,8 +114,7 @@ def side_costs(dataset, baseline_m: float) -> dict[str, dict[str, float]]:
             # fg and bg are finite at every discontinuity pixel; every other pixel keeps its GT depth.
             other = focal * baseline_m / torch.where(moved, bg if on_near else fg, gt.double())
             midway = (truth + other) / 2
-            at_other = photometric_error(shift_right_image(right, other), left)[0, 0]
-            at_midway = photometric_error(shift_right_image(right, midway), left)[0, 0]
+            at_other, at_midway = (_error_at(left, right, d, window) for d in (other, midway))
             for side in sides_of_kind:
                 where = masks[side]
                 row = counts[side]
@@ -120,13 +131,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--costs", type=int, default=0, help="validation scenes for side_costs (0: not read)")
+    parser.add_argument("--window", choices=("centred", "shiftable"), default="centred", help="side_costs' window")
     args = parser.parse_args()
     for run in args.runs:
         scored = ScoredRun(run)
         baseline = scored.dataset.stereo_baseline or STEREO_BASELINE  # None: the renderer's default
         report = {"test": side_steps(scored.dataset, scored.range, baseline)}
         if args.costs > 0:
-            report["val_costs"] = side_costs(run_split(scored, args.costs), baseline)
+            report["val_costs"] = side_costs(run_split(scored, args.costs), baseline, args.window)
         print(run.name, json.dumps(report), flush=True)
 
 

@@ -878,3 +878,14 @@ def test_side_costs_find_the_photometric_error_preferring_the_side_the_images_sh
     assert rows["structure near"]["truth below midway"] == 100.0
     assert rows["structure far"]["truth below other side"] == 0.0
     assert rows["structure far"]["truth below midway"] == 0.0
+    # The shiftable window: each pixel's error is the lowest centred error of the 3x3 pixels around it (a loop here).
+    disparity = torch.rand(12, 12, generator=torch.Generator().manual_seed(1)) * 3
+    centred = steps._error_at(left[None], right[None], disparity, "centred")
+    shiftable = steps._error_at(left[None], right[None], disparity, "shiftable")
+    for y in range(12):
+        for x in range(12):
+            around = centred[max(y - 1, 0) : y + 2, max(x - 1, 0) : x + 2]
+            assert shiftable[y, x] == pytest.approx(float(around.min()))
+    assert (shiftable < centred).any()
+    with pytest.raises(ValueError, match="window must be"):
+        steps.side_costs([], 0.5, window="best")
