@@ -36,6 +36,8 @@ from mixdepth.data.synthetic_scene import STEREO_BASELINE
 from mixdepth.losses.reprojection import best_window_errors
 
 QUANTILES = (0.1, 0.5, 0.9)
+# The loss's error windows side_costs reads: paper eq. 7's, and the best of the nine containing the pixel.
+COST_WINDOWS = ("centred", "shiftable")
 
 
 def disparity_step_px(fg: torch.Tensor, bg: torch.Tensor, focal_px: float, baseline_m: float) -> torch.Tensor:
@@ -93,9 +95,8 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
     pixel's error from the best of the nine 3x3 windows containing it, as ``model.error_window=shiftable`` trains).
     Samples need ``depth_gt (1, H, W)``, ``K (3, 3)`` and ``frames`` ``"0"`` and ``"s"`` (the right view
     ``baseline_m`` away)."""
-    if window not in ("centred", "shiftable"):
-        raise ValueError(f"window must be 'centred' or 'shiftable', got {window!r}")
-
+    if window not in COST_WINDOWS:
+        raise ValueError(f"window must be one of {COST_WINDOWS}, got {window!r}")
     keys = ("truth below other side", "truth below midway")
     counts = {side: dict.fromkeys(("pixels", *keys), 0) for side in SIDES}
     for index in range(len(dataset)):
@@ -131,7 +132,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--costs", type=int, default=0, help="validation scenes for side_costs (0: not read)")
-    parser.add_argument("--window", choices=("centred", "shiftable"), default="centred", help="side_costs' window")
+    parser.add_argument("--window", choices=COST_WINDOWS, default="centred", help="side_costs' window")
     args = parser.parse_args()
     for run in args.runs:
         scored = ScoredRun(run)
