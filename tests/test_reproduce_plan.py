@@ -115,3 +115,54 @@ def test_training_checks_judge_learning_against_the_constant_level_and_skip_unte
     assert "stability" not in rows[0]  # no TensorBoard events under tmp_path: no curve, no crash
     worse = training_checks({"baseline_M": {"AbsRel": 31.0}}, {"baseline_M": tmp_path}, plan, {"M": 50.0})
     assert not worse[0]["learned_met"]
+
+
+def _gpu_reproduce(tmp_path, out, quick: str):
+    """Run experiments/gpu_reproduce.sh with a stand-in Python that records its arguments instead of training."""
+    import subprocess
+    from pathlib import Path
+
+    record = tmp_path / "argv.txt"
+    fake = tmp_path / "fake_python"
+    fake.write_text(f'#!/usr/bin/env bash\nprintf "%s\\n" "$@" > "{record}"\n')
+    fake.chmod(0o755)
+    script = Path(__file__).resolve().parents[1] / "experiments" / "gpu_reproduce.sh"
+    env = {**os.environ, "PY": str(fake), "QUICK": quick}
+    done = subprocess.run(["bash", str(script), str(out)], env=env, capture_output=True, text=True)
+    return done, record
+
+
+@pytest.mark.parametrize("quick", ["0", "1"])
+def test_gpu_reproduce_script_gives_the_driver_the_mode_s_pair_at_ten_times_the_steps(tmp_path, monkeypatch, quick):
+    import mixdepth.cli.reproduce as driver
+    from mixdepth.config import compose_config
+
+    done, record = _gpu_reproduce(tmp_path, tmp_path / "out", quick)
+    assert done.returncode == 0, done.stderr
+    argv = record.read_text().splitlines()
+    assert argv[:2] == ["-m", "mixdepth.cli.reproduce"]
+    calls = []
+    monkeypatch.setattr(driver, "reproduce", lambda *args, **kwargs: calls.append((args, kwargs)))
+    driver.main(argv[2:])  # the driver's own parser reads what the script passes
+    (output, modes, ablation, overrides), kwargs = calls[0]
+    assert output == str(tmp_path / "out" / "reproduce_S_x10")
+    assert (modes, ablation, kwargs["warm_modes"]) == (["S"], None, [])
+    cfg = compose_config("train", ["experiment=synthetic_repro", "mode=S", *overrides], tmp_path / "run")
+    steps = cfg.data.train_samples // cfg.data.batch_size * cfg.trainer.max_epochs
+    if quick == "1":
+        assert cfg.trainer.accelerator == "cpu" and steps < 100
+    else:
+        preset = compose_config("train", ["experiment=synthetic_repro", "mode=S"], tmp_path / "preset")
+        preset_steps = preset.data.train_samples // preset.data.batch_size * preset.trainer.max_epochs
+        assert cfg.trainer.accelerator == "gpu" and steps == 10 * preset_steps
+        # everything but the sample count, the device and the loader workers is the CPU preset's
+        for key in ("height", "width", "batch_size", "val_samples", "test_samples"):
+            assert cfg.data[key] == preset.data[key], key
+        assert cfg.seed == preset.seed and cfg.optimizer.lr == preset.optimizer.lr
+
+
+def test_gpu_reproduce_script_refuses_an_existing_run_before_starting(tmp_path):
+    (tmp_path / "out" / "reproduce_S_x10").mkdir(parents=True)
+    done, record = _gpu_reproduce(tmp_path, tmp_path / "out", "0")
+    assert done.returncode == 1 and "reproduce_S_x10 already exists" in done.stderr
+    assert not record.exists()  # the driver never started
