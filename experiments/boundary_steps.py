@@ -8,13 +8,16 @@ For a run's test split (its own data settings; the model is not used), every GT 
 * the disparity step across the boundary, ``f b (1 / fg - 1 / bg)`` in pixels (``f`` the focal length of the
   target view in pixels, ``b`` the stereo baseline): how far apart the two hypotheses lie for a stereo match;
 * the flying test's margin in disparity pixels at the background's end (``FLYING_MARGIN (bg - fg)`` of depth): how
-  close to the background's disparity a far-side depth must come to stop counting as a flying point.
+  close to the background's disparity a far-side depth must come to stop counting as a flying point;
+
+and the share of the side's pixels hidden in the right view by a nearer surface (``occluded_in_right`` on the GT
+disparity): there the true disparity shows the nearer surface's colour, so a stereo-only loss cannot prefer it.
 
 A boundary whose step is under a pixel is one the stereo photometric error barely tells apart from a smooth ramp.
 With ``--costs N`` it also reads, on the first ``N`` scenes of the run's *validation* split (never the test split),
 whether the photometric error itself prefers each side pixel's true depth: its error (SSIM + L1, the training
 loss's) at the GT disparity against that at the other side's, and at the midway disparity, the rest of the image at
-its GT disparity (``side_costs``).
+its GT disparity (``side_costs``), on all of a side's pixels and on its pixels visible in the right view only.
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 36).
 
     python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16 [--window shiftable]]
@@ -51,8 +54,9 @@ def disparity_step_px(fg: torch.Tensor, bg: torch.Tensor, focal_px: float, basel
 
 
 def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> dict[str, dict[str, list[float]]]:
-    """Per side of :data:`boundary_sides.SIDES`, the pixel count and the percentiles (:data:`QUANTILES`) of the
-    foreground and background depths, the image row, the disparity step and the flying margin in pixels, over every
+    """Per side of :data:`boundary_sides.SIDES`, the pixel count, the share (%) hidden in the right view
+    (:func:`occluded_in_right`) and the percentiles (:data:`QUANTILES`) of the foreground and background depths,
+    the image row, the disparity step and the flying margin in pixels, over every
     image of ``dataset`` (samples with ``depth_gt (1, H, W)`` and ``K (3, 3)``), for a stereo pair ``baseline_m``
     apart (the test split carries no stereo frame)."""
     gathered: dict[str, list[torch.Tensor]] = {side: [] for side in SIDES}
@@ -63,22 +67,47 @@ def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> 
         focal = float(sample["K"][0, 0])
         masks, _, fg, bg = _sides(dataset, index, gt, valid)
         rows = torch.arange(gt.shape[0], dtype=torch.float64)[:, None].expand(gt.shape)
+        # No-GT pixels (depth 0) take disparity 0: they hide nothing.
+        hidden = occluded_in_right(torch.where(gt > 0, focal * baseline_m / gt.double(), 0.0))
         for side in SIDES:
             where = masks[side]
             near_fg, far_bg = fg[where], bg[where]
             step = disparity_step_px(near_fg, far_bg, focal, baseline_m)
             margin = disparity_step_px(far_bg - FLYING_MARGIN * (far_bg - near_fg), far_bg, focal, baseline_m)
-            gathered[side].append(torch.stack([near_fg, far_bg, rows[where], step, margin], dim=1))
+            columns = [near_fg, far_bg, rows[where], step, margin, hidden[where].double()]
+            gathered[side].append(torch.stack(columns, dim=1))
     names = ("fg m", "bg m", "row", "disparity step px", "flying margin px")
     out = {}
     for side, parts in gathered.items():
-        values = torch.cat(parts) if parts else torch.empty(0, len(names), dtype=torch.float64)
+        values = torch.cat(parts) if parts else torch.empty(0, len(names) + 1, dtype=torch.float64)
         out[side] = {"pixels": [float(len(values))]}
         if len(values):
+            out[side]["occluded in right %"] = round(100.0 * float(values[:, -1].mean()), 2)
             q = torch.tensor(QUANTILES, dtype=torch.float64)
             for column, name in enumerate(names):
                 out[side][name] = [round(float(v), 3) for v in values[:, column].quantile(q)]
     return out
+
+
+def occluded_in_right(disparity: torch.Tensor, step: float = 0.5) -> torch.Tensor:
+    """``(H, W)`` bool: the left-view pixels hidden in the right view by a nearer surface, from a ``(H, W)``
+    disparity map (px; the right view sees left pixel ``x`` at ``x - d(x)``).
+
+    Pixel ``x`` is hidden when a pixel ``x' > x`` of larger disparity (by more than ``step``) lands within half a
+    pixel of it (``|x' - d(x') - (x - d(x))| <= 0.5``): the nearer surface's samples lie one pixel apart in the
+    right view, so one of them falls that close to every point it covers. Unlike a running minimum of ``x' - d(x')``
+    this leaves visible the background that a thin foreground does not reach. Those are the pixels whose true
+    disparity shows the nearer surface's colour in a stereo-only (mode S) loss.
+    """
+    if disparity.dim() != 2:
+        raise ValueError(f"disparity must be (H, W), got {tuple(disparity.shape)}")
+    width = disparity.shape[1]
+    d = disparity.double()
+    lands = torch.arange(width, dtype=torch.float64) - d  # (H, W): where each pixel lands in the right view
+    to_the_right = torch.ones(width, width, dtype=torch.bool).triu(1)  # [x, x']: x' > x
+    nearer = d[:, None, :] > d[:, :, None] + step  # (H, x, x')
+    close = (lands[:, None, :] - lands[:, :, None]).abs() <= 0.5
+    return (nearer & close & to_the_right).any(dim=2)
 
 
 def _error_at(left: torch.Tensor, right: torch.Tensor, disparity: torch.Tensor, window: str) -> torch.Tensor:
@@ -89,7 +118,9 @@ def _error_at(left: torch.Tensor, right: torch.Tensor, disparity: torch.Tensor, 
 
 def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str, dict[str, float]]:
     """Per side, the share (%) of its pixels where the photometric error at the GT disparity is below that at the
-    other side's disparity, and below that at the midway disparity. The near-side pixels of an image take the
+    other side's disparity, and below that at the midway disparity; the share hidden in the right view
+    (:func:`occluded_in_right` on the GT disparity) and, of the visible ones only, the share where the truth beats the
+    other side's disparity. The near-side pixels of an image take the
     other hypothesis together (the far-side ones, together, in a second pass) while every other pixel stays at its
     GT disparity. ``window`` is the loss's ``error_window``: ``"centred"`` (paper eq. 7) or ``"shiftable"`` (each
     pixel's error from the best of the nine 3x3 windows containing it, as ``model.error_window=shiftable`` trains).
@@ -98,7 +129,8 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
     if window not in COST_WINDOWS:
         raise ValueError(f"window must be one of {COST_WINDOWS}, got {window!r}")
     keys = ("truth below other side", "truth below midway")
-    counts = {side: dict.fromkeys(("pixels", *keys), 0) for side in SIDES}
+    visible_key = "truth below other side, visible"
+    counts = {side: dict.fromkeys(("pixels", "occluded", "visible", *keys, visible_key), 0) for side in SIDES}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
@@ -107,6 +139,7 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
         masks, _, fg, bg = _sides(dataset, index, gt, gt > 0)
         truth = focal * baseline_m / gt.double()
         at_truth = _error_at(left, right, truth, window)
+        visible = ~occluded_in_right(truth)
         for sides_of_kind, on_near in (
             (("object near", "structure near"), True),
             (("object far", "structure far"), False),
@@ -120,10 +153,22 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
                 where = masks[side]
                 row = counts[side]
                 row["pixels"] += int(where.sum())
+                row["visible"] += int((where & visible).sum())
+                row["occluded"] += int((where & ~visible).sum())
                 row[keys[0]] += int((at_truth < at_other)[where].sum())
                 row[keys[1]] += int((at_truth < at_midway)[where].sum())
+                row[visible_key] += int((at_truth < at_other)[where & visible].sum())
+
+    def share(count: int, of: int) -> float:
+        return round(100.0 * count / max(of, 1), 2)
+
     return {
-        side: {"pixels": row["pixels"], **{k: round(100.0 * row[k] / max(row["pixels"], 1), 2) for k in keys}}
+        side: {
+            "pixels": row["pixels"],
+            **{k: share(row[k], row["pixels"]) for k in keys},
+            "occluded in right %": share(row["occluded"], row["pixels"]),
+            visible_key: share(row[visible_key], row["visible"]),
+        }
         for side, row in counts.items()
     }
 

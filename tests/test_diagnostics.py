@@ -853,9 +853,59 @@ def test_boundary_steps_give_the_disparity_step_and_the_flying_margin_in_pixels(
         assert rows[side]["disparity step px"] == pytest.approx([1.0] * 3)
         assert rows[side]["flying margin px"] == pytest.approx([50 * (1 / 47.5 - 1 / 50)] * 3, abs=1e-3)
         assert rows[side]["fg m"] == [25.0] * 3 and rows[side]["bg m"] == [50.0] * 3
+        assert rows[side]["occluded in right %"] == 0.0  # the nearer plane is on the left: it hides nothing
     assert rows["object near"]["pixels"] == [0.0] and "fg m" not in rows["object near"]
     with pytest.raises(ValueError, match="fg <= bg"):
         steps.disparity_step_px(torch.tensor([2.0]), torch.tensor([1.0]), 100.0, 0.5)
+
+
+def test_occluded_in_right_hides_the_background_a_nearer_block_covers_and_no_more():
+    """A row at 2 px of disparity with a block at 6 px over columns 10-19: the right view sees the block at
+    columns 4-13, which covers the background columns 6-9 (they land at 4-7); the rest is visible. A block two
+    pixels wide (columns 10-11, landing at 4-5) covers only columns 6 and 7, where a running minimum of
+    ``x - d(x)`` would also hide 8 and 9. A step under ``step`` (0.4 px) hides nothing."""
+    steps = _script("boundary_steps")
+    block = torch.full((2, 30), 2.0)
+    block[:, 10:20] = 6.0
+    expected = torch.zeros(2, 30, dtype=torch.bool)
+    expected[:, 6:10] = True
+    assert torch.equal(steps.occluded_in_right(block), expected)
+    thin = torch.full((1, 30), 2.0)
+    thin[:, 10:12] = 6.0
+    expected = torch.zeros(1, 30, dtype=torch.bool)
+    expected[:, 6:8] = True
+    assert torch.equal(steps.occluded_in_right(thin), expected)
+    shallow = torch.full((1, 30), 2.0)
+    shallow[:, 10:20] = 2.4
+    assert not steps.occluded_in_right(shallow).any()
+    with pytest.raises(ValueError, match=r"\(H, W\)"):
+        steps.occluded_in_right(block[None])
+
+
+def test_boundary_steps_count_the_far_side_a_nearer_plane_on_its_right_hides(monkeypatch):
+    """Columns 0-5 at 50 m (1 px of disparity for a 100 px focal length and a 0.5 m baseline), 6-11 at 12.5 m
+    (4 px): the right view sees column 5 at 4 and the near plane's column 8 there, so the far side (column 5) is
+    hidden and the near side (column 6) is not. The images show the far plane everywhere at 1 px, so at the hidden
+    far side the truth still wins here, and the visible-only share has no far-side pixel to count."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    steps = _script("boundary_steps")
+    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
+    gt = torch.full((1, 12, 12), 50.0)
+    gt[..., 6:] = 12.5
+    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    rows = steps.side_steps([{"depth_gt": gt, "K": K}], (1e-3, 80.0), 0.5)
+    assert rows["structure far"]["occluded in right %"] == 100.0
+    assert rows["structure near"]["occluded in right %"] == 0.0
+    texture = torch.rand(3, 12, 13, generator=torch.Generator().manual_seed(0))
+    left, right = texture[..., :12], texture[..., 1:]  # right(x - 1) = left(x): the far plane everywhere
+    costs = steps.side_costs([{"depth_gt": gt, "K": K, "frames": {"0": left, "s": right}}], 0.5)
+    assert costs["structure far"]["occluded in right %"] == 100.0
+    assert costs["structure far"]["truth below other side"] == 100.0
+    assert costs["structure far"]["truth below other side, visible"] == 0.0  # none visible: nothing counted
+    assert costs["structure near"]["occluded in right %"] == 0.0
+    assert (
+        costs["structure near"]["truth below other side, visible"] == costs["structure near"]["truth below other side"]
+    )
 
 
 def test_side_costs_find_the_photometric_error_preferring_the_side_the_images_show(monkeypatch):
