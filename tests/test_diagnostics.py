@@ -837,16 +837,23 @@ def test_target_consistency_features_by_hand(monkeypatch):
     assert rows[-1][0] == 6.0
 
 
+def _two_planes(monkeypatch, left_m: float, right_m: float):
+    """boundary_steps with no object in the scene, and a 12x12 GT of two planes (columns 0-5 at ``left_m``, 6-11 at
+    ``right_m``) seen with a 100 px focal length."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    steps = _script("boundary_steps")
+    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
+    gt = torch.full((1, 12, 12), left_m)
+    gt[..., 6:] = right_m
+    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    return steps, gt, K
+
+
 def test_boundary_steps_give_the_disparity_step_and_the_flying_margin_in_pixels(monkeypatch):
     """A 12x12 structure step, 25 m (columns 0-5) -> 50 m, seen by a stereo pair 0.5 m apart with a 100 px focal
     length: the step is 100 * 0.5 * (1/25 - 1/50) = 1 px on both sides, and the flying margin at the background's
     end, 10 % of the 25 m gap, is 100 * 0.5 * (1/47.5 - 1/50) = 0.0526 px."""
-    monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    steps = _script("boundary_steps")
-    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
-    gt = torch.full((1, 12, 12), 25.0)
-    gt[..., 6:] = 50.0
-    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    steps, gt, K = _two_planes(monkeypatch, 25.0, 50.0)
     rows = steps.side_steps([{"depth_gt": gt, "K": K}], (1e-3, 80.0), 0.5)
     for side in ("structure near", "structure far"):
         assert rows[side]["pixels"] == [10.0]  # one column of rows 1-10: the metric drops the image border
@@ -887,12 +894,7 @@ def test_boundary_steps_count_the_far_side_a_nearer_plane_on_its_right_hides(mon
     (4 px): the right view sees column 5 at 4 and the near plane's column 8 there, so the far side (column 5) is
     hidden and the near side (column 6) is not. The images show the far plane everywhere at 1 px, so at the hidden
     far side the truth still wins here, and the visible-only share has no far-side pixel to count."""
-    monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    steps = _script("boundary_steps")
-    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
-    gt = torch.full((1, 12, 12), 50.0)
-    gt[..., 6:] = 12.5
-    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
+    steps, gt, K = _two_planes(monkeypatch, 50.0, 12.5)
     rows = steps.side_steps([{"depth_gt": gt, "K": K}], (1e-3, 80.0), 0.5)
     assert rows["structure far"]["occluded in right %"] == 100.0
     assert rows["structure near"]["occluded in right %"] == 0.0
@@ -912,16 +914,11 @@ def test_side_costs_find_the_photometric_error_preferring_the_side_the_images_sh
     """A 12x12 pair that shows one plane at 2 px of disparity (25 m for a 100 px focal length and a 0.5 m baseline)
     while the GT puts columns 6-11 at 50 m (1 px): at the near side (column 5) the truth is what the images show and
     beats the other side's disparity; at the far side (column 6) the other side's disparity is what they show."""
-    monkeypatch.syspath_prepend(str(EXPERIMENTS))
-    steps = _script("boundary_steps")
-    monkeypatch.setattr(sys.modules["boundary_sides"], "object_mask", lambda dataset, index: torch.zeros(12, 12) > 0)
+    steps, gt, K = _two_planes(monkeypatch, 25.0, 50.0)
     texture = torch.rand(3, 12, 14, generator=torch.Generator().manual_seed(0))
     left, right = texture[..., :12], texture[..., 2:]  # right(x - 2) = left(x) everywhere
     shifted = steps.shift_right_image(right[None], torch.full((12, 12), 2.0))
     torch.testing.assert_close(shifted[0, :, :, 2:], left[:, :, 2:])
-    gt = torch.full((1, 12, 12), 25.0)
-    gt[..., 6:] = 50.0
-    K = torch.tensor([[100.0, 0.0, 6.0], [0.0, 100.0, 6.0], [0.0, 0.0, 1.0]])
     rows = steps.side_costs([{"depth_gt": gt, "K": K, "frames": {"0": left, "s": right}}], 0.5)
     assert rows["structure near"]["pixels"] == rows["structure far"]["pixels"] == 10
     assert rows["structure near"]["truth below other side"] == 100.0
