@@ -18,9 +18,11 @@ With ``--costs N`` it also reads, on the first ``N`` scenes of the run's *valida
 whether the photometric error itself prefers each side pixel's true depth: its error (SSIM + L1, the training
 loss's) at the GT disparity against that at the other side's, and at the midway disparity, the rest of the image at
 its GT disparity (``side_costs``), on all of a side's pixels and on its pixels visible in the right view only.
+With ``--flying`` it reads the run's own test predictions too: of each side's pixels where the selected depth flies,
+the share hidden in the right view (``hidden_flying``).
 No training, no change to any run or metric: a reading aid for docs/results/synthetic.md (section 36).
 
-    python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16 [--window shiftable]]
+    python experiments/boundary_steps.py logs/research/RUN [...] [--costs 16 [--window shiftable]] [--flying]
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import json
 from pathlib import Path
 
 import torch
-from boundary_breakdown import FLYING_MARGIN, ScoredRun
+from boundary_breakdown import FLYING_MARGIN, ScoredRun, _flying
 from boundary_sides import SIDES, _sides, run_split
 from stereo_cost_basin import shift_right_image
 
@@ -173,16 +175,51 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
     }
 
 
+@torch.no_grad()
+def hidden_flying(scored, baseline_m: float) -> dict[str, dict[str, float]]:
+    """Per side, on the test split: the share (%) of its pixels hidden in the right view (:func:`occluded_in_right`
+    on the GT disparity) and, of those where the run's selected depth flies, the share hidden. ``scored`` is a
+    :class:`boundary_breakdown.ScoredRun` (``dataset`` samples with ``depth_gt`` and ``K``; ``scored_components``
+    gives ``gt``, ``pred`` and ``valid`` per image)."""
+    counts = {side: dict.fromkeys(("pixels", "hidden", "flying", "flying hidden"), 0) for side in SIDES}
+    for index in range(len(scored.dataset)):
+        result = scored.scored_components(index)
+        gt, pred = result["gt"], result["pred"]
+        focal = float(scored.dataset[index]["K"][0, 0])
+        hidden = occluded_in_right(torch.where(gt > 0, focal * baseline_m / gt.double(), 0.0))
+        masks, _, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
+        for side in SIDES:
+            where = masks[side]
+            flying = _flying(pred, where, fg, bg)
+            row = counts[side]
+            row["pixels"] += int(where.sum())
+            row["hidden"] += int((where & hidden).sum())
+            row["flying"] += int(flying.sum())
+            row["flying hidden"] += int((flying & hidden).sum())
+    return {
+        side: {
+            "pixels": row["pixels"],
+            "hidden %": round(100.0 * row["hidden"] / max(row["pixels"], 1), 2),
+            "flying %": round(100.0 * row["flying"] / max(row["pixels"], 1), 2),
+            "of the flying, hidden %": round(100.0 * row["flying hidden"] / max(row["flying"], 1), 2),
+        }
+        for side, row in counts.items()
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--costs", type=int, default=0, help="validation scenes for side_costs (0: not read)")
     parser.add_argument("--window", choices=COST_WINDOWS, default="centred", help="side_costs' window")
+    parser.add_argument("--flying", action="store_true", help="also the share of the flying pixels hidden (model)")
     args = parser.parse_args()
     for run in args.runs:
         scored = ScoredRun(run)
         baseline = scored.dataset.stereo_baseline or STEREO_BASELINE  # None: the renderer's default
         report = {"test": side_steps(scored.dataset, scored.range, baseline)}
+        if args.flying:
+            report["hidden_flying"] = hidden_flying(scored, baseline)
         if args.costs > 0:
             report["val_costs"] = side_costs(run_split(scored, args.costs), baseline, args.window)
         print(run.name, json.dumps(report), flush=True)

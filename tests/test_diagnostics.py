@@ -910,6 +910,31 @@ def test_boundary_steps_count_the_far_side_a_nearer_plane_on_its_right_hides(mon
     )
 
 
+def test_hidden_flying_counts_the_flying_pixels_that_the_right_view_cannot_see(monkeypatch):
+    """The two planes of the test above (the far side, column 5, hidden; the near side, column 6, not): a
+    prediction flying at both sides (the midway depth on columns 5 and 6, rows 1-5 only) has half of each side's
+    pixels flying, all of the far side's flying pixels hidden and none of the near side's."""
+    steps, gt, K = _two_planes(monkeypatch, 50.0, 12.5)
+    pred = gt[0].clone()
+    pred[1:6, 5:7] = (50.0 + 12.5) / 2
+
+    class Scored:
+        dataset = [{"depth_gt": gt, "K": K}]
+
+        @staticmethod
+        def scored_components(index):
+            return {"gt": gt[0], "pred": pred, "valid": gt[0] > 0}
+
+    rows = steps.hidden_flying(Scored(), 0.5)
+    assert rows["structure far"] == {
+        "pixels": 10,
+        "hidden %": 100.0,
+        "flying %": 50.0,
+        "of the flying, hidden %": 100.0,
+    }
+    assert rows["structure near"] == {"pixels": 10, "hidden %": 0.0, "flying %": 50.0, "of the flying, hidden %": 0.0}
+
+
 def test_side_costs_find_the_photometric_error_preferring_the_side_the_images_show(monkeypatch):
     """A 12x12 pair that shows one plane at 2 px of disparity (25 m for a 100 px focal length and a 0.5 m baseline)
     while the GT puts columns 6-11 at 50 m (1 px): at the near side (column 5) the truth is what the images show and
