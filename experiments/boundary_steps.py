@@ -69,8 +69,7 @@ def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> 
         focal = float(sample["K"][0, 0])
         masks, _, fg, bg = _sides(dataset, index, gt, valid)
         rows = torch.arange(gt.shape[0], dtype=torch.float64)[:, None].expand(gt.shape)
-        # No-GT pixels (depth 0) take disparity 0: they hide nothing.
-        hidden = occluded_in_right(torch.where(gt > 0, focal * baseline_m / gt.double(), 0.0))
+        hidden = occluded_in_right(gt_disparity(gt, focal, baseline_m))
         for side in SIDES:
             where = masks[side]
             near_fg, far_bg = fg[where], bg[where]
@@ -89,6 +88,16 @@ def side_steps(dataset, valid_range: tuple[float, float], baseline_m: float) -> 
             for column, name in enumerate(names):
                 out[side][name] = [round(float(v), 3) for v in values[:, column].quantile(q)]
     return out
+
+
+def gt_disparity(gt: torch.Tensor, focal_px: float, baseline_m: float) -> torch.Tensor:
+    """``(H, W)`` float64 stereo disparity (px) of a ``(H, W)`` GT depth map; no-GT pixels (depth 0) take 0, so
+    they hide nothing in :func:`occluded_in_right`."""
+    return torch.where(gt > 0, focal_px * baseline_m / gt.double(), 0.0)
+
+
+def _percent(count: int, of: int) -> float:
+    return round(100.0 * count / max(of, 1), 2)
 
 
 def occluded_in_right(disparity: torch.Tensor, step: float = 0.5) -> torch.Tensor:
@@ -132,7 +141,7 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
         raise ValueError(f"window must be one of {COST_WINDOWS}, got {window!r}")
     keys = ("truth below other side", "truth below midway")
     visible_key = "truth below other side, visible"
-    counts = {side: dict.fromkeys(("pixels", "occluded", "visible", *keys, visible_key), 0) for side in SIDES}
+    counts = {side: dict.fromkeys(("pixels", "visible", *keys, visible_key), 0) for side in SIDES}
     for index in range(len(dataset)):
         sample = dataset[index]
         gt = sample["depth_gt"][0]
@@ -141,7 +150,7 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
         masks, _, fg, bg = _sides(dataset, index, gt, gt > 0)
         truth = focal * baseline_m / gt.double()
         at_truth = _error_at(left, right, truth, window)
-        visible = ~occluded_in_right(truth)
+        visible = ~occluded_in_right(gt_disparity(gt, focal, baseline_m))
         for sides_of_kind, on_near in (
             (("object near", "structure near"), True),
             (("object far", "structure far"), False),
@@ -156,20 +165,15 @@ def side_costs(dataset, baseline_m: float, window: str = "centred") -> dict[str,
                 row = counts[side]
                 row["pixels"] += int(where.sum())
                 row["visible"] += int((where & visible).sum())
-                row["occluded"] += int((where & ~visible).sum())
                 row[keys[0]] += int((at_truth < at_other)[where].sum())
                 row[keys[1]] += int((at_truth < at_midway)[where].sum())
                 row[visible_key] += int((at_truth < at_other)[where & visible].sum())
-
-    def share(count: int, of: int) -> float:
-        return round(100.0 * count / max(of, 1), 2)
-
     return {
         side: {
             "pixels": row["pixels"],
-            **{k: share(row[k], row["pixels"]) for k in keys},
-            "occluded in right %": share(row["occluded"], row["pixels"]),
-            visible_key: share(row[visible_key], row["visible"]),
+            **{k: _percent(row[k], row["pixels"]) for k in keys},
+            "occluded in right %": _percent(row["pixels"] - row["visible"], row["pixels"]),
+            visible_key: _percent(row[visible_key], row["visible"]),
         }
         for side, row in counts.items()
     }
@@ -186,7 +190,7 @@ def hidden_flying(scored, baseline_m: float) -> dict[str, dict[str, float]]:
         result = scored.scored_components(index)
         gt, pred = result["gt"], result["pred"]
         focal = float(scored.dataset[index]["K"][0, 0])
-        hidden = occluded_in_right(torch.where(gt > 0, focal * baseline_m / gt.double(), 0.0))
+        hidden = occluded_in_right(gt_disparity(gt, focal, baseline_m))
         masks, _, fg, bg = _sides(scored.dataset, index, gt, result["valid"])
         for side in SIDES:
             where = masks[side]
@@ -199,9 +203,9 @@ def hidden_flying(scored, baseline_m: float) -> dict[str, dict[str, float]]:
     return {
         side: {
             "pixels": row["pixels"],
-            "hidden %": round(100.0 * row["hidden"] / max(row["pixels"], 1), 2),
-            "flying %": round(100.0 * row["flying"] / max(row["pixels"], 1), 2),
-            "of the flying, hidden %": round(100.0 * row["flying hidden"] / max(row["flying"], 1), 2),
+            "hidden %": _percent(row["hidden"], row["pixels"]),
+            "flying %": _percent(row["flying"], row["pixels"]),
+            "of the flying, hidden %": _percent(row["flying hidden"], row["flying"]),
         }
         for side, row in counts.items()
     }
