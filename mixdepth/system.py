@@ -128,13 +128,10 @@ class DepthSystem(L.LightningModule):
         if not pose_lr_scale > 0:
             raise ValueError(f"pose_lr_scale must be positive, got {pose_lr_scale!r}")
         self.pose_lr_scale = float(pose_lr_scale)
-        if not isinstance(depth_frozen_steps, int) or depth_frozen_steps < 0:
-            raise ValueError(f"depth_frozen_steps must be a non-negative integer, got {depth_frozen_steps!r}")
-        self.depth_frozen_steps = depth_frozen_steps
+        self.depth_frozen_steps = _check_steps("depth_frozen_steps", depth_frozen_steps)
         self.yaw_search = bool(yaw_search)
         self.pose_refinement = _check_steps("pose_refinement", pose_refinement)
-        if not isinstance(released_rule_steps, int) or released_rule_steps < 0:
-            raise ValueError(f"released_rule_steps must be a non-negative integer, got {released_rule_steps!r}")
+        _check_steps("released_rule_steps", released_rule_steps)
         if released_rule_steps and not (hasattr(method, "selection") and hasattr(method, "gate")):
             raise ValueError("system.released_rule_steps schedules the mixture's selection rule; use model=mixture")
         self.released_rule_steps = released_rule_steps

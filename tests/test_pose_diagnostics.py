@@ -180,3 +180,12 @@ def test_released_rule_schedule_needs_the_mixture(tmp_path):
     cfg = compose_config("train", [*TINY, "mode=M", "model=baseline", "system.released_rule_steps=3"], tmp_path)
     with pytest.raises(InstantiationException, match="model=mixture"):
         instantiate(cfg.system)
+
+
+@pytest.mark.parametrize("key", ["depth_frozen_steps", "released_rule_steps"])
+@pytest.mark.parametrize("bad", ["true", "-1", "2.5"])
+def test_step_counts_refuse_what_is_not_a_count(tmp_path, key, bad):
+    """A step count that is a bool (YAML's ``true``), negative or fractional is refused, naming its key."""
+    cfg = compose_config("train", [*TINY, "mode=M", "model=mixture", f"system.{key}={bad}"], tmp_path)
+    with pytest.raises(InstantiationException, match=f"{key} must be a non-negative integer"):
+        instantiate(cfg.system)
