@@ -39,8 +39,8 @@ reproduce-synthetic: $(STAMP)  ## The sharper-boundaries claim at synthetic scal
 	$(PY) -m mixdepth.cli.reproduce $(ARGS)
 
 lint: $(STAMP)  ## ruff check and format check
-	$(VENV)/bin/ruff check mixdepth tests
-	$(VENV)/bin/ruff format --check mixdepth tests
+	$(VENV)/bin/ruff check mixdepth experiments tests
+	$(VENV)/bin/ruff format --check mixdepth experiments tests
 
 format: $(STAMP)  ## Apply ruff formatting and fixes
 	$(VENV)/bin/ruff format mixdepth tests
