@@ -4,6 +4,8 @@ PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.mixdepth-installed
 ARGS ?=
+# The folders that lint checks and format rewrites: the package, its experiment scripts and the tests.
+LINT_PATHS := mixdepth experiments tests
 
 .PHONY: help venv train eval sweep test test-full bench lint format clean reproduce-synthetic
 
@@ -39,12 +41,12 @@ reproduce-synthetic: $(STAMP)  ## The sharper-boundaries claim at synthetic scal
 	$(PY) -m mixdepth.cli.reproduce $(ARGS)
 
 lint: $(STAMP)  ## ruff check and format check
-	$(VENV)/bin/ruff check mixdepth experiments tests
-	$(VENV)/bin/ruff format --check mixdepth experiments tests
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/ruff format --check $(LINT_PATHS)
 
 format: $(STAMP)  ## Apply ruff formatting and fixes
-	$(VENV)/bin/ruff format mixdepth tests
-	$(VENV)/bin/ruff check --fix mixdepth tests
+	$(VENV)/bin/ruff format $(LINT_PATHS)
+	$(VENV)/bin/ruff check --fix $(LINT_PATHS)
 
 clean:  ## Remove the virtual environment, caches and run outputs
 	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info logs bench_results
